@@ -1,0 +1,208 @@
+"""The Panda suite: specs, parity between the dm_control and batched envs, task semantics."""
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs import DMControlWrapper
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_varcur.envs import EPISODE_STEPS, TASKS, copy_seeds, load, make_env
+from torchrl_varcur.envs.panda_model import JOINT_RANGES
+from torchrl_varcur.envs.scripted import ScriptedPusher, reach_action
+
+NAMES = sorted(TASKS)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_dm_control_env_passes_torchrl_specs(name):
+    env = DMControlWrapper(load(name, random=0))
+    check_env_specs(env, seed=0)
+    assert set(env.observation_spec.keys()) == {
+        "observation",
+        "achieved_goal",
+        "desired_goal",
+        "success",
+    }
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_batched_env_passes_torchrl_specs(name):
+    env = make_env(name, num_envs=3, seed=0)
+    check_env_specs(env, seed=0)
+    obs_dim = 18 if "Push" in name else 6
+    assert env.observation_spec["observation"].shape == (3, obs_dim)
+
+
+def _random_actions(steps, n, seed=0):
+    # Wider than [-1, 1] on purpose: both envs must clip alike.
+    return np.random.default_rng(seed).uniform(-1.3, 1.3, size=(steps, n, 3))
+
+
+@pytest.mark.parametrize("name", ["PandaReachDense", "PandaPushDense", "PandaPush"])
+def test_batched_env_matches_dm_control_env(name):
+    n, seed = 3, 11
+    batched = make_env(name, num_envs=n, seed=seed)
+    singles = [load(name, random=s) for s in copy_seeds(seed, n)]
+    td = batched.reset()
+    first = [env.reset().observation for env in singles]
+    for key in ("observation", "desired_goal"):
+        np.testing.assert_allclose(td[key].numpy(), np.stack([o[key] for o in first]), atol=1e-6)
+    for action in _random_actions(EPISODE_STEPS, n):
+        td["action"] = torch.as_tensor(action, dtype=torch.float32)
+        td = batched.step(td)["next"]
+        # The batched env casts actions to float32; feed the dm_control env the same numbers.
+        steps = [env.step(a.astype(np.float32)) for env, a in zip(singles, action, strict=True)]
+        np.testing.assert_allclose(
+            td["observation"].numpy(),
+            np.stack([s.observation["observation"] for s in steps]),
+            atol=1e-5,
+        )
+        np.testing.assert_allclose(td["reward"].numpy()[:, 0], [s.reward for s in steps], atol=1e-6)
+        np.testing.assert_array_equal(
+            td["success"].numpy()[:, 0], [s.observation["success"][0] for s in steps]
+        )
+    assert all(s.last() for s in steps)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reward_is_minus_distance_from_mujoco_state(name):
+    env = make_env(name, num_envs=4, seed=3)
+    td = env.rollout(10, policy=lambda td: td.set("action", env.action_spec.rand()))
+    physics = env.physics
+    goal = np.stack([p.data.mocap_pos[0] for p in physics])
+    if "Push" in name:
+        achieved = np.stack([p.named.data.xpos["cube"] for p in physics])
+    else:
+        achieved = np.stack([p.named.data.site_xpos["panda/tcp"] for p in physics])
+    distance = np.sqrt(((achieved - goal) ** 2).sum(axis=1))
+    reward = td["next", "reward"][:, -1, 0].numpy()
+    expected = -distance if name.endswith("Dense") else -(distance > 0.05).astype(float)
+    np.testing.assert_allclose(reward, expected, atol=1e-6)
+    np.testing.assert_array_equal(td["next", "success"][:, -1, 0].numpy(), distance < 0.05)
+
+
+def test_scripted_reach_succeeds():
+    n = 100
+    env = make_env("PandaReachDense", num_envs=n, seed=0)
+
+    def policy(td):
+        action = reach_action(td["observation"][:, :3].numpy(), td["desired_goal"].numpy())
+        return td.set("action", torch.as_tensor(action, dtype=torch.float32))
+
+    td = env.rollout(EPISODE_STEPS, policy=policy, break_when_any_done=False)
+    success = td["next", "success"][:, -1, 0].float().mean().item()
+    assert success > 0.95, success
+    # A goal range worth reaching: the episodes start far from their goals.
+    assert (-td["next", "reward"][:, 0, 0] > 0.05).float().mean() > 0.5
+
+
+def test_scripted_pusher_moves_cube_toward_goal():
+    n = 20
+    env = make_env("PandaPushDense", num_envs=n, seed=1)
+    pusher = ScriptedPusher(n)
+
+    def policy(td):
+        action = pusher(td["observation"].numpy(), td["desired_goal"].numpy())
+        return td.set("action", torch.as_tensor(action, dtype=torch.float32))
+
+    td = env.rollout(EPISODE_STEPS, policy=policy, break_when_any_done=False)
+    start = torch.linalg.norm(td["achieved_goal"][:, 0] - td["desired_goal"][:, 0], dim=-1)
+    end = torch.linalg.norm(td["next", "achieved_goal"][:, -1] - td["desired_goal"][:, 0], dim=-1)
+    assert (end < start).float().mean() >= 0.9
+    assert (start - end).mean() > 0.05
+
+
+def test_cube_moves_only_by_contact():
+    env = make_env("PandaPushDense", num_envs=4, seed=2)
+    td = env.rollout(EPISODE_STEPS, policy=lambda td: td.set("action", torch.zeros(4, 3)))
+    cube = td["next", "observation"][..., 6:9]
+    # The hand stays 18 cm above the table: the cube must not have moved at all.
+    torch.testing.assert_close(cube, cube[:, :1].expand_as(cube), atol=1e-4, rtol=0)
+
+
+def test_arm_moves_through_its_joints():
+    env = make_env("PandaReachDense", num_envs=8, seed=4)
+    tcp = []
+    qpos = []
+    td = env.reset()
+    for action in _random_actions(EPISODE_STEPS, 8, seed=4):
+        td["action"] = torch.as_tensor(action, dtype=torch.float32)
+        td = env.step(td)["next"]
+        tcp.append(td["observation"][:, :3].numpy())
+        qpos.append(np.stack([p.data.qpos[:7].copy() for p in env.physics]))
+    tcp, qpos = np.stack(tcp), np.stack(qpos)
+    # No teleporting: at most ~5 cm commanded per 40 ms step, plus servo overshoot.
+    assert np.linalg.norm(np.diff(tcp, axis=0), axis=-1).max() < 0.08
+    assert (qpos >= JOINT_RANGES[:, 0] - 1e-3).all() and (qpos <= JOINT_RANGES[:, 1] + 1e-3).all()
+    assert np.abs(np.diff(qpos, axis=0)).max() > 0.01
+
+
+def test_episodes_truncate_at_exactly_50_steps():
+    env = make_env("PandaReachDense", num_envs=2, seed=0)
+    td = env.rollout(2 * EPISODE_STEPS, break_when_any_done=False)
+    done = td["next", "done"][..., 0]
+    assert done[:, EPISODE_STEPS - 1].all() and done[:, 2 * EPISODE_STEPS - 1].all()
+    assert done.sum().item() == 4
+    assert not td["next", "terminated"].any()
+    torch.testing.assert_close(td["next", "truncated"], td["next", "done"])
+    wrapped = DMControlWrapper(load("PandaReachDense", random=0))
+    td = wrapped.rollout(3 * EPISODE_STEPS)
+    assert td.shape[-1] == EPISODE_STEPS and td["next", "truncated"][-1].item()
+    assert not td["next", "terminated"].any()
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        env = make_env("PandaPushDense", num_envs=3, seed=seed)
+        torch.manual_seed(0)
+        return env.rollout(20, policy=lambda td: td.set("action", env.action_spec.rand()))
+
+    a, b, c = run(5), run(5), run(6)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert not torch.equal(a["desired_goal"], c["desired_goal"])
+
+
+def test_set_seed_is_per_copy():
+    env = make_env("PandaReachDense", num_envs=3, seed=0)
+    goals = env.reset()["desired_goal"]
+    assert len({tuple(g.tolist()) for g in goals}) == 3
+
+
+def test_out_of_range_actions_are_clipped():
+    env_a = make_env("PandaReachDense", num_envs=2, seed=0)
+    env_b = make_env("PandaReachDense", num_envs=2, seed=0)
+    td_a, td_b = env_a.reset(), env_b.reset()
+    td_a["action"] = torch.tensor([[5.0, -7.0, 1.0], [0.5, 3.0, -2.0]])
+    td_b["action"] = td_a["action"].clamp(-1, 1)
+    torch.testing.assert_close(env_a.step(td_a)["next"], env_b.step(td_b)["next"], rtol=0, atol=0)
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError, match="unknown Panda task"):
+        make_env("PandaSlide")
+    with pytest.raises(ValueError, match="num_envs"):
+        make_env("PandaReach", num_envs=0)
+    with pytest.raises(ValueError, match="reward_type"):
+        make_env("PandaReach", reward_type="shaped")
+    env = make_env("PandaReachDense", num_envs=2, seed=0)
+    td = env.reset()
+    td["action"] = torch.tensor([[0.0, 0.0, float("nan")], [0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(td)
+    with pytest.raises(ValueError, match="shape"):
+        env._step(td.set("action", torch.zeros(2, 4)))
+    dm_env = load("PandaReachDense", random=0)
+    dm_env.reset()
+    with pytest.raises(ValueError, match="shape"):
+        dm_env.step(np.zeros(4))
+
+
+def test_threaded_stepping_matches_serial():
+    serial = make_env("PandaPushDense", num_envs=4, seed=9)
+    threaded = make_env("PandaPushDense", num_envs=4, seed=9, num_threads=2)
+    torch.manual_seed(1)
+    a = serial.rollout(15, policy=lambda td: td.set("action", serial.action_spec.rand()))
+    torch.manual_seed(1)
+    b = threaded.rollout(15, policy=lambda td: td.set("action", threaded.action_spec.rand()))
+    threaded.close()
+    torch.testing.assert_close(a, b, rtol=0, atol=0)

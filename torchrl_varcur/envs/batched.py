@@ -1,0 +1,177 @@
+"""A batched TorchRL env over many copies of one Panda scene (``batch_size=[num_envs]``).
+
+The copies share one compiled ``MjModel`` (``Physics.copy(share_model=True)``) and run
+the dm_control task code of :mod:`torchrl_varcur.envs.tasks`: the same reset, the same
+vectorised IK controller, the same ``Physics.step`` and the same observation and reward
+methods as the dm_control env, so that for the same per-copy seed both give the same
+trajectories. Python work per step is a handful of numpy calls over all copies; the
+physics (``mj_step``) dominates from 16 copies on.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_varcur.envs.suite import EPISODE_STEPS, N_SUB_STEPS, make_physics, make_task
+from torchrl_varcur.envs.tasks import check_action, gather
+
+_OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
+
+
+def copy_seeds(seed: int | None, num_envs: int) -> list[int]:
+    """Per-copy integer seeds derived from one seed (``numpy.random.SeedSequence``)."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(num_envs)]
+
+
+class PandaBatchEnv(EnvBase):
+    """``num_envs`` copies of a Panda task, stepped in one process.
+
+    Args:
+        name: suite name (``PandaReachDense``, ``PandaReach``, ``PandaPushDense``, ``PandaPush``).
+
+    Keyword Args:
+        num_envs: number of copies (>= 1).
+        seed: seeds copy ``i`` with ``copy_seeds(seed, num_envs)[i]``; ``None`` draws fresh entropy.
+        device: device of the output tensors (simulation runs on the CPU).
+        num_threads: threads stepping the physics (MuJoCo releases the GIL); 1 = serial.
+        **task_kwargs: task options (``reward_type``, ``distance_threshold``, ``goal_range``).
+
+    Examples:
+        >>> env = PandaBatchEnv("PandaReachDense", num_envs=4, seed=0)
+        >>> td = env.rollout(50, break_when_any_done=False)
+        >>> td["next", "truncated"][:, -1].all().item()
+        True
+    """
+
+    def __init__(
+        self,
+        name: str,
+        *,
+        num_envs: int = 1,
+        seed: int | None = None,
+        device="cpu",
+        num_threads: int = 1,
+        **task_kwargs,
+    ):
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not isinstance(num_threads, int) or num_threads < 1:
+            raise ValueError(f"num_threads must be an integer >= 1, got {num_threads!r}")
+        self.task_name = name
+        self.tasks = [make_task(name, **dict(task_kwargs)) for _ in range(num_envs)]
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        base = make_physics(self.tasks[0])
+        self.physics = [base] + [base.copy(share_model=True) for _ in range(num_envs - 1)]
+        self._datas = [p.data.ptr for p in self.physics]
+        self._controller = self.tasks[0].controller(base.model.ptr)
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._pool = ThreadPoolExecutor(num_threads) if num_threads > 1 else None
+        self._chunks = np.array_split(np.arange(num_envs), num_threads)
+        self._make_specs()
+        self.set_seed(seed)
+
+    @property
+    def num_envs(self) -> int:
+        return self.batch_size[0]
+
+    def _make_specs(self) -> None:
+        n = self.num_envs
+        obs = self._observe()
+        self.observation_spec = Composite(
+            {
+                k: Unbounded((n, obs[k].shape[-1]), dtype=torch.float32, device=self.device)
+                for k in _OBS_KEYS
+            },
+            success=Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device),
+            shape=(n,),
+        )
+        self.action_spec = Bounded(-1.0, 1.0, (n, 3), dtype=torch.float32, device=self.device)
+        self.reward_spec = Unbounded((n, 1), dtype=torch.float32, device=self.device)
+        done = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(
+            done=done, terminated=done.clone(), truncated=done.clone(), shape=(n,)
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        for task, s in zip(self.tasks, copy_seeds(seed, self.num_envs), strict=True):
+            # Seeding only: the next reset draws each copy's first episode, as the first
+            # reset of ``load(name, random=s)`` does.
+            task._random = np.random.RandomState(s)
+
+    def _reset_copies(self, idx: np.ndarray) -> None:
+        for i in idx:
+            physics, task = self.physics[i], self.tasks[i]
+            with physics.reset_context():
+                task.initialize_episode(physics)
+        self._steps[idx] = 0
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        sensordata, goal = gather(self.physics)
+        return self.tasks[0].observe(sensordata, goal)
+
+    def _to_tensordict(self, obs, **extra) -> TensorDict:
+        out = {k: torch.as_tensor(obs[k], dtype=torch.float32) for k in _OBS_KEYS}
+        out["success"] = torch.as_tensor(obs["success"])
+        out.update(extra)
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if tensordict is not None and "_reset" in tensordict.keys():
+            idx = tensordict["_reset"].reshape(self.num_envs).nonzero().squeeze(-1).cpu().numpy()
+        else:
+            idx = np.arange(self.num_envs)
+        self._reset_copies(idx)
+        zeros = torch.zeros((self.num_envs, 1), dtype=torch.bool)
+        return self._to_tensordict(
+            self._observe(), done=zeros, terminated=zeros.clone(), truncated=zeros.clone()
+        )
+
+    def _step_physics(self, idx) -> None:
+        for i in idx:
+            self.physics[i].step(N_SUB_STEPS)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        action = check_action(
+            action.detach().cpu().numpy().astype(np.float64, copy=False), self.num_envs
+        )
+        targets = self._controller.joint_targets(action, self._datas)
+        for data, q in zip(self._datas, targets, strict=True):
+            data.ctrl[:7] = q
+        if self._pool is None:
+            self._step_physics(self._chunks[0])
+        else:
+            list(self._pool.map(self._step_physics, self._chunks))
+        self._steps += 1
+        obs = self._observe()
+        reward = self.tasks[0].reward(obs["achieved_goal"], obs["desired_goal"])
+        truncated = torch.as_tensor(self._steps >= EPISODE_STEPS)[:, None]
+        return self._to_tensordict(
+            obs,
+            reward=torch.as_tensor(reward, dtype=torch.float32)[:, None],
+            done=truncated,
+            terminated=torch.zeros_like(truncated),
+            truncated=truncated.clone(),
+        )
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+        super().close(raise_if_closed=raise_if_closed)
+
+
+def make_env(
+    name: str, num_envs: int = 1, seed: int | None = None, device="cpu", **task_kwargs
+) -> PandaBatchEnv:
+    """The project's one entry point to the Panda suite: a batched TorchRL env.
+
+    ``name`` in ``PandaReachDense``, ``PandaReach`` (sparse), ``PandaPushDense``, ``PandaPush``.
+    """
+    return PandaBatchEnv(name, num_envs=num_envs, seed=seed, device=device, **task_kwargs)

@@ -1,0 +1,79 @@
+"""Differential inverse kinematics: end-effector displacement -> joint position targets.
+
+One damped-least-squares step per control period, vectorised over copies of the arm
+(``[N, ...]`` arrays), so that the dm_control task (N = 1) and the batched TorchRL env
+(N copies) run the very same controller.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from torchrl_varcur.envs.panda_model import JOINT_RANGES
+
+# panda-gym v3: actions are end-effector displacements of at most 5 cm per step.
+MAX_DISPLACEMENT = 0.05
+# Gripper pointing down (panda-gym's fixed end-effector orientation, a half turn about x).
+TCP_DOWN = np.diag([1.0, -1.0, -1.0])
+_DAMPING = 1e-2
+# Franka's joint velocity limits [rad/s]: a step's joint motion is scaled (direction kept)
+# to stay within them, which also bounds the damped inverse near singular configurations.
+JOINT_VELOCITY_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+
+
+class DifferentialIK:
+    """Maps actions in [-1, 1]^3 to joint targets ``q + J^+ e`` (damped least squares).
+
+    ``e`` stacks the position error to the target ``p + 0.05 a`` (z clipped to the table
+    top, as panda-gym does) and the orientation error to ``TCP_DOWN``;
+    ``J^+ = J^T (J J^T + lambda^2 I)^-1``. The step is scaled to Franka's joint velocity
+    limits over one control period, and the targets are clipped to the joint limits.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        control_timestep: float,
+        site: str = "panda/tcp",
+        n_arm: int = 7,
+    ):
+        self.model = model
+        self.site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+        if self.site_id < 0:
+            raise ValueError(f"site {site!r} not in the model")
+        self.n_arm = n_arm
+        self.max_step = JOINT_VELOCITY_LIMITS * control_timestep
+        # Arm joints come first in the scene: their qpos and dof addresses are 0..6.
+        self.qpos_adr = model.jnt_qposadr[:n_arm].copy()
+        self.dof_adr = model.jnt_dofadr[:n_arm].copy()
+
+    def read(self, datas) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Gather ``qpos [N,7]``, Jacobian ``[N,6,7]``, TCP ``[N,3]`` and its frame ``[N,3,3]``."""
+        n = len(datas)
+        nv = self.model.nv
+        jacp = np.empty((n, 3, nv))
+        jacr = np.empty((n, 3, nv))
+        qpos = np.empty((n, self.n_arm))
+        pos = np.empty((n, 3))
+        xmat = np.empty((n, 9))
+        for i, d in enumerate(datas):
+            mujoco.mj_jacSite(self.model, d, jacp[i], jacr[i], self.site_id)
+            qpos[i] = d.qpos[self.qpos_adr]
+            pos[i] = d.site_xpos[self.site_id]
+            xmat[i] = d.site_xmat[self.site_id]
+        jac = np.concatenate([jacp, jacr], axis=1)[:, :, self.dof_adr]
+        return qpos, jac, pos, xmat.reshape(n, 3, 3)
+
+    def joint_targets(self, action: np.ndarray, datas) -> np.ndarray:
+        """Joint position targets ``[N, 7]`` for actions ``[N, 3]`` (clipped to [-1, 1])."""
+        qpos, jac, pos, xmat = self.read(datas)
+        target = pos + MAX_DISPLACEMENT * np.clip(action, -1.0, 1.0)
+        target[:, 2] = np.maximum(target[:, 2], 0.0)
+        # Orientation error as a rotation vector (small-angle): 1/2 sum_k r_k x r*_k.
+        rot_err = 0.5 * np.cross(xmat.transpose(0, 2, 1), TCP_DOWN.T[None]).sum(axis=1)
+        err = np.concatenate([target - pos, rot_err], axis=1)
+        jjt = jac @ jac.transpose(0, 2, 1) + _DAMPING**2 * np.eye(6)
+        dq = (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0]
+        dq /= np.maximum(1.0, np.abs(dq / self.max_step).max(axis=1, keepdims=True))
+        return np.clip(qpos + dq, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])

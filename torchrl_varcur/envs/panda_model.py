@@ -1,0 +1,250 @@
+"""MJCF of a Franka Emika Panda on a table, composed with ``dm_control.mjcf``.
+
+The arm is authored here from Franka's published kinematic and dynamic parameters
+(modified Denavit-Hartenberg table of the Panda datasheet; link masses from the
+identified dynamic parameters, Gaz et al., RA-L 2019). Geometry is capsules, not meshes:
+the links carry mass and are drawn, but only the hand and the fingers collide, which is
+all the Reach and Push tasks touch and keeps contact detection cheap.
+
+The scene follows panda-gym v3: table top at ``z = 0``, arm base at ``(-0.6, 0, 0)``,
+goals around the origin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from dm_control import mjcf
+
+# Modified DH table of the Panda (Craig convention): (a_{i-1}, d_i, alpha_{i-1}).
+_DH = (
+    (0.0, 0.333, 0.0),
+    (0.0, 0.0, -np.pi / 2),
+    (0.0, 0.316, np.pi / 2),
+    (0.0825, 0.0, np.pi / 2),
+    (-0.0825, 0.384, -np.pi / 2),
+    (0.0, 0.0, np.pi / 2),
+    (0.088, 0.0, np.pi / 2),
+)
+_FLANGE_D = 0.107
+# Joint limits [rad] from the Panda datasheet.
+JOINT_RANGES = np.array(
+    [
+        [-2.8973, 2.8973],
+        [-1.7628, 1.7628],
+        [-2.8973, 2.8973],
+        [-3.0718, -0.0698],
+        [-2.8973, 2.8973],
+        [-0.0175, 3.7525],
+        [-2.8973, 2.8973],
+    ]
+)
+# Identified link masses [kg], links 1..7, and the hand with closed fingers.
+_LINK_MASSES = (4.970684, 0.646926, 3.228604, 3.587895, 1.225946, 1.666555, 0.735522)
+_HAND_MASS = 0.73
+# Visual capsules per link: (from, to) in the link frame, radius.
+_LINK_CAPSULES = (
+    ((0, 0, -0.19), (0, 0, -0.03), 0.06),
+    ((0, 0, 0), (0, -0.2, 0), 0.06),
+    ((0, 0, -0.12), (0.0825, 0, 0), 0.055),
+    ((0, 0, 0), (-0.0825, 0.12, 0), 0.055),
+    ((0, 0, -0.27), (0, 0, -0.02), 0.05),
+    ((0, 0, 0), (0.088, 0, 0), 0.045),
+    ((0, 0, -0.04), (0, 0, 0.08), 0.04),
+)
+# Servo gains per joint (stiffness [N m/rad], damping [N m s/rad]); with gravity
+# compensation on the links they settle a 5 cm end-effector step within one 40 ms
+# control period.
+_KP = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
+_KV = (200.0, 200.0, 150.0, 150.0, 60.0, 60.0, 60.0)
+_ARMATURE = 0.1
+# panda-gym's neutral joint configuration: hand above the table, fingers down.
+NEUTRAL_QPOS = np.array([0.0, 0.41, 0.0, -1.85, 0.0, 2.26, 0.79])
+# Tool centre point below the hand (panda_grasptarget in Franka's URDF).
+_TCP_OFFSET = 0.1034
+
+PHYSICS_TIMESTEP = 0.002
+BASE_POSITION = (-0.6, 0.0, 0.0)
+CUBE_HALF_SIZE = 0.02
+
+
+def _dh_quat(alpha: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a rotation by ``alpha`` about x."""
+    return np.array([np.cos(alpha / 2), np.sin(alpha / 2), 0.0, 0.0])
+
+
+class PandaArm:
+    """The 7-DoF Panda with a closed, rigid gripper as a reusable MJCF model part.
+
+    Joint ``panda/joint{i}`` (i = 1..7) is driven by position servo ``panda/servo{i}``;
+    site ``panda/tcp`` marks the tool centre point between the fingertips.
+    """
+
+    def __init__(self, name: str = "panda"):
+        self.mjcf_model = mjcf.RootElement(model=name)
+        default = self.mjcf_model.default
+        default.joint.set_attributes(armature=_ARMATURE, damping=0.0, limited=True)
+        default.geom.set_attributes(contype=0, conaffinity=0, rgba=(0.95, 0.95, 0.95, 1))
+        parent = self.mjcf_model.worldbody.add("body", name="link0")
+        parent.add(
+            "geom",
+            type="cylinder",
+            size=(0.07, 0.07),
+            pos=(0, 0, 0.07),
+            mass=2.8,
+            rgba=(0.2,) * 3 + (1,),
+        )
+        self.joints = []
+        self.actuators = []
+        for i, ((a, d, alpha), mass, (p0, p1, radius)) in enumerate(
+            zip(_DH, _LINK_MASSES, _LINK_CAPSULES, strict=True), start=1
+        ):
+            # Modified DH: translate a along x_{i-1}, rotate alpha about x_{i-1}, then
+            # translate d along the new z; the body frame is the joint frame.
+            quat = _dh_quat(alpha)
+            offset = np.array([a, 0.0, 0.0]) + _rotate_x(alpha) @ np.array([0.0, 0.0, d])
+            body = parent.add("body", name=f"link{i}", pos=offset, quat=quat, gravcomp=1)
+            joint = body.add("joint", name=f"joint{i}", axis=(0, 0, 1), range=JOINT_RANGES[i - 1])
+            body.add("geom", type="capsule", fromto=(*p0, *p1), size=(radius,), mass=mass)
+            self.joints.append(joint)
+            self.actuators.append(
+                self.mjcf_model.actuator.add(
+                    "position",
+                    name=f"servo{i}",
+                    joint=joint,
+                    kp=_KP[i - 1],
+                    kv=_KV[i - 1],
+                    ctrlrange=JOINT_RANGES[i - 1],
+                )
+            )
+            parent = body
+        hand = parent.add(
+            "body",
+            name="hand",
+            pos=(0, 0, _FLANGE_D),
+            quat=(np.cos(-np.pi / 8), 0, 0, np.sin(-np.pi / 8)),
+            gravcomp=1,
+        )
+        collide = dict(contype=1, conaffinity=1, condim=3, friction=(1.0, 0.005, 0.0001))
+        hand.add(
+            "geom",
+            type="box",
+            size=(0.02, 0.09, 0.03),
+            pos=(0, 0, 0.03),
+            mass=_HAND_MASS,
+            **collide,
+        )
+        for side in (-1, 1):
+            # Closed fingers: the pads meet at the hand's y = 0 plane.
+            hand.add(
+                "geom",
+                name=f"finger_{'left' if side > 0 else 'right'}",
+                type="box",
+                size=(0.01, 0.008, 0.022),
+                pos=(0, side * 0.008, _TCP_OFFSET - 0.02),
+                mass=0.015,
+                rgba=(0.3, 0.3, 0.3, 1),
+                **collide,
+            )
+        self.tcp = hand.add(
+            "site", name="tcp", pos=(0, 0, _TCP_OFFSET), size=(0.005,), rgba=(1, 0, 0, 1)
+        )
+
+
+def _rotate_x(alpha: float) -> np.ndarray:
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def build_scene(with_cube: bool) -> mjcf.RootElement:
+    """Compose the task scene: table, Panda on it, goal marker, and (Push) a 4 cm cube.
+
+    Sensors, in order: ``tcp_pos``, ``tcp_linvel`` and, with the cube, ``cube_pos``,
+    ``cube_quat``, ``cube_linvel``, ``cube_angvel`` (all in the world frame).
+    """
+    scene = mjcf.RootElement(model="panda_push" if with_cube else "panda_reach")
+    scene.option.set_attributes(
+        timestep=PHYSICS_TIMESTEP, integrator="implicitfast", cone="pyramidal"
+    )
+    scene.compiler.set_attributes(angle="radian", autolimits=True)
+    scene.visual.quality.shadowsize = 2048
+    scene.asset.add(
+        "texture",
+        name="grid",
+        type="2d",
+        builtin="checker",
+        rgb1=(0.35, 0.4, 0.45),
+        rgb2=(0.3, 0.35, 0.4),
+        width=256,
+        height=256,
+    )
+    grid = scene.asset.add("material", name="grid", texture="grid", texrepeat=(8, 8))
+    scene.worldbody.add("light", pos=(0, 0, 2.0), dir=(0, 0, -1), diffuse=(0.8, 0.8, 0.8))
+    scene.worldbody.add(
+        "geom",
+        name="floor",
+        type="plane",
+        size=(2, 2, 0.1),
+        pos=(0, 0, -0.4),
+        material=grid,
+        contype=0,
+        conaffinity=0,
+    )
+    # panda-gym's table: 1.1 m x 0.7 m x 0.4 m, centred at x = -0.3, top at z = 0.
+    scene.worldbody.add(
+        "geom",
+        name="table",
+        type="box",
+        size=(0.55, 0.35, 0.2),
+        pos=(-0.3, 0, -0.2),
+        rgba=(0.55, 0.45, 0.35, 1),
+        contype=1,
+        conaffinity=1,
+        friction=(1.0, 0.005, 0.0001),
+    )
+    scene.worldbody.add(
+        "camera", name="overview", pos=(0.75, -0.75, 0.65), xyaxes=(0.7, 0.7, 0, -0.35, 0.35, 0.87)
+    )
+    arm = PandaArm()
+    frame = scene.attach(arm.mjcf_model)
+    frame.pos = BASE_POSITION
+    goal = scene.worldbody.add("body", name="goal", mocap=True)
+    if with_cube:
+        goal.add(
+            "geom",
+            type="box",
+            size=(CUBE_HALF_SIZE,) * 3,
+            rgba=(0.1, 0.9, 0.1, 0.35),
+            contype=0,
+            conaffinity=0,
+        )
+        cube = scene.worldbody.add("body", name="cube", pos=(0, 0, CUBE_HALF_SIZE))
+        cube.add("freejoint", name="cube_joint")
+        cube.add(
+            "geom",
+            type="box",
+            size=(CUBE_HALF_SIZE,) * 3,
+            mass=1.0,
+            rgba=(0.1, 0.1, 0.9, 1),
+            contype=1,
+            conaffinity=1,
+            condim=4,
+            friction=(1.0, 0.005, 0.0001),
+        )
+    else:
+        goal.add(
+            "geom",
+            type="sphere",
+            size=(0.02,),
+            rgba=(0.1, 0.9, 0.1, 0.35),
+            contype=0,
+            conaffinity=0,
+        )
+    sensor = scene.sensor
+    sensor.add("framepos", name="tcp_pos", objtype="site", objname=arm.tcp)
+    sensor.add("framelinvel", name="tcp_linvel", objtype="site", objname=arm.tcp)
+    if with_cube:
+        sensor.add("framepos", name="cube_pos", objtype="body", objname=cube)
+        sensor.add("framequat", name="cube_quat", objtype="body", objname=cube)
+        sensor.add("framelinvel", name="cube_linvel", objtype="body", objname=cube)
+        sensor.add("frameangvel", name="cube_angvel", objtype="body", objname=cube)
+    return scene

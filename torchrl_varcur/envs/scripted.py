@@ -1,0 +1,42 @@
+"""Scripted controllers for the Panda tasks: references for tests and demos, not learners."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torchrl_varcur.envs.controller import MAX_DISPLACEMENT
+
+
+def reach_action(tcp: np.ndarray, goal: np.ndarray, gain: float = 1.0) -> np.ndarray:
+    """Proportional controller: displacement toward the goal, ``clip(k (g - p) / 0.05, -1, 1)``."""
+    return np.clip(gain * (goal - tcp) / MAX_DISPLACEMENT, -1.0, 1.0)
+
+
+class ScriptedPusher:
+    """Three phases per copy: above the point behind the cube, down to the table, push.
+
+    Works on ``[N, ...]`` arrays of the Push observation; falls back to the first phase
+    whenever the hand leaves the cube-goal line by more than 2 cm.
+    """
+
+    def __init__(self, num_envs: int = 1):
+        self.phase = np.zeros(num_envs, dtype=np.int64)
+
+    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        tcp, cube = observation[:, 0:3], observation[:, 6:9]
+        to_goal = goal[:, :2] - cube[:, :2]
+        dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+        u = to_goal / np.maximum(dist, 1e-9)
+        behind = cube[:, :2] - 0.05 * u
+        rel = tcp[:, :2] - cube[:, :2]
+        lateral = np.linalg.norm(rel - (rel * u).sum(1, keepdims=True) * u, axis=1)
+        self.phase[(self.phase == 2) & (lateral > 0.02)] = 0
+        above = np.concatenate([behind, np.full_like(dist, 0.10)], axis=1)
+        low = np.concatenate([behind, np.full_like(dist, 0.02)], axis=1)
+        self.phase[(self.phase == 0) & (np.linalg.norm(above - tcp, axis=1) < 0.01)] = 1
+        self.phase[(self.phase == 1) & (np.linalg.norm(low - tcp, axis=1) < 0.01)] = 2
+        push = np.concatenate(
+            [tcp[:, :2] + 0.5 * u * np.minimum(dist, 0.05), np.full_like(dist, 0.02)], axis=1
+        )
+        target = np.select([self.phase[:, None] == 0, self.phase[:, None] == 1], [above, low], push)
+        return reach_action(tcp, target)

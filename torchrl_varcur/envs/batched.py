@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
+import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -68,6 +69,7 @@ class PandaBatchEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         base = make_physics(self.tasks[0])
         self.physics = [base] + [base.copy(share_model=True) for _ in range(num_envs - 1)]
+        self._model = base.model.ptr
         self._datas = [p.data.ptr for p in self.physics]
         self._controller = self.tasks[0].controller(base.model.ptr)
         self._steps = np.zeros(num_envs, dtype=np.int64)
@@ -133,8 +135,15 @@ class PandaBatchEnv(EnvBase):
         )
 
     def _step_physics(self, idx) -> None:
+        # dm_control's ``Physics.step`` (legacy_step, Euler-family integrators) without its
+        # per-call Python wrapping: finish the step begun by the last mj_step1, take the
+        # remaining substeps, then bring positions and velocities up to date.
+        model, datas = self._model, self._datas
         for i in idx:
-            self.physics[i].step(N_SUB_STEPS)
+            data = datas[i]
+            mujoco.mj_step2(model, data)
+            mujoco.mj_step(model, data, N_SUB_STEPS - 1)
+            mujoco.mj_step1(model, data)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
@@ -150,6 +159,9 @@ class PandaBatchEnv(EnvBase):
             list(self._pool.map(self._step_physics, self._chunks))
         self._steps += 1
         obs = self._observe()
+        if not np.isfinite(obs["observation"]).all():
+            bad = np.flatnonzero(~np.isfinite(obs["observation"]).all(axis=1)).tolist()
+            raise RuntimeError(f"physics diverged (non-finite state) in copies {bad}")
         reward = self.tasks[0].reward(obs["achieved_goal"], obs["desired_goal"])
         truncated = torch.as_tensor(self._steps >= EPISODE_STEPS)[:, None]
         return self._to_tensordict(

@@ -44,36 +44,46 @@ class DifferentialIK:
             raise ValueError(f"site {site!r} not in the model")
         self.n_arm = n_arm
         self.max_step = JOINT_VELOCITY_LIMITS * control_timestep
-        # Arm joints come first in the scene: their qpos and dof addresses are 0..6.
-        self.qpos_adr = model.jnt_qposadr[:n_arm].copy()
-        self.dof_adr = model.jnt_dofadr[:n_arm].copy()
+        # The arm's joints come first in the scene: their qpos and dof addresses are 0..6.
+        if not (model.jnt_qposadr[:n_arm] == np.arange(n_arm)).all():
+            raise ValueError("the arm's joints must be the model's first joints")
 
     def read(self, datas) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Gather ``qpos [N,7]``, Jacobian ``[N,6,7]``, TCP ``[N,3]`` and its frame ``[N,3,3]``."""
         n = len(datas)
-        nv = self.model.nv
-        jacp = np.empty((n, 3, nv))
-        jacr = np.empty((n, 3, nv))
+        jac = np.empty((n, 6, self.model.nv))
         qpos = np.empty((n, self.n_arm))
         pos = np.empty((n, 3))
         xmat = np.empty((n, 9))
+        sid, arm = self.site_id, slice(0, self.n_arm)
         for i, d in enumerate(datas):
-            mujoco.mj_jacSite(self.model, d, jacp[i], jacr[i], self.site_id)
-            qpos[i] = d.qpos[self.qpos_adr]
-            pos[i] = d.site_xpos[self.site_id]
-            xmat[i] = d.site_xmat[self.site_id]
-        jac = np.concatenate([jacp, jacr], axis=1)[:, :, self.dof_adr]
-        return qpos, jac, pos, xmat.reshape(n, 3, 3)
+            mujoco.mj_jacSite(self.model, d, jac[i, :3], jac[i, 3:], sid)
+            qpos[i] = d.qpos[arm]
+            pos[i] = d.site_xpos[sid]
+            xmat[i] = d.site_xmat[sid]
+        return qpos, jac[:, :, arm], pos, xmat.reshape(n, 3, 3)
 
     def joint_targets(self, action: np.ndarray, datas) -> np.ndarray:
         """Joint position targets ``[N, 7]`` for actions ``[N, 3]`` (clipped to [-1, 1])."""
         qpos, jac, pos, xmat = self.read(datas)
-        target = pos + MAX_DISPLACEMENT * np.clip(action, -1.0, 1.0)
-        target[:, 2] = np.maximum(target[:, 2], 0.0)
+        err = np.empty((len(datas), 6))
+        err[:, :3] = MAX_DISPLACEMENT * np.clip(action, -1.0, 1.0)
+        # Keep the target above the table top: z_target = max(z + dz, 0).
+        err[:, 2] = np.maximum(err[:, 2], -pos[:, 2])
         # Orientation error as a rotation vector (small-angle): 1/2 sum_k r_k x r*_k.
-        rot_err = 0.5 * np.cross(xmat.transpose(0, 2, 1), TCP_DOWN.T[None]).sum(axis=1)
-        err = np.concatenate([target - pos, rot_err], axis=1)
-        jjt = jac @ jac.transpose(0, 2, 1) + _DAMPING**2 * np.eye(6)
-        dq = (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0]
+        err[:, 3:] = 0.5 * np.einsum("ijk,njm,km->ni", _LEVI_CIVITA, xmat, TCP_DOWN)
+        jac_t = jac.transpose(0, 2, 1)
+        jjt = jac @ jac_t + _DAMPING**2 * np.eye(6)
+        dq = (jac_t @ np.linalg.solve(jjt, err[..., None]))[..., 0]
         dq /= np.maximum(1.0, np.abs(dq / self.max_step).max(axis=1, keepdims=True))
         return np.clip(qpos + dq, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+
+
+def _levi_civita() -> np.ndarray:
+    eps = np.zeros((3, 3, 3))
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        eps[i, j, k], eps[i, k, j] = 1.0, -1.0
+    return eps
+
+
+_LEVI_CIVITA = _levi_civita()

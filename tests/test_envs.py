@@ -8,7 +8,7 @@ from torchrl.envs.utils import check_env_specs
 
 from torchrl_varcur.envs import EPISODE_STEPS, TASKS, copy_seeds, load, make_env
 from torchrl_varcur.envs.panda_model import JOINT_RANGES
-from torchrl_varcur.envs.scripted import ScriptedPusher, reach_action
+from torchrl_varcur.envs.scripted import scripted_policy
 
 NAMES = sorted(TASKS)
 
@@ -84,11 +84,7 @@ def test_reward_is_minus_distance_from_mujoco_state(name):
 def test_scripted_reach_succeeds():
     n = 100
     env = make_env("PandaReachDense", num_envs=n, seed=0)
-
-    def policy(td):
-        action = reach_action(td["observation"][:, :3].numpy(), td["desired_goal"].numpy())
-        return td.set("action", torch.as_tensor(action, dtype=torch.float32))
-
+    policy = scripted_policy("PandaReachDense", n)
     td = env.rollout(EPISODE_STEPS, policy=policy, break_when_any_done=False)
     success = td["next", "success"][:, -1, 0].float().mean().item()
     assert success > 0.95, success
@@ -99,12 +95,7 @@ def test_scripted_reach_succeeds():
 def test_scripted_pusher_moves_cube_toward_goal():
     n = 20
     env = make_env("PandaPushDense", num_envs=n, seed=1)
-    pusher = ScriptedPusher(n)
-
-    def policy(td):
-        action = pusher(td["observation"].numpy(), td["desired_goal"].numpy())
-        return td.set("action", torch.as_tensor(action, dtype=torch.float32))
-
+    policy = scripted_policy("PandaPushDense", n)
     td = env.rollout(EPISODE_STEPS, policy=policy, break_when_any_done=False)
     start = torch.linalg.norm(td["achieved_goal"][:, 0] - td["desired_goal"][:, 0], dim=-1)
     end = torch.linalg.norm(td["next", "achieved_goal"][:, -1] - td["desired_goal"][:, 0], dim=-1)

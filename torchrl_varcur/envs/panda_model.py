@@ -155,6 +155,18 @@ def _rotate_x(alpha: float) -> np.ndarray:
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
+_OVERVIEW_EYE = (0.55, -1.1, 0.75)
+_OVERVIEW_TARGET = (-0.3, 0.0, 0.1)
+
+
+def _look_at(eye, target) -> tuple[float, ...]:
+    """Camera ``xyaxes`` for a camera at ``eye`` looking at ``target`` with z up."""
+    forward = np.subtract(target, eye) / np.linalg.norm(np.subtract(target, eye))
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    return (*right, *np.cross(right, forward))
+
+
 def build_scene(with_cube: bool) -> mjcf.RootElement:
     """Compose the task scene: table, Panda on it, goal marker, and (Push) a 4 cm cube.
 
@@ -202,7 +214,10 @@ def build_scene(with_cube: bool) -> mjcf.RootElement:
         friction=(1.0, 0.005, 0.0001),
     )
     scene.worldbody.add(
-        "camera", name="overview", pos=(0.75, -0.75, 0.65), xyaxes=(0.7, 0.7, 0, -0.35, 0.35, 0.87)
+        "camera",
+        name="overview",
+        pos=_OVERVIEW_EYE,
+        xyaxes=_look_at(_OVERVIEW_EYE, _OVERVIEW_TARGET),
     )
     arm = PandaArm()
     frame = scene.attach(arm.mjcf_model)

@@ -40,3 +40,17 @@ class ScriptedPusher:
         )
         target = np.select([self.phase[:, None] == 0, self.phase[:, None] == 1], [above, low], push)
         return reach_action(tcp, target)
+
+
+def scripted_policy(name: str, num_envs: int):
+    """A TensorDict policy (``td -> td`` with ``"action"``) running the task's scripted controller."""
+    import torch
+
+    pusher = ScriptedPusher(num_envs) if "Push" in name else None
+
+    def policy(td):
+        obs, goal = td["observation"].cpu().numpy(), td["desired_goal"].cpu().numpy()
+        action = reach_action(obs[:, :3], goal) if pusher is None else pusher(obs, goal)
+        return td.set("action", torch.as_tensor(action, dtype=torch.float32, device=td.device))
+
+    return policy

@@ -1,0 +1,196 @@
+"""The functional core against naive per-step loops (spec sections 2-4)."""
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from torchrl_varcur.variance.functional import (
+    discounted_segment_sum,
+    pooled_variance,
+    remaining_count_target,
+    segment_end_index,
+    segment_variance,
+    variance_term,
+)
+
+
+def naive_end(done_row):
+    T = len(done_row)
+    ends = []
+    for t in range(T):
+        e = t
+        while e < T - 1 and not done_row[e]:
+            e += 1
+        ends.append(e)
+    return ends
+
+
+def rows(x):
+    """``[*B, T, 1]`` -> list of length-T numpy rows."""
+    return x.reshape(-1, x.shape[-2]).numpy() if x.shape[-1] == 1 else None
+
+
+def naive_variance(r_row, d_row):
+    ends = naive_end(d_row)
+    v = [np.var(r_row[t : ends[t] + 1]) for t in range(len(r_row))]
+    n = [ends[t] - t + 1 for t in range(len(r_row))]
+    return np.array(v), np.array(n)
+
+
+def naive_discounted(x_row, d_row, factor):
+    ends = naive_end(d_row)
+    return np.array(
+        [sum(factor**l * x_row[t + l] for l in range(ends[t] - t + 1)) for t in range(len(x_row))]
+    )
+
+
+@st.composite
+def rollouts(draw):
+    batch = draw(st.sampled_from([(), (3,), (2, 3)]))
+    T = draw(st.integers(1, 40))
+    seed = draw(st.integers(0, 2**31 - 1))
+    p_done = draw(st.sampled_from([0.0, 0.1, 0.5, 1.0]))
+    g = torch.Generator().manual_seed(seed)
+    reward = torch.randn(*batch, T, 1, generator=g, dtype=torch.float64) * draw(
+        st.sampled_from([1e-3, 1.0, 50.0])
+    )
+    reward = reward + draw(st.sampled_from([0.0, -1.0, 1e3]))
+    done = torch.rand(*batch, T, 1, generator=g) < p_done
+    return reward, done
+
+
+@settings(max_examples=60, deadline=None)
+@given(rollouts())
+def test_segment_variance_matches_naive_loop(data):
+    reward, done = data
+    v, n = segment_variance(reward, done)
+    assert v.shape == reward.shape and n.shape == reward.shape
+    for rv, dv, vv, nv in zip(rows(reward), rows(done), rows(v), rows(n), strict=True):
+        ref_v, ref_n = naive_variance(rv, dv)
+        np.testing.assert_allclose(
+            vv, ref_v, rtol=1e-7, atol=1e-9 * max(1.0, np.abs(rv).max() ** 2)
+        )
+        np.testing.assert_array_equal(nv, ref_n)
+
+
+@settings(max_examples=60, deadline=None)
+@given(rollouts(), st.sampled_from([0.0, 0.5, 0.99 * 0.95, 0.99, 1.0]))
+def test_discounted_segment_sum_matches_naive_loop(data, factor):
+    x, done = data
+    y = discounted_segment_sum(x, done, factor)
+    for xv, dv, yv in zip(rows(x), rows(done), rows(y), strict=True):
+        np.testing.assert_allclose(yv, naive_discounted(xv, dv, factor), rtol=1e-9, atol=1e-9)
+
+
+def test_time_dim_other_than_minus_two():
+    reward = torch.randn(4, 17, 1, dtype=torch.float64)
+    done = torch.rand(4, 17, 1) < 0.2
+    v, _ = segment_variance(reward, done)
+    v_t, _ = segment_variance(reward.transpose(0, 1), done.transpose(0, 1), time_dim=0)
+    torch.testing.assert_close(v_t.transpose(0, 1), v)
+    y = discounted_segment_sum(reward.squeeze(-1), done.squeeze(-1), 0.9, time_dim=-1)
+    torch.testing.assert_close(y, discounted_segment_sum(reward, done, 0.9).squeeze(-1))
+
+
+def test_hand_computed_segments():
+    # Two segments: [1, 3 | done] and the horizon-cut tail [5, 5, 8].
+    reward = torch.tensor([1.0, 3.0, 5.0, 5.0, 8.0])[:, None]
+    done = torch.tensor([False, True, False, False, False])[:, None]
+    v, n = segment_variance(reward, done)
+    torch.testing.assert_close(v[:, 0], torch.tensor([1.0, 0.0, 2.0, 2.25, 0.0]))
+    torch.testing.assert_close(n[:, 0], torch.tensor([2.0, 1.0, 3.0, 2.0, 1.0]))
+    assert segment_end_index(done)[:, 0].tolist() == [1, 1, 4, 4, 4]
+    y = discounted_segment_sum(reward, done, 0.5)
+    torch.testing.assert_close(y[:, 0], torch.tensor([2.5, 3.0, 5 + 2.5 + 2.0, 5 + 4.0, 8.0]))
+    # factor 0 returns x itself (reward2go's convolution would return zeros).
+    torch.testing.assert_close(discounted_segment_sum(reward, done, 0.0), reward)
+
+
+def test_float32_constant_large_reward_has_zero_variance():
+    reward = torch.full((2, 50, 1), 1234.5678, dtype=torch.float32)
+    v, _ = segment_variance(reward, torch.zeros_like(reward, dtype=torch.bool))
+    assert v.dtype == torch.float32 and (v == 0).all()
+
+
+def _pool(n, v, s, N, s1, N1, term):
+    t = lambda x: torch.tensor([[float(x)]])  # noqa: E731
+    return pooled_variance(t(v), t(n), t(s), t(N), t(s1), t(N1), torch.tensor([[term]])).item()
+
+
+def test_pooled_variance_hand_computed():
+    # (n-1) v + (N-1) S + (N1-1) S1 over n + N + N1 - 3.
+    assert _pool(4, 2.0, 1.0, 3, 0.5, 5, False) == pytest.approx((3 * 2 + 2 * 1 + 4 * 0.5) / 9)
+    # Terminal step: (S_t1, N_t1) = (0, 1) whatever the network says at the next state.
+    assert _pool(1, 0.0, 2.0, 3, 7.0, 9, True) == pytest.approx((0 + 2 * 2.0 + 0) / 2)
+    # Denominator <= 0 (n = N = N1 = 1): falls back to v.
+    assert _pool(1, 0.25, 9.0, 1, 9.0, 1, False) == pytest.approx(0.25)
+    # Count predictions below 1 (an untrained linear head) make it negative: still v.
+    assert _pool(1, 0.5, 1.0, 0.2, 1.0, 0.3, False) == pytest.approx(0.5)
+
+
+def test_count_target_fixed_point_is_remaining_length():
+    # A network predicting the remaining episode length reproduces its own target.
+    T, horizon_left = 10, 7
+    done = torch.zeros(T, 1, dtype=torch.bool)
+    done[3] = True  # first segment terminated at step 3
+    terminated = done.clone()
+    _, n = segment_variance(torch.zeros(T, 1), done)
+    # True remaining lengths: first episode ends at 3; the second is cut at T-1 with
+    # `horizon_left` more steps to come after the cut.
+    remaining = torch.tensor(
+        [
+            4,
+            3,
+            2,
+            1,
+            6 + horizon_left,
+            5 + horizon_left,
+            4 + horizon_left,
+            3 + horizon_left,
+            2 + horizon_left,
+            1 + horizon_left,
+        ],
+        dtype=torch.float32,
+    )[:, None]
+    next_count = torch.cat([remaining[1:], torch.tensor([[float(horizon_left)]])])
+    target = remaining_count_target(n, next_count, done, terminated)
+    torch.testing.assert_close(target[:4], remaining[:4])
+    torch.testing.assert_close(target[4:], remaining[4:])
+    # Truncation (not termination) bootstraps from the prediction after the last step.
+    trunc = remaining_count_target(n, next_count, done, torch.zeros_like(done))
+    torch.testing.assert_close(trunc[:4], remaining[:4] + next_count[3])
+
+
+def test_division_factors():
+    bonus = torch.tensor([1.0, 1.0, 1.0, 1.0, 2.0])[:, None]
+    adv = torch.tensor([-2.0, -0.05, 0.0, 0.05, 4.0])[:, None]
+    term, clamped = variance_term(bonus, adv, "signed", eps=0.1)
+    torch.testing.assert_close(term[:, 0], torch.tensor([-0.5, -10.0, 10.0, 10.0, 0.5]))
+    assert clamped.item() == pytest.approx(3 / 5)
+    term, _ = variance_term(bonus, adv, "abs", eps=0.1)
+    torch.testing.assert_close(term[:, 0], torch.tensor([0.5, 10.0, 10.0, 10.0, 0.5]))
+    assert (term > 0).all()
+    term, _ = variance_term(bonus, adv, "none")
+    torch.testing.assert_close(term, bonus)
+    # As-run: one scalar per minibatch, mean(sigma) / mean(A).
+    term, clamped = variance_term(bonus, adv, "signed_batch_mean", eps=0.1)
+    torch.testing.assert_close(term, torch.full_like(adv, (6 / 5) / (2.0 / 5)))
+    assert clamped.item() == 0.0
+    with pytest.raises(ValueError, match="division"):
+        variance_term(bonus, adv, "log")
+
+
+@pytest.mark.parametrize("division", ["signed", "abs", "signed_batch_mean"])
+def test_division_is_finite_for_zero_advantages(division):
+    term, clamped = variance_term(torch.rand(64, 1), torch.zeros(64, 1), division, eps=0.1)
+    assert torch.isfinite(term).all() and term.abs().max() <= 10.0 + 1e-6
+    assert clamped.item() == 1.0
+
+
+def test_bad_shapes_raise():
+    with pytest.raises(ValueError, match="share a shape"):
+        segment_variance(torch.zeros(5, 1), torch.zeros(4, 1, dtype=torch.bool))
+    with pytest.raises(ValueError, match="factor"):
+        discounted_segment_sum(torch.zeros(5, 1), torch.zeros(5, 1, dtype=torch.bool), 1.5)

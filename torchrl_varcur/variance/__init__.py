@@ -1,0 +1,20 @@
+"""Reward-variance signals: functional core, TensorDict estimators, the variance network."""
+
+from torchrl_varcur.variance.estimators import (
+    AbsoluteRewardBonus,
+    PooledVarianceEstimator,
+    TrueVarianceEstimator,
+    UniformNoiseBonus,
+    VarianceBonusBase,
+)
+from torchrl_varcur.variance.network import VarianceMLP, make_variance_network
+
+__all__ = [
+    "AbsoluteRewardBonus",
+    "PooledVarianceEstimator",
+    "TrueVarianceEstimator",
+    "UniformNoiseBonus",
+    "VarianceBonusBase",
+    "VarianceMLP",
+    "make_variance_network",
+]

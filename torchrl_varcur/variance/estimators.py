@@ -1,0 +1,276 @@
+"""TensorDict modules writing the variance signal ``sigma_hat`` to ``"variance_bonus"`` (spec section 3).
+
+Each reads a rollout of batch shape ``[*B, T]`` (time is the last batch dimension, or the
+one named ``"time"``) with TorchRL's keys ``("next", "reward")``, ``("next", "done")`` and
+``("next", "terminated")``, and runs once per rollout, next to TorchRL's ``GAE``. The
+signal is computed without gradient: it is data, like the advantage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from torchrl_varcur.variance.functional import (
+    discounted_segment_sum,
+    pooled_variance,
+    remaining_count_target,
+    segment_variance,
+)
+
+__all__ = [
+    "AbsoluteRewardBonus",
+    "PooledVarianceEstimator",
+    "TrueVarianceEstimator",
+    "UniformNoiseBonus",
+    "VarianceBonusBase",
+]
+
+COUNT_TARGETS = ("remaining", "as_run")
+
+
+class VarianceBonusBase(TensorDictModuleBase):
+    """Common key contract of the variance signals (TorchRL-style ``set_keys``).
+
+    Keyword Args:
+        time_dim (int, optional): batch dimension of time; defaults to the dimension named
+            ``"time"`` if any, else the last batch dimension.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable keys: ``reward``, ``done``, ``terminated`` (read under ``"next"``),
+        ``variance_bonus`` (written)."""
+
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        variance_bonus: NestedKey = "variance_bonus"
+
+    default_keys = _AcceptedKeys
+
+    def __init__(self, *, time_dim: int | None = None):
+        super().__init__()
+        self._tensor_keys = self._AcceptedKeys()
+        self.time_dim = time_dim
+        self._refresh_keys()
+
+    @property
+    def tensor_keys(self) -> _AcceptedKeys:
+        return self._tensor_keys
+
+    def set_keys(self, **kwargs) -> None:
+        """Rename the keys read and written, e.g. ``set_keys(reward="scaled_reward")``."""
+        for key, value in kwargs.items():
+            if not hasattr(self._tensor_keys, key):
+                raise ValueError(f"{key!r} is not an accepted key of {type(self).__name__}")
+            setattr(self._tensor_keys, key, value)
+        self._refresh_keys()
+
+    def _refresh_keys(self) -> None:
+        k = self._tensor_keys
+        self.in_keys = [
+            ("next", k.reward),
+            ("next", k.done),
+            ("next", k.terminated),
+            *self._extra_in_keys(),
+        ]
+        self.out_keys = [k.variance_bonus, *self._extra_out_keys()]
+
+    def _extra_in_keys(self) -> list:
+        return []
+
+    def _extra_out_keys(self) -> list:
+        return []
+
+    def _feature_time_dim(self, tensordict: TensorDictBase, tensor: torch.Tensor) -> int:
+        # Time dim counted from the end of a [*B, T, *F] tensor.
+        if tensordict.batch_dims == 0:
+            raise ValueError(
+                "expected a rollout with at least a time batch dimension, got batch_size []"
+            )
+        if self.time_dim is not None:
+            t = self.time_dim % tensordict.batch_dims
+        elif "time" in (tensordict.names or []):
+            t = list(tensordict.names).index("time")
+        else:
+            t = tensordict.batch_dims - 1
+        return t - tensor.ndim
+
+    def _read(self, tensordict: TensorDictBase):
+        k = self._tensor_keys
+        reward = tensordict.get(("next", k.reward))
+        done = tensordict.get(("next", k.done))
+        terminated = tensordict.get(("next", k.terminated), done)
+        return reward, done, terminated
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``sigma_hat`` (shape of the reward) to ``"variance_bonus"``."""
+        reward, done, terminated = self._read(tensordict)
+        time_dim = self._feature_time_dim(tensordict, reward)
+        for key, value in self.signal(tensordict, reward, done, terminated, time_dim).items():
+            tensordict.set(key, value)
+        return tensordict
+
+    def signal(self, tensordict, reward, done, terminated, time_dim) -> dict:
+        raise NotImplementedError
+
+
+class AbsoluteRewardBonus(VarianceBonusBase):
+    """``sigma_hat_t = |r_t|`` (the thesis' Absolute model).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"next": {"reward": torch.tensor([[-1.0], [2.0]]),
+        ...     "done": torch.zeros(2, 1, dtype=torch.bool)}}, [2])
+        >>> AbsoluteRewardBonus()(td)["variance_bonus"].squeeze(-1)
+        tensor([1., 2.])
+    """
+
+    def signal(self, tensordict, reward, done, terminated, time_dim):
+        return {self._tensor_keys.variance_bonus: reward.abs()}
+
+
+class UniformNoiseBonus(VarianceBonusBase):
+    """``sigma_hat_t ~ U(0, 1)`` i.i.d. from a generator of its own (the thesis' Noise model).
+
+    The generator is seeded from ``seed`` and never touches torch's global random stream;
+    its state travels in ``state_dict()`` so that a resumed run draws the same noise.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"next": {"reward": torch.zeros(3, 1),
+        ...     "done": torch.zeros(3, 1, dtype=torch.bool)}}, [3])
+        >>> UniformNoiseBonus(seed=0)(td)["variance_bonus"].shape
+        torch.Size([3, 1])
+    """
+
+    def __init__(self, seed: int = 0, **kwargs):
+        super().__init__(**kwargs)
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def signal(self, tensordict, reward, done, terminated, time_dim):
+        noise = torch.rand(reward.shape, generator=self.generator, dtype=reward.dtype)
+        return {self._tensor_keys.variance_bonus: noise.to(reward.device)}
+
+    def get_extra_state(self):
+        return {"generator": self.generator.get_state()}
+
+    def set_extra_state(self, state) -> None:
+        self.generator.set_state(state["generator"])
+
+
+class TrueVarianceEstimator(VarianceBonusBase):
+    """True Variance: eq. 9 ``sigma_hat_t = v_t`` (``trace_decay=0``), or as-run
+    ``sum_l (kappa lambda)^l v_{t+l}`` over the segment (``trace_decay=kappa*lmbda``).
+
+    ``v_t`` is the population variance of the rewards still to come in the segment.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"next": {"reward": torch.tensor([[1.0], [3.0], [5.0]]),
+        ...     "done": torch.zeros(3, 1, dtype=torch.bool)}}, [3])
+        >>> TrueVarianceEstimator()(td)["variance_bonus"].squeeze(-1)
+        tensor([2.6667, 1.0000, 0.0000])
+    """
+
+    def __init__(self, trace_decay: float = 0.0, **kwargs):
+        if not 0.0 <= trace_decay <= 1.0:
+            raise ValueError(f"trace_decay must be in [0, 1], got {trace_decay}")
+        super().__init__(**kwargs)
+        self.trace_decay = float(trace_decay)
+
+    def signal(self, tensordict, reward, done, terminated, time_dim):
+        v, _ = segment_variance(reward, done, time_dim=time_dim)
+        if self.trace_decay > 0:
+            v = discounted_segment_sum(v, done, self.trace_decay, time_dim=time_dim)
+        return {self._tensor_keys.variance_bonus: v}
+
+
+class PooledVarianceEstimator(VarianceBonusBase):
+    """Estimated Variance: eq. 10-11, a value-estimator-style module holding the variance network.
+
+    ``sigma_hat_t = sum_l (kappa lambda)^l pool_{t+l}`` over the segment, with ``pool`` the
+    eq. 11 pooling of the segment's remaining-reward variance and the network's
+    ``(var_pred, count_pred)`` at ``s_t`` and ``s_{t+1}`` (``(0, 1)`` after termination).
+    Writes ``"variance_bonus"``, ``"variance_target"`` (= ``sigma_hat``) and
+    ``"count_target"`` (the remaining episode length, bootstrapped at truncation and
+    horizon cuts; ``count_target="as_run"`` gives the thesis code's ``n + N_t + N_t1``).
+
+    Args:
+        variance_network: a TensorDict module writing ``"var_pred" >= 0`` and
+            ``"count_pred" >= 1`` (see :func:`~torchrl_varcur.variance.network.make_variance_network`).
+
+    Keyword Args:
+        trace_decay (float): ``kappa * lmbda``; defaults to ``0.99 * 0.95``.
+        count_target (str): ``"remaining"`` (default) or ``"as_run"``.
+        truncation_as_termination (bool): treat every ``done`` as terminal (as-run).
+    """
+
+    @dataclass
+    class _AcceptedKeys(VarianceBonusBase._AcceptedKeys):
+        """Adds ``var_pred`` / ``count_pred`` (network outputs) and the two targets."""
+
+        var_pred: NestedKey = "var_pred"
+        count_pred: NestedKey = "count_pred"
+        variance_target: NestedKey = "variance_target"
+        count_target: NestedKey = "count_target"
+
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        variance_network: TensorDictModuleBase,
+        *,
+        trace_decay: float = 0.99 * 0.95,
+        count_target: str = "remaining",
+        truncation_as_termination: bool = False,
+        **kwargs,
+    ):
+        if not 0.0 <= trace_decay <= 1.0:
+            raise ValueError(f"trace_decay must be in [0, 1], got {trace_decay}")
+        if count_target not in COUNT_TARGETS:
+            raise ValueError(f"count_target must be one of {COUNT_TARGETS}, got {count_target!r}")
+        super().__init__(**kwargs)
+        self.variance_network = variance_network
+        self.trace_decay = float(trace_decay)
+        self.count_target = count_target
+        self.truncation_as_termination = truncation_as_termination
+        self._refresh_keys()
+
+    def _extra_in_keys(self):
+        network = getattr(self, "variance_network", None)  # unset during the base __init__
+        if network is None:
+            return []
+        net_in = list(network.in_keys)
+        return net_in + [("next", k) for k in net_in]
+
+    def _extra_out_keys(self):
+        k = self._tensor_keys
+        return [k.variance_target, k.count_target]
+
+    def predict(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's ``(var_pred, count_pred)`` on ``tensordict`` (with gradient if enabled)."""
+        k = self._tensor_keys
+        out = self.variance_network(tensordict.select(*self.variance_network.in_keys).copy())
+        return out.get(k.var_pred), out.get(k.count_pred)
+
+    def signal(self, tensordict, reward, done, terminated, time_dim):
+        k = self._tensor_keys
+        if self.truncation_as_termination:
+            terminated = done
+        var_t, count_t = self.predict(tensordict)
+        var_t1, count_t1 = self.predict(tensordict.get("next"))
+        v, n = segment_variance(reward, done, time_dim=time_dim)
+        pool = pooled_variance(v, n, var_t, count_t, var_t1, count_t1, terminated)
+        sigma = discounted_segment_sum(pool, done, self.trace_decay, time_dim=time_dim)
+        if self.count_target == "as_run":
+            count = n + count_t + count_t1
+        else:
+            count = remaining_count_target(n, count_t1, done, terminated, time_dim=time_dim)
+        return {k.variance_bonus: sigma, k.variance_target: sigma, k.count_target: count}

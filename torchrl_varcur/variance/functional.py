@@ -1,0 +1,202 @@
+"""Functional core of the reward-variance signals (spec sections 2-4).
+
+Conventions follow ``torchrl.objectives.value.functional``: tensors of shape ``[*B, T, F]``
+with time at ``time_dim`` (default ``-2``); ``done`` marks the last step of an episode
+(terminated or truncated). A *segment* is a maximal run of steps of one episode inside the
+rollout: it ends at a ``done`` step or at the rollout's last step (the horizon cut).
+
+Everything here is vectorised over batch and time, without a Python loop over steps.
+Sums over segments use float64 internally and are cast back to the input dtype.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = [
+    "DIVISIONS",
+    "away_from_zero",
+    "discounted_segment_sum",
+    "pooled_variance",
+    "remaining_count_target",
+    "segment_end_index",
+    "segment_sum",
+    "segment_variance",
+    "variance_term",
+]
+
+DIVISIONS = ("none", "signed", "abs", "signed_batch_mean")
+
+
+def _to_time_last(x: torch.Tensor, time_dim: int) -> torch.Tensor:
+    return x.movedim(time_dim, -1)
+
+
+def _from_time_last(x: torch.Tensor, time_dim: int) -> torch.Tensor:
+    return x.movedim(-1, time_dim)
+
+
+def _check(x: torch.Tensor, done: torch.Tensor, time_dim: int) -> None:
+    if x.shape != done.shape:
+        raise ValueError(
+            f"tensor and done must share a shape, got {tuple(x.shape)} and {tuple(done.shape)}"
+        )
+    if x.ndim < 2:
+        raise ValueError("expected at least [T, F] tensors (time and a feature dim)")
+    if x.shape[time_dim] == 0:
+        raise ValueError("empty time dimension")
+
+
+def segment_end_index(done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor:
+    """Index ``e_t`` of the last step of the segment holding step ``t`` (``int64``, same shape).
+
+    ``e_t = min{s >= t : done_s} ∪ {T - 1}``: a reverse running minimum, O(T).
+    """
+    d = _to_time_last(done.bool(), time_dim)
+    T = d.shape[-1]
+    idx = torch.arange(T, device=d.device).expand(d.shape)
+    marked = torch.where(d, idx, torch.full_like(idx, T - 1))
+    end = marked.flip(-1).cummin(-1).values.flip(-1)
+    return _from_time_last(end, time_dim)
+
+
+def _reverse_cumsum_with_zero(x: torch.Tensor) -> torch.Tensor:
+    # C_t = sum_{s >= t} x_s, with C_T = 0 appended (time last).
+    c = x.flip(-1).cumsum(-1).flip(-1)
+    return torch.cat([c, torch.zeros_like(c[..., :1])], -1)
+
+
+def segment_sum(x: torch.Tensor, done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor:
+    """Undiscounted sum of ``x`` from ``t`` to the segment's end: ``C_t - C_{e_t + 1}``, O(T)."""
+    _check(x, done, time_dim)
+    end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
+    c = _reverse_cumsum_with_zero(_to_time_last(x, time_dim).double())
+    out = c[..., :-1] - c.gather(-1, end + 1)
+    return _from_time_last(out, time_dim).to(x.dtype)
+
+
+def discounted_segment_sum(
+    x: torch.Tensor, done: torch.Tensor, factor: float, *, time_dim: int = -2
+) -> torch.Tensor:
+    """``y_t = sum_{l=0}^{e_t - t} factor^l x_{t+l}``: the discounted sum to the segment's end.
+
+    ``factor = 1`` is :func:`segment_sum` (O(T)). Otherwise the linear recurrence
+    ``y_t = x_t + factor (1 - done_t) y_{t+1}`` is solved by recursive doubling: ceil(log2 T)
+    vectorised passes, exact (no truncated geometric series, unlike ``reward2go``'s
+    convolution, which also returns zeros for ``factor = 0``).
+    """
+    _check(x, done, time_dim)
+    if not 0.0 <= factor <= 1.0:
+        raise ValueError(f"factor must be in [0, 1], got {factor}")
+    if factor == 1.0:
+        return segment_sum(x, done, time_dim=time_dim)
+    y = _to_time_last(x, time_dim).double()
+    a = factor * (~_to_time_last(done.bool(), time_dim)).double()
+    T, shift = y.shape[-1], 1
+    while shift < T:
+        # After this pass y_t holds the sum over t .. t + 2*shift - 1 and a_t the product
+        # of the links over that window (0 once it crosses a segment end).
+        y = torch.cat([y[..., :-shift] + a[..., :-shift] * y[..., shift:], y[..., -shift:]], -1)
+        a = torch.cat([a[..., :-shift] * a[..., shift:], torch.zeros_like(a[..., -shift:])], -1)
+        shift *= 2
+    return _from_time_last(y, time_dim).to(x.dtype)
+
+
+def segment_variance(
+    reward: torch.Tensor, done: torch.Tensor, *, time_dim: int = -2
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``v_t = Var(r_t .. r_e)`` (population, ddof 0) and ``n_t = e - t + 1`` (spec section 2).
+
+    Reverse cumulative sums of 1, r, r^2 reset at segment ends, O(T). The rewards are
+    shifted by the segment's last reward first (variance is shift-invariant), which keeps
+    ``E[r^2] - E[r]^2`` free of cancellation for large constant rewards. ``v_e = 0``.
+    """
+    _check(reward, done, time_dim)
+    end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
+    r = _to_time_last(reward, time_dim).double()
+    z = r - r.gather(-1, end)
+    c1, c2 = _reverse_cumsum_with_zero(z), _reverse_cumsum_with_zero(z * z)
+    s1 = c1[..., :-1] - c1.gather(-1, end + 1)
+    s2 = c2[..., :-1] - c2.gather(-1, end + 1)
+    n = (end - torch.arange(end.shape[-1], device=end.device) + 1).double()
+    mean = s1 / n
+    var = (s2 / n - mean * mean).clamp_min(0.0)
+    return _from_time_last(var, time_dim).to(reward.dtype), _from_time_last(n, time_dim).to(
+        reward.dtype
+    )
+
+
+def pooled_variance(
+    v: torch.Tensor,
+    n: torch.Tensor,
+    var_pred: torch.Tensor,
+    count_pred: torch.Tensor,
+    next_var_pred: torch.Tensor,
+    next_count_pred: torch.Tensor,
+    terminated: torch.Tensor,
+) -> torch.Tensor:
+    """Eq. 11: pooled variance of the segment's remaining rewards and two predictions.
+
+    ``pool = [(n-1) v + (N_t-1) S_t + (N_t1-1) S_t1] / (n + N_t + N_t1 - 3)``, with
+    ``(S_t1, N_t1)`` the predictions at ``("next", observation)``, replaced by ``(0, 1)``
+    where the episode terminated; ``pool = v`` where the denominator is not positive.
+    """
+    terminated = terminated.bool()
+    s1 = torch.where(terminated, torch.zeros_like(next_var_pred), next_var_pred)
+    n1 = torch.where(terminated, torch.ones_like(next_count_pred), next_count_pred)
+    num = (n - 1) * v + (count_pred - 1) * var_pred + (n1 - 1) * s1
+    den = n + count_pred + n1 - 3
+    positive = den > 0
+    return torch.where(positive, num / torch.where(positive, den, torch.ones_like(den)), v)
+
+
+def remaining_count_target(
+    n: torch.Tensor,
+    next_count_pred: torch.Tensor,
+    done: torch.Tensor,
+    terminated: torch.Tensor,
+    *,
+    time_dim: int = -2,
+) -> torch.Tensor:
+    """Count target ``n_t + (1 - terminated_e) N(s_{e+1})``: the remaining episode length.
+
+    Bootstrapped with the count prediction after the segment's last step ``e`` when the
+    segment was truncated or cut by the horizon, so that the target has a fixed point.
+    """
+    end = segment_end_index(done, time_dim=time_dim)
+    tail = torch.where(terminated.bool(), torch.zeros_like(next_count_pred), next_count_pred)
+    return n + _from_time_last(
+        _to_time_last(tail, time_dim).gather(-1, _to_time_last(end, time_dim)), time_dim
+    )
+
+
+def away_from_zero(x: torch.Tensor, eps: float) -> torch.Tensor:
+    """``sign(x) * max(|x|, eps)`` with ``sign(0) = +1``: the eq. 12 division guard."""
+    sign = torch.where(x < 0, -torch.ones_like(x), torch.ones_like(x))
+    return sign * x.abs().clamp_min(eps)
+
+
+def variance_term(
+    bonus: torch.Tensor, advantage: torch.Tensor, division: str = "none", eps: float = 0.1
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``sigma_hat * factor`` of eq. 12 and the fraction of guarded divisions (spec section 4).
+
+    ``none``: ``sigma``; ``signed``: ``sigma / (sign(A) max(|A|, eps))``; ``abs``:
+    ``sigma / max(|A|, eps)``; ``signed_batch_mean``: the scalar
+    ``mean(sigma) / (sign(mean A) max(|mean A|, eps))`` broadcast to ``A``'s shape.
+    """
+    if division not in DIVISIONS:
+        raise ValueError(f"division must be one of {DIVISIONS}, got {division!r}")
+    bonus = bonus.detach()
+    advantage = advantage.detach()
+    if division == "none":
+        return bonus, torch.zeros((), dtype=bonus.dtype, device=bonus.device)
+    if division == "signed_batch_mean":
+        mean_a = advantage.mean()
+        term = (bonus.mean() / away_from_zero(mean_a, eps)).expand_as(advantage)
+        return term, (mean_a.abs() < eps).to(bonus.dtype)
+    clamped = (advantage.abs() < eps).to(bonus.dtype).mean()
+    denom = (
+        away_from_zero(advantage, eps) if division == "signed" else advantage.abs().clamp_min(eps)
+    )
+    return bonus / denom, clamped

@@ -106,6 +106,17 @@ class PandaBatchEnv(EnvBase):
             # reset of ``load(name, random=s)`` does.
             task._random = np.random.RandomState(s)
 
+    def get_random_state(self) -> list:
+        """The copies' task RandomState states (for checkpoints)."""
+        return [task.random.get_state() for task in self.tasks]
+
+    def set_random_state(self, states: list) -> None:
+        """Restore what :meth:`get_random_state` returned."""
+        if len(states) != self.num_envs:
+            raise ValueError(f"expected {self.num_envs} random states, got {len(states)}")
+        for task, state in zip(self.tasks, states, strict=True):
+            task.random.set_state(state)
+
     def _reset_copies(self, idx: np.ndarray) -> None:
         for i in idx:
             physics, task = self.physics[i], self.tasks[i]

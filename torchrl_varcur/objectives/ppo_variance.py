@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss
 
-from torchrl_varcur.objectives.variants import get_form, get_variant, realise
+from torchrl_varcur.objectives.variants import Form, Variant, get_form, get_variant, realise
 from torchrl_varcur.variance.estimators import (
     AbsoluteRewardBonus,
     PooledVarianceEstimator,
@@ -148,8 +148,34 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         ``seed`` seeds the Noise variant's generator. Without ``variance_network``, the EV
         variants build a 64-64 tanh network on the critic's input keys.
         """
-        variant = get_variant(name)
-        form_ = get_form(form)
+        return cls.from_spec(
+            get_variant(name),
+            get_form(form),
+            actor_network,
+            critic_network,
+            lmbda=lmbda,
+            kappa=kappa,
+            seed=seed,
+            variance_network=variance_network,
+            **overrides,
+        )
+
+    @classmethod
+    def from_spec(
+        cls,
+        variant: Variant,
+        form: Form,
+        actor_network,
+        critic_network,
+        *,
+        lmbda: float = 0.95,
+        kappa: float = 0.99,
+        seed: int = 0,
+        variance_network: TensorDictModuleBase | None = None,
+        **overrides,
+    ) -> ClipPPOVarianceLoss:
+        """The loss for a :class:`Variant` row realised in a :class:`Form` (see ``from_variant``)."""
+        form_ = form
         variant = realise(variant, form_)
         estimator = make_estimator(
             variant.signal,

@@ -1,0 +1,28 @@
+# torchrl_varcur training app: `python examples/train.py variant=evad`.
+# Each group mirrors a choice in the code; every key a sweep might touch is a plain key.
+defaults:
+  - variant: original      # conf/variant/*.yaml: spec section 6
+  - form: effective        # effective | paper | thesis_as_run (spec section 1)
+  - env: panda_reach       # panda_reach | panda_push | panda_reach_sparse | panda_push_sparse
+  - ppo: fast              # fast (ours, 2 CPU cores) | angorapy (the thesis' PPO)
+  - logger: csv            # csv | tensorboard | wandb | none
+  - _self_
+
+seed: 0                    # seeds torch, the env copies, the evaluation env and the noise variant
+# cycles and num_envs come from the ppo preset; override them here (cycles=N num_envs=K).
+eval_every: 5              # evaluate the deterministic policy every k cycles (and at the end)
+eval_episodes: 32          # fresh evaluation episodes per evaluation
+checkpoint_every: 5        # checkpoint every k cycles (and at the end), atomically
+resume: false              # true: continue the run in hydra.run.dir; or a run directory path
+torch_threads: 1           # torch intra-op threads (1 = deterministic and fastest for 64-64 MLPs)
+device: cpu
+progress: true             # tqdm progress bar
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${env.name}/${variant.name}/seed_${seed}

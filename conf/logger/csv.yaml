@@ -1,0 +1,3 @@
+# @package logger
+# TorchRL's CSVLogger, writing under <run_dir>/logs.
+backend: csv

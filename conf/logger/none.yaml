@@ -1,0 +1,3 @@
+# @package logger
+# No TorchRL logger: metrics.csv and summary.json are still written.
+backend: none

@@ -1,0 +1,3 @@
+# @package logger
+# TorchRL's TensorboardLogger under <run_dir>/logs (pip install tensorboard).
+backend: tensorboard

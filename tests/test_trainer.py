@@ -1,0 +1,230 @@
+"""The training app: files, determinism, kill-and-resume, divergence, config errors."""
+
+import json
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_varcur.objectives import VARIANTS
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer
+from torchrl_varcur.trainers.checkpoint import load_checkpoint
+from torchrl_varcur.trainers.metrics import TIMING_COLUMNS, read_metrics
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SMALL = [
+    "cycles=2",
+    "num_envs=4",
+    "ppo.frames_per_cycle=256",
+    "ppo.minibatch_size=64",
+    "ppo.epochs=1",
+    "eval_every=1",
+    "eval_episodes=4",
+    "checkpoint_every=1",
+    "progress=false",
+]
+
+
+def make_cfg(*overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=[*SMALL, *overrides])
+
+
+def comparable(rows):
+    return [
+        {k: v for k, v in r.items() if k not in TIMING_COLUMNS and not k.startswith("time_")}
+        for r in rows
+    ]
+
+
+def same_numbers(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        x, y = a[k], b[k]
+        assert (x == y) or (isinstance(x, float) and math.isnan(x) and math.isnan(y)), (k, x, y)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
+    summary = PPOTrainer(make_cfg(f"variant={variant}"), tmp_path).fit()
+    for name in (
+        "config.yaml",
+        "metrics.csv",
+        "summary.json",
+        "learning_curve.png",
+        "checkpoints/last.pt",
+    ):
+        assert (tmp_path / name).is_file(), name
+    assert any((tmp_path / "logs").rglob("*.csv"))  # TorchRL's CSVLogger
+    rows = read_metrics(tmp_path / "metrics.csv")
+    assert [r["cycle"] for r in rows] == [0, 1] and rows[-1]["frames"] == 512
+    for key in (
+        "cycle_reward",
+        "loss_objective",
+        "loss_critic",
+        "loss_variance",
+        "eval_return",
+        "eval_success",
+    ):
+        assert math.isfinite(rows[-1][key]), key
+    if VARIANTS[variant].signal is not None:
+        assert math.isfinite(rows[-1]["variance_bonus_mean"])
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk == json.loads(json.dumps(summary))
+    assert on_disk["complete"] and on_disk["variant"] == variant and on_disk["seed"] == 0
+    assert set(on_disk["versions"]) >= {"torch", "torchrl", "mujoco"}
+    # best_iteration is the 0-based cycle of the best cycle reward, ties to the later one.
+    rewards = [r["cycle_reward"] for r in rows]
+    assert on_disk["best_reward"] == max(rewards)
+    assert on_disk["best_iteration"] == max(i for i, r in enumerate(rewards) if r == max(rewards))
+
+
+def test_same_seed_gives_identical_metrics(tmp_path):
+    runs = [
+        PPOTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / f"r{i}")
+        for i, s in enumerate((3, 3, 4))
+    ]
+    for t in runs:
+        t.fit()
+    rows = [comparable(read_metrics(tmp_path / f"r{i}" / "metrics.csv")) for i in range(3)]
+    for a, b in zip(rows[0], rows[1], strict=True):
+        same_numbers(a, b)
+    assert rows[0] != rows[2]
+    for p, q in zip(runs[0].loss.parameters(), runs[1].loss.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_kill_and_resume_equals_uninterrupted(tmp_path):
+    overrides = ["variant=noise", "cycles=6", "ppo.frames_per_cycle=1024", "eval_every=2"]
+    reference = PPOTrainer(make_cfg(*overrides), tmp_path / "ref")
+    ref_summary = reference.fit()
+
+    run_dir = tmp_path / "killed"
+    cmd = [
+        sys.executable,
+        str(ROOT / "examples" / "train.py"),
+        *SMALL,
+        *overrides,
+        f"hydra.run.dir={run_dir}",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    ckpt = run_dir / "checkpoints" / "last.pt"
+    deadline = time.time() + 120
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    killed_at = load_checkpoint(ckpt)["cycle"]
+    assert 1 <= killed_at < 6 and not (run_dir / "summary.json").exists()
+
+    resumed = PPOTrainer(make_cfg(*overrides, "resume=true"), run_dir)
+    summary = resumed.fit()
+    drop = {"wall_time", "fps"}
+    assert {k: v for k, v in summary.items() if k not in drop} == {
+        k: v for k, v in ref_summary.items() if k not in drop
+    }
+    for a, b in zip(
+        comparable(read_metrics(run_dir / "metrics.csv")),
+        comparable(reference.metrics.rows),
+        strict=True,
+    ):
+        same_numbers(a, b)
+    for p, q in zip(reference.loss.parameters(), resumed.loss.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_forced_nan_loss_stops_cleanly(tmp_path):
+    trainer = PPOTrainer(make_cfg("variant=tv", "cycles=4"), tmp_path)
+    forward = trainer.loss.forward
+
+    def poisoned(td):
+        out = forward(td)
+        if trainer.cycle == 2:
+            out["loss_critic"] = out["loss_critic"] * float("nan")
+        return out
+
+    trainer.loss.forward = poisoned
+    with pytest.raises(NonFiniteError, match=r"cycle 2: non-finite loss term 'loss_critic'"):
+        trainer.fit()
+    assert len(read_metrics(tmp_path / "metrics.csv")) == 2
+    state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert state["cycle"] == 2
+    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+    assert not (tmp_path / "summary.json").exists()
+
+
+def test_non_finite_observation_names_the_entry(tmp_path):
+    trainer = PPOTrainer(make_cfg("variant=original"), tmp_path)
+    base = trainer.env.base_env
+    observe = base._observe
+
+    def broken():
+        obs = observe()
+        obs["desired_goal"] = obs["desired_goal"] * float("nan")
+        return obs
+
+    base._observe = broken
+    with pytest.raises(NonFiniteError, match="cycle 0: non-finite rollout entry"):
+        trainer.fit()
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("ppo.frames_per_cycle=201", "divisible by num_envs"),
+        ("ppo.frames_per_cycle=128", "shorter than an episode"),
+        ("variant.variance_coeff=-0.1", "variant.variance_coeff must be >= 0"),
+        ("ppo.critic_coeff=-1", "ppo.critic_coeff must be >= 0"),
+        ("env.name=PandaSlide", "valid choices: \\['PandaPush', 'PandaPushDense'"),
+        ("variant.signal=curiosity", "unknown variant.signal"),
+        ("ppo.minibatch_size=4096", "exceeds"),
+        ("cycles=0", "cycles must be an integer >= 1"),
+        ("ppo.lr=0", "ppo.lr must be > 0"),
+    ],
+)
+def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, monkeypatch):
+    import torchrl_varcur.trainers.ppo as ppo_module
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("an env was built before the config was validated")
+
+    monkeypatch.setattr(ppo_module, "make_transformed_env", forbidden)
+    with pytest.raises(ConfigError, match=message):
+        PPOTrainer(make_cfg(override), tmp_path)
+
+
+def test_unknown_group_choice_lists_the_options(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "train.py"),
+            "variant=curious",
+            f"hydra.run.dir={tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode != 0
+    assert "Available options" in out.stderr and "evad" in out.stderr
+
+
+def test_existing_checkpoint_is_not_overwritten(tmp_path):
+    PPOTrainer(make_cfg(), tmp_path).fit()
+    with pytest.raises(ConfigError, match="resume=true"):
+        PPOTrainer(make_cfg(), tmp_path)
+
+
+def test_resume_of_a_complete_run_trains_nothing_more(tmp_path):
+    PPOTrainer(make_cfg(), tmp_path).fit()
+    before = (tmp_path / "metrics.csv").read_text()
+    trainer = PPOTrainer(make_cfg("resume=true"), tmp_path)
+    trainer.fit()
+    assert (tmp_path / "metrics.csv").read_text() == before

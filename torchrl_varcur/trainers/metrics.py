@@ -1,0 +1,114 @@
+"""Per-cycle metrics of a run: ``metrics.csv``, the summary numbers (spec section 8), the curve."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import pathlib
+
+from torchrl_varcur.trainers.checkpoint import atomic_write_text
+
+# Columns that measure the machine rather than the run: excluded from determinism checks.
+TIMING_COLUMNS = ("wall_time", "fps")
+
+
+class MetricsTable:
+    """Rows of per-cycle metrics, written whole and atomically after every cycle."""
+
+    def __init__(self, rows: list[dict] | None = None):
+        self.rows = list(rows or [])
+
+    def append(self, row: dict) -> None:
+        self.rows.append(dict(row))
+
+    def columns(self) -> list[str]:
+        cols: list[str] = []
+        for row in self.rows:
+            cols.extend(k for k in row if k not in cols)
+        return cols
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=self.columns(), restval="", lineterminator="\n")
+        writer.writeheader()
+        for row in self.rows:
+            writer.writerow({k: _fmt(v) for k, v in row.items()})
+        return buf.getvalue()
+
+    def write(self, path) -> None:
+        atomic_write_text(path, self.to_csv())
+
+    def best(self) -> tuple[float, int]:
+        """``best_reward`` (max cycle reward) and ``best_iteration`` (its 0-based cycle; ties: later)."""
+        best_reward, best_iteration = -math.inf, -1
+        for row in self.rows:
+            r = row.get("cycle_reward", math.nan)
+            if not math.isnan(r) and r >= best_reward:
+                best_reward, best_iteration = r, row["cycle"]
+        return best_reward, best_iteration
+
+    def last_eval(self) -> tuple[float, float]:
+        """The most recent evaluation return and success rate (NaN if none ran)."""
+        for row in reversed(self.rows):
+            if not math.isnan(row.get("eval_return", math.nan)):
+                return row["eval_return"], row["eval_success"]
+        return math.nan, math.nan
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def read_metrics(path) -> list[dict]:
+    """Rows of a ``metrics.csv``, numbers parsed (empty cells become NaN)."""
+    with open(path, newline="") as f:
+        return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _parse(v: str):
+    if v == "":
+        return math.nan
+    try:
+        return int(v)
+    except ValueError:
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+
+def plot_learning_curve(rows: list[dict], path, title: str) -> None:
+    """PNG of cycle reward and evaluation success against frames (written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frames = [r["frames"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(frames, [r["cycle_reward"] for r in rows], label="cycle reward")
+    ax.set_xlabel("frames")
+    ax.set_ylabel("mean episode return (raw)")
+    evals = [
+        (r["frames"], r["eval_success"])
+        for r in rows
+        if not math.isnan(r.get("eval_success", math.nan))
+    ]
+    if evals:
+        ax2 = ax.twinx()
+        ax2.plot(*zip(*evals, strict=True), "o-", color="tab:green", label="eval success")
+        ax2.set_ylim(-0.05, 1.05)
+        ax2.set_ylabel("evaluation success rate")
+    ax.set_title(title)
+    fig.legend(loc="lower right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    path = pathlib.Path(path)
+    tmp = path.with_suffix(".png.tmp")
+    tmp.write_bytes(buf.getvalue())
+    tmp.replace(path)

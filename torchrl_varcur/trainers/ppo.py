@@ -1,0 +1,428 @@
+"""The PPO trainer: collect, estimate (GAE + variance), optimise, evaluate, checkpoint.
+
+The loop in :meth:`PPOTrainer.fit` reads top to bottom like a single-file PPO; the pieces are
+TorchRL's (collector, GAE, ClipPPOLoss through ClipPPOVarianceLoss, transforms, loggers).
+The variance term enters in :meth:`PPOTrainer.estimate` (the signal, once per rollout) and
+inside ``ClipPPOVarianceLoss`` (where it meets the advantage).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import pathlib
+import time
+import warnings
+from dataclasses import fields
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import ExplorationType, VecNormV2, set_exploration_type
+from torchrl.objectives.value import GAE
+
+from torchrl_varcur.envs.suite import EPISODE_STEPS
+from torchrl_varcur.modules import make_actor, make_critic
+from torchrl_varcur.objectives import ClipPPOVarianceLoss, Form, Variant
+from torchrl_varcur.trainers.checkpoint import (
+    atomic_torch_save,
+    atomic_write_json,
+    atomic_write_text,
+    load_checkpoint,
+)
+from torchrl_varcur.trainers.config import ConfigError, validate_config
+from torchrl_varcur.trainers.env_factory import (
+    EPISODE_REWARD,
+    POLICY_INPUT,
+    find_transform,
+    make_transformed_env,
+)
+from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
+from torchrl_varcur.variance import make_variance_network
+
+log = logging.getLogger(__name__)
+
+# The evaluation env draws its episodes from a stream of its own, apart from training's.
+_EVAL_SEED_OFFSET = 1_000_003
+
+
+class NonFiniteError(RuntimeError):
+    """A non-finite loss, parameter or observation; the run stops at the last good checkpoint."""
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of the libraries that shape a result."""
+    import mujoco
+    import tensordict
+    import torchrl
+
+    import torchrl_varcur
+
+    return {
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "tensordict": tensordict.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "torchrl_varcur": torchrl_varcur.__version__,
+    }
+
+
+class PPOTrainer:
+    """PPO with a reward-variance variant on a Panda task, writing everything to ``run_dir``.
+
+    Args:
+        cfg: the composed Hydra config (``conf/config.yaml``); validated first.
+        run_dir: where the config, ``metrics.csv``, ``summary.json``, checkpoints, logs and
+            the learning-curve PNG go. Nothing is written elsewhere.
+    """
+
+    def __init__(self, cfg: DictConfig, run_dir):
+        self.cfg = validate_config(cfg)
+        self.run_dir = pathlib.Path(run_dir)
+        self.ckpt_path = self.run_dir / "checkpoints" / "last.pt"
+        self.summary_path = self.run_dir / "summary.json"
+        if not cfg.resume and self.ckpt_path.exists():
+            raise ConfigError(
+                f"{self.run_dir} already holds a checkpoint: pass resume=true or another hydra.run.dir"
+            )
+        ppo = cfg.ppo
+        self.frames_per_cycle = ppo.frames_per_cycle
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        env_kwargs = {
+            "obs_norm": ppo.obs_norm,
+            "gamma": ppo.gamma,
+            "num_threads": cfg.env.num_threads,
+        }
+        self.env = make_transformed_env(
+            cfg.env.name, cfg.num_envs, cfg.seed, reward_scaling=ppo.reward_scaling, **env_kwargs
+        )
+        self.eval_env = make_transformed_env(
+            cfg.env.name,
+            cfg.eval_episodes,
+            cfg.seed + _EVAL_SEED_OFFSET,
+            reward_scaling=False,
+            **env_kwargs,
+        )
+        self.eval_env.reset()  # initialises the evaluation normaliser, loaded from training's at each evaluation
+        in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
+        self.actor = make_actor(
+            [POLICY_INPUT],
+            in_features,
+            self.env.action_spec,
+            policy=ppo.policy,
+            num_cells=ppo.num_cells,
+        )
+        self.critic = make_critic([POLICY_INPUT], in_features, num_cells=ppo.num_cells)
+        self.loss = self._make_loss(in_features)
+        # Advantages z-scored per rollout (average_gae), not per minibatch (spec section 7).
+        self.gae = GAE(
+            gamma=ppo.gamma,
+            lmbda=ppo.lmbda,
+            value_network=self.critic,
+            average_gae=ppo.normalize_advantage,
+        )
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=ppo.lr, eps=ppo.adam_eps)
+        self.metrics = MetricsTable()
+        self.cycle, self.frames, self.wall_time = 0, 0, 0.0
+        self.logger = None
+
+    def _make_loss(self, in_features: int) -> ClipPPOVarianceLoss:
+        cfg, ppo = self.cfg, self.cfg.ppo
+        variant = Variant(**OmegaConf.to_container(cfg.variant))
+        form = Form(**{f.name: cfg.form[f.name] for f in fields(Form)})
+        network = None
+        if variant.signal == "ev":
+            network = make_variance_network(
+                [POLICY_INPUT], in_features=in_features, num_cells=ppo.num_cells, seed=cfg.seed
+            )
+        return ClipPPOVarianceLoss.from_spec(
+            variant,
+            form,
+            self.actor,
+            self.critic,
+            lmbda=ppo.lmbda,
+            kappa=ppo.kappa,
+            seed=cfg.seed,
+            variance_network=network,
+            clip_epsilon=ppo.clip_epsilon,
+            # AngoraPy's value loss is c1 * 0.5 * (V - target)^2; TorchRL's "l2" is (V - target)^2.
+            critic_coeff=0.5 * ppo.critic_coeff,
+            loss_critic_type="l2",
+            clip_value=ppo.clip_value,
+            normalize_advantage=False,
+        )
+
+    # ---- the loop -----------------------------------------------------------------------
+    def fit(self) -> dict:
+        """Train ``cfg.cycles`` cycles (from the last checkpoint when resuming); returns the summary."""
+        cfg = self.cfg
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+        state = load_checkpoint(self.ckpt_path) if cfg.resume and self.ckpt_path.exists() else None
+        if state is None:
+            # Sampling draws from torch's global stream: seed it here, so that a trainer's
+            # run does not depend on what ran in this process since its construction.
+            torch.manual_seed(cfg.seed)
+        collector = Collector(
+            self.env,
+            self.actor,
+            frames_per_batch=self.frames_per_cycle,
+            total_frames=-1,
+            reset_at_each_iter=cfg.ppo.reset_per_cycle,
+            auto_register_policy_transforms=False,
+        )
+        # Restore after the collector's own first reset, so the next cycle starts exactly
+        # where the checkpointed run would have.
+        if state is not None:
+            self._restore(state)
+            log.info("resumed %s at cycle %d (%d frames)", self.run_dir, self.cycle, self.frames)
+        self.logger = self._make_logger(state)
+        progress = _progress(cfg, self.cycle)
+        started = time.perf_counter() - self.wall_time
+        batches = iter(collector)
+        try:
+            while self.cycle < cfg.cycles:
+                t0 = time.perf_counter()
+                rollout = next(batches)
+                t1 = time.perf_counter()
+                self._check_finite_rollout(rollout)
+                self.estimate(rollout)
+                t2 = time.perf_counter()
+                losses = self.optimise(rollout)
+                t3 = time.perf_counter()
+                self.frames += rollout.numel()
+                self.wall_time = time.perf_counter() - started
+                row = self._cycle_row(rollout, losses, timings=(t1 - t0, t2 - t1, t3 - t2))
+                self.cycle += 1
+                final = self.cycle == cfg.cycles
+                if final or self.cycle % cfg.eval_every == 0:
+                    row["eval_return"], row["eval_success"] = self.evaluate()
+                self.metrics.append(row)
+                self.metrics.write(self.run_dir / "metrics.csv")
+                self._log_row(row)
+                if final or self.cycle % cfg.checkpoint_every == 0:
+                    self.save_checkpoint()
+                progress.update(1)
+                progress.set_postfix(
+                    fps=f"{row['fps']:.0f}",
+                    reward=f"{row['cycle_reward']:.2f}",
+                    success=_fmt(row["eval_success"]),
+                )
+        finally:
+            progress.close()
+            collector.shutdown()
+        return self._finish()
+
+    def estimate(self, rollout: TensorDictBase) -> None:
+        """Once per rollout: the advantage (GAE) and the variance signal ``sigma_hat``."""
+        loss, form = self.loss, self.cfg.form
+        with torch.no_grad():
+            if form.truncation_as_termination:
+                # As-run: the thesis code let TimeLimit truncation end episodes as terminal.
+                rollout.set(("next", "terminated"), rollout.get(("next", "done")).clone())
+            if loss.estimator is not None and loss.placement == "reward":
+                loss.estimator(rollout)
+                loss.shape_reward(rollout)  # r' = r + c3 * sigma_hat, before GAE
+            self.gae(rollout)
+            if loss.estimator is not None and loss.placement != "reward":
+                loss.estimator(rollout)  # sigma_hat on the scaled reward the loss sees
+
+    def optimise(self, rollout: TensorDictBase) -> dict[str, float]:
+        """``epochs`` passes of shuffled minibatches through the loss; mean of each term."""
+        ppo = self.cfg.ppo
+        flat = rollout.reshape(-1)
+        sums: dict[str, float] = {}
+        count = 0
+        for _ in range(ppo.epochs):
+            # Shuffle with torch's global generator: checkpointed, so a resumed run repeats it.
+            for idx in torch.randperm(flat.numel()).split(ppo.minibatch_size):
+                terms = self.loss(flat[idx])
+                loss_terms = {k: v for k, v in terms.items() if k.startswith("loss_")}
+                for key, value in loss_terms.items():
+                    if not torch.isfinite(value).all():
+                        raise NonFiniteError(self._nonfinite_message(f"loss term {key!r}"))
+                total = sum(loss_terms.values())
+                self.optim.zero_grad(set_to_none=True)
+                total.backward()
+                if ppo.max_grad_norm is not None:
+                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), ppo.max_grad_norm)
+                self.optim.step()
+                for key, value in terms.items():
+                    sums[key] = sums.get(key, 0.0) + float(value.detach().mean())
+                count += 1
+        for name, p in self.loss.named_parameters():
+            if not torch.isfinite(p).all():
+                raise NonFiniteError(self._nonfinite_message(f"parameter {name!r}"))
+        return {k: v / count for k, v in sums.items()}
+
+    def evaluate(self) -> tuple[float, float]:
+        """Deterministic policy on ``eval_episodes`` fresh episodes: mean raw return and success rate."""
+        train_norm = find_transform(self.env, VecNormV2)
+        if train_norm is not None:
+            eval_norm = find_transform(self.eval_env, VecNormV2)
+            eval_norm.load_state_dict(train_norm.state_dict())
+            eval_norm.freeze()
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = self.eval_env.rollout(EPISODE_STEPS, self.actor, break_when_any_done=False)
+        episode_return = td.get(("next", EPISODE_REWARD))[:, -1].mean().item()
+        success = td.get(("next", "success"))[:, -1].float().mean().item()
+        return episode_return, success
+
+    # ---- metrics, checkpoints -------------------------------------------------------------
+    def _cycle_row(self, rollout, losses, timings) -> dict:
+        done = rollout.get(("next", "done"))[..., 0]
+        returns = rollout.get(("next", EPISODE_REWARD))[..., 0][done]
+        collect, estimate, update = timings
+        row = {
+            "cycle": self.cycle,
+            "frames": self.frames,
+            "wall_time": self.wall_time,
+            "fps": rollout.numel() / max(collect + estimate + update, 1e-9),
+            "cycle_reward": returns.mean().item() if returns.numel() else math.nan,
+            "episodes": int(returns.numel()),
+            "time_collect": collect,
+            "time_estimate": estimate,
+            "time_update": update,
+        }
+        row.update(losses)
+        row.setdefault("eval_return", math.nan)
+        row.setdefault("eval_success", math.nan)
+        return row
+
+    def _state(self) -> dict:
+        return {
+            "cycle": self.cycle,
+            "frames": self.frames,
+            "wall_time": self.wall_time,
+            "loss": self.loss.state_dict(),
+            "optimizer": self.optim.state_dict(),
+            "env_transform": self.env.transform.state_dict(),
+            "env_random": self.env.base_env.get_random_state(),
+            "eval_random": self.eval_env.base_env.get_random_state(),
+            "torch_rng": torch.get_rng_state(),
+            "metrics": self.metrics.rows,
+            "logger": self.logger.state_dict()
+            if self.logger is not None and hasattr(self.logger, "state_dict")
+            else None,
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "versions": library_versions(),
+        }
+
+    def save_checkpoint(self) -> None:
+        """Write ``checkpoints/last.pt`` atomically (a crash keeps the previous one)."""
+        atomic_torch_save(self._state(), self.ckpt_path)
+
+    def _restore(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.optim.load_state_dict(state["optimizer"])
+        self.env.transform.load_state_dict(state["env_transform"])
+        self.env.base_env.set_random_state(state["env_random"])
+        self.eval_env.base_env.set_random_state(state["eval_random"])
+        torch.set_rng_state(state["torch_rng"])
+        self.metrics = MetricsTable(state["metrics"])
+        self.cycle, self.frames, self.wall_time = (
+            state["cycle"],
+            state["frames"],
+            state["wall_time"],
+        )
+
+    def _make_logger(self, state):
+        backend = self.cfg.logger.backend
+        if backend == "none":
+            return None
+        from torchrl.record.loggers import get_logger
+
+        kwargs = {}
+        if backend == "wandb":
+            kwargs["wandb_kwargs"] = {
+                "project": self.cfg.logger.project,
+                "mode": "offline" if self.cfg.logger.offline else "online",
+                "dir": str(self.run_dir / "logs"),
+            }
+        logger_state = state.get("logger") if state is not None else None
+        name = f"{self.cfg.variant.name}_{self.cfg.env.name}_s{self.cfg.seed}"
+        return get_logger(
+            backend, str(self.run_dir / "logs"), name, state_dict=logger_state, **kwargs
+        )
+
+    def _log_row(self, row: dict) -> None:
+        if self.logger is None:
+            return
+        for key, value in row.items():
+            if key != "cycle" and isinstance(value, (int, float)) and math.isfinite(value):
+                self.logger.log_scalar(key, value, step=row["frames"])
+
+    def _finish(self) -> dict:
+        best_reward, best_iteration = self.metrics.best()
+        eval_return, eval_success = self.metrics.last_eval()
+        cfg = self.cfg
+        summary = {
+            "complete": True,
+            "variant": cfg.variant.name,
+            "form": cfg.form.name,
+            "env": cfg.env.name,
+            "ppo": cfg.ppo.name,
+            "seed": cfg.seed,
+            "cycles": cfg.cycles,
+            "frames": self.frames,
+            "wall_time": self.wall_time,
+            "fps": self.frames / max(self.wall_time, 1e-9),
+            "best_reward": best_reward,
+            "best_iteration": best_iteration,
+            "final_eval_return": eval_return,
+            "final_eval_success": eval_success,
+            "versions": library_versions(),
+        }
+        plot_learning_curve(
+            self.metrics.rows,
+            self.run_dir / "learning_curve.png",
+            f"{cfg.variant.name} on {cfg.env.name}, seed {cfg.seed}",
+        )
+        atomic_write_json(self.summary_path, summary)
+        return summary
+
+    # ---- checks -------------------------------------------------------------------------
+    def _nonfinite_message(self, what: str) -> str:
+        where = self.ckpt_path if self.ckpt_path.exists() else "none yet"
+        return f"cycle {self.cycle}: non-finite {what}; stopping (last good checkpoint: {where})"
+
+    def _check_finite_rollout(self, rollout: TensorDictBase) -> None:
+        for key, value in rollout.items(True, True):
+            if value.is_floating_point() and not torch.isfinite(value).all():
+                raise NonFiniteError(self._nonfinite_message(f"rollout entry {key!r}"))
+
+
+def _fmt(x: float) -> str:
+    return "-" if math.isnan(x) else f"{x:.2f}"
+
+
+def _progress(cfg, start: int):
+    from tqdm.auto import tqdm
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return tqdm(
+            total=cfg.cycles,
+            initial=start,
+            disable=not cfg.progress,
+            desc=f"{cfg.variant.name}/{cfg.env.name}/s{cfg.seed}",
+            unit="cycle",
+        )
+
+
+def is_complete(run_dir) -> bool:
+    """Whether ``run_dir`` holds the ``summary.json`` of a finished run."""
+    import json
+
+    path = pathlib.Path(run_dir) / "summary.json"
+    try:
+        return bool(json.loads(path.read_text()).get("complete"))
+    except (OSError, ValueError):
+        return False
+
+
+__all__ = ["NonFiniteError", "PPOTrainer", "is_complete", "library_versions"]

@@ -19,7 +19,8 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 install: $(VENV)/.installed
 
 train: install
-	$(BIN)/python examples/demo_env.py
+	$(BIN)/python examples/train.py variant=evad
+
 
 test: install
 	$(BIN)/ruff check .

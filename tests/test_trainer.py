@@ -228,3 +228,18 @@ def test_resume_of_a_complete_run_trains_nothing_more(tmp_path):
     trainer = PPOTrainer(make_cfg("resume=true"), tmp_path)
     trainer.fit()
     assert (tmp_path / "metrics.csv").read_text() == before
+
+
+def test_evaluate_checkpoint_reports_intervals_and_writes_a_video(tmp_path):
+    from torchrl_varcur.trainers.evaluation import evaluate_checkpoint
+
+    PPOTrainer(make_cfg(), tmp_path).fit()
+    result = evaluate_checkpoint(tmp_path / "checkpoints" / "last.pt", episodes=6, video=tmp_path / "ep.gif")
+    low, high = result["return_ci"]
+    assert low <= result["return_mean"] <= high
+    s_low, s_high = result["success_ci"]
+    assert 0 <= s_low <= result["success_rate"] <= s_high <= 1
+    assert (tmp_path / "ep.gif").stat().st_size > 0
+    # Deterministic policy, same seed: the same numbers again.
+    again = evaluate_checkpoint(tmp_path / "checkpoints" / "last.pt", episodes=6)
+    assert again["return_mean"] == result["return_mean"]

@@ -1,24 +1,99 @@
-"""Reward scaling by the running standard deviation of the discounted return (AngoraPy, spec section 7).
+"""Running normalisation for the trainer's envs: observations and discounted-return reward scaling.
 
-TorchRL's ``VecNorm`` normalises the reward by the reward's own statistics and subtracts its
-mean; PPO implementations (AngoraPy, Stable-Baselines' ``VecNormalize``) instead divide the
-reward, uncentred, by the running std of the discounted return ``R_t = gamma R_{t-1} + r_t``.
+Both keep their statistics in :class:`RunningMoments` (Chan et al.'s parallel update of
+count, mean and M2, in float64), so they checkpoint through ``state_dict()``.
+
+* :class:`RunningObservationNorm` is TorchRL's ``ObservationNorm`` (a fast affine map) whose
+  ``loc``/``scale`` follow running moments updated from each collected rollout. TorchRL's
+  ``VecNormV2`` updates per step instead, but costs ~1 ms per batched step here and returns
+  NaN for features constant so far (``sqrt(E[x^2] - E[x]^2)`` of a rounding-negative value).
+* :class:`DiscountedReturnScaling` divides the reward by the running std of the discounted
+  return ``R_t = gamma R_{t-1} + r_t`` (AngoraPy, Stable-Baselines' ``VecNormalize``), which
+  no TorchRL transform does: ``VecNorm`` uses the reward's own statistics and centres it.
 """
 
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs.transforms import Transform
+from torch import nn
+from torchrl.envs.transforms import ObservationNorm, Transform
 from torchrl.envs.transforms.utils import _get_reset
+
+
+class RunningMoments(nn.Module):
+    """Count, mean and sum of squared deviations of a stream of ``[..., *shape]`` batches."""
+
+    def __init__(self, shape=()):
+        super().__init__()
+        self.shape = torch.Size(shape)
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(self.shape, dtype=torch.float64))
+        self.register_buffer("m2", torch.zeros(self.shape, dtype=torch.float64))
+
+    def update(self, batch: torch.Tensor) -> None:
+        """Merge a batch (leading dims pooled) into the moments: exact, order-independent."""
+        x = batch.detach().double().reshape(-1, *self.shape)
+        n = x.shape[0]
+        if n == 0:
+            return
+        mean_b = x.mean(0)
+        m2_b = ((x - mean_b) ** 2).sum(0)
+        delta = mean_b - self.mean
+        total = self.count + n
+        self.mean += delta * n / total
+        self.m2 += m2_b + delta**2 * self.count * n / total
+        self.count.fill_(total)
+
+    def std(self, eps: float) -> torch.Tensor:
+        """``sqrt(Var + eps)`` (population variance); 1 until two samples have been seen."""
+        if self.count < 2:
+            return torch.ones(self.shape, dtype=torch.float64)
+        return (self.m2 / self.count + eps).sqrt()
+
+
+class RunningObservationNorm(ObservationNorm):
+    """``(x - mean) / sqrt(var + eps)`` with the running moments of every rollout seen so far.
+
+    Call :meth:`update` with a rollout's raw inputs after collecting it: the map changes
+    between rollouts, never within one, so a rollout's stored inputs are the ones its
+    policy saw. Starts as the identity.
+
+    Args:
+        shape: feature shape of ``in_keys[0]``.
+
+    Keyword Args:
+        in_keys / out_keys: as for ``ObservationNorm``.
+        eps: added to the variance. Defaults to ``1e-8``.
+    """
+
+    def __init__(self, shape, *, in_keys, out_keys=None, eps: float = 1e-8):
+        super().__init__(
+            loc=torch.zeros(shape),
+            scale=torch.ones(shape),
+            in_keys=in_keys,
+            out_keys=out_keys,
+            standard_normal=True,
+        )
+        self.eps = eps
+        self.moments = RunningMoments(shape)
+
+    def update(self, raw: torch.Tensor) -> None:
+        """Merge ``raw [..., *shape]`` into the moments and refresh ``loc``/``scale``."""
+        self.moments.update(raw)
+        self.loc.copy_(self.moments.mean.to(self.loc.dtype))
+        self.scale.copy_(self.moments.std(self.eps).to(self.scale.dtype))
+
+    def copy_stats_from(self, other: RunningObservationNorm) -> None:
+        """Adopt another normaliser's moments and map (the evaluation env follows training's)."""
+        self.load_state_dict(other.state_dict())
 
 
 class DiscountedReturnScaling(Transform):
     """``r' = clip(r / sqrt(Var[R] + eps), -clip, clip)`` with ``R`` the per-copy discounted return.
 
-    ``Var[R]`` is a running (Welford/Chan) variance over every copy and step seen; ``R`` is
-    reset with its copy. ``frozen=True`` stops the statistics (evaluation). The statistics
-    and the running returns live in buffers, so ``state_dict()`` checkpoints them.
+    ``Var[R]`` pools every copy and step seen; ``R`` is reset with its copy. ``frozen=True``
+    stops the statistics.
 
     Args:
         gamma: discount of the return. Defaults to ``0.99``.
@@ -27,10 +102,6 @@ class DiscountedReturnScaling(Transform):
         clip: bound of the scaled reward. Defaults to ``10``.
         eps: added to the variance. Defaults to ``1e-8``.
         in_keys: reward key(s); defaults to ``["reward"]``, scaled in place.
-
-    Examples:
-        >>> from torchrl.envs import GymEnv, TransformedEnv
-        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), DiscountedReturnScaling(0.99))  # doctest: +SKIP
     """
 
     def __init__(self, gamma: float = 0.99, *, clip: float = 10.0, eps: float = 1e-8, in_keys=None):
@@ -40,28 +111,15 @@ class DiscountedReturnScaling(Transform):
         super().__init__(in_keys=in_keys, out_keys=in_keys)
         self.gamma, self.clip, self.eps = float(gamma), float(clip), float(eps)
         self.frozen = False
+        self.moments = RunningMoments(())
         self.register_buffer("returns", torch.zeros(0, dtype=torch.float64))
-        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
-        self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
-        self.register_buffer("m2", torch.zeros((), dtype=torch.float64))
 
-    @property
-    def std(self) -> torch.Tensor:
-        """Running std of the discounted return (1 before any data)."""
-        if self.count < 2:
-            return torch.ones((), dtype=torch.float64)
-        return (self.m2 / self.count + self.eps).sqrt()
-
-    def _update(self, batch: torch.Tensor) -> None:
-        # Chan et al.'s parallel update of (count, mean, M2) with a batch of returns.
-        n = batch.numel()
-        mean_b = batch.mean()
-        m2_b = ((batch - mean_b) ** 2).sum()
-        delta = mean_b - self.mean
-        total = self.count + n
-        self.mean += delta * n / total
-        self.m2 += m2_b + delta**2 * self.count * n / total
-        self.count.fill_(total)
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # The running returns take the env's batch shape at the first reset: adopt the saved one.
+        saved = state_dict.get(prefix + "returns")
+        if saved is not None and saved.shape != self.returns.shape:
+            self.returns = torch.zeros_like(saved)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
@@ -79,16 +137,15 @@ class DiscountedReturnScaling(Transform):
         reward = next_tensordict.get(key)
         if self.returns.shape != reward.shape:
             self.returns = torch.zeros(reward.shape, dtype=torch.float64)
-        self.returns = self.gamma * self.returns + reward.double()
+        self.returns = self.gamma * self.returns + reward
         if not self.frozen:
-            self._update(self.returns)
-        scaled = (reward.double() / self.std).clamp(-self.clip, self.clip).to(reward.dtype)
-        next_tensordict.set(key, scaled)
+            self.moments.update(self.returns)
+        next_tensordict.set(
+            key, (reward / self.moments.std(self.eps)).clamp(-self.clip, self.clip).to(reward.dtype)
+        )
         done = next_tensordict.get("done", None)
         if done is not None:
-            self.returns = torch.where(
-                done.reshape(self.returns.shape), torch.zeros_like(self.returns), self.returns
-            )
+            self.returns = self.returns.masked_fill(done.reshape(self.returns.shape), 0.0)
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

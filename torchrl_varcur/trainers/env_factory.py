@@ -2,29 +2,13 @@
 
 from __future__ import annotations
 
-import warnings
-
-from torchrl.envs import (
-    CatTensors,
-    ClipTransform,
-    Compose,
-    RewardSum,
-    StepCounter,
-    TransformedEnv,
-    VecNormV2,
-)
+from torchrl.envs import CatTensors, ClipTransform, Compose, RewardSum, StepCounter, TransformedEnv
 
 from torchrl_varcur.envs import make_env
-from torchrl_varcur.envs.transforms import DiscountedReturnScaling
-
-# VecNormV2 warns, at every (re)attachment, that batched containers are experimental. Our
-# batch is [num_envs] and reduce_batch_dims pools it into one set of statistics, which
-# tests/test_trainer.py exercises; the warning would otherwise repeat in every run.
-warnings.filterwarnings(
-    "ignore", message="Support of VecNormV2 for containers with non-empty batch-size"
-)
+from torchrl_varcur.envs.transforms import DiscountedReturnScaling, RunningObservationNorm
 
 POLICY_INPUT = "policy_input"
+RAW_POLICY_INPUT = "policy_input_raw"
 EPISODE_REWARD = "episode_reward"
 OBS_CLIP = 10.0
 
@@ -40,20 +24,30 @@ def make_transformed_env(
     num_threads: int = 1,
 ) -> TransformedEnv:
     """``make_env`` + StepCounter, RewardSum (raw episode return), the policy input
-    ``observation ++ desired_goal``, running normalisation clipped to +-10, and reward
-    scaling by the discounted-return std (after RewardSum, so metrics stay raw).
+    ``observation ++ desired_goal`` with running normalisation clipped to +-10, and reward
+    scaling by the discounted-return std (after RewardSum, so episode returns stay raw).
+
+    With ``obs_norm``, the raw input stays under ``"policy_input_raw"``: the trainer updates
+    the :class:`RunningObservationNorm` from it after each rollout.
     """
+    base = make_env(name, num_envs=num_envs, seed=seed, num_threads=num_threads)
+    size = (
+        base.observation_spec["observation"].shape[-1]
+        + base.observation_spec["desired_goal"].shape[-1]
+    )
+    cat_to = RAW_POLICY_INPUT if obs_norm else POLICY_INPUT
     transforms = [
         StepCounter(),
         RewardSum(in_keys=["reward"], out_keys=[EPISODE_REWARD]),
-        CatTensors(["observation", "desired_goal"], POLICY_INPUT, del_keys=False),
+        CatTensors(["observation", "desired_goal"], cat_to, del_keys=False),
     ]
     if obs_norm:
-        transforms.append(VecNormV2(in_keys=[POLICY_INPUT], decay=1.0, reduce_batch_dims=True))
+        transforms.append(
+            RunningObservationNorm((size,), in_keys=[RAW_POLICY_INPUT], out_keys=[POLICY_INPUT])
+        )
         transforms.append(ClipTransform(in_keys=[POLICY_INPUT], low=-OBS_CLIP, high=OBS_CLIP))
     if reward_scaling:
         transforms.append(DiscountedReturnScaling(gamma))
-    base = make_env(name, num_envs=num_envs, seed=seed, num_threads=num_threads)
     return TransformedEnv(base, Compose(*transforms))
 
 

@@ -20,10 +20,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import ExplorationType, VecNormV2, set_exploration_type
+from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS
+from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.objectives import ClipPPOVarianceLoss, Form, Variant
 from torchrl_varcur.trainers.checkpoint import (
@@ -36,6 +37,7 @@ from torchrl_varcur.trainers.config import ConfigError, validate_config
 from torchrl_varcur.trainers.env_factory import (
     EPISODE_REWARD,
     POLICY_INPUT,
+    RAW_POLICY_INPUT,
     find_transform,
     make_transformed_env,
 )
@@ -130,6 +132,32 @@ class PPOTrainer:
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
 
+    @classmethod
+    def from_checkpoint(cls, path) -> PPOTrainer:
+        """A trainer restored from ``checkpoints/last.pt`` (its run directory is the parent's parent)."""
+        path = pathlib.Path(path)
+        state = load_checkpoint(path)
+        cfg = OmegaConf.create(state["config"])
+        cfg.resume = True
+        trainer = cls(cfg, path.parent.parent)
+        trainer._restore(state)
+        return trainer
+
+    def make_eval_env(self, num_episodes: int, seed: int):
+        """An evaluation env: same transforms as training's but no reward scaling."""
+        cfg = self.cfg
+        env = make_transformed_env(
+            cfg.env.name,
+            num_episodes,
+            seed,
+            obs_norm=cfg.ppo.obs_norm,
+            reward_scaling=False,
+            gamma=cfg.ppo.gamma,
+            num_threads=cfg.env.num_threads,
+        )
+        env.reset()  # initialises its normaliser, loaded from training's at each evaluation
+        return env
+
     def _make_loss(self, in_features: int) -> ClipPPOVarianceLoss:
         cfg, ppo = self.cfg, self.cfg.ppo
         variant = Variant(**OmegaConf.to_container(cfg.variant))
@@ -154,6 +182,8 @@ class PPOTrainer:
             loss_critic_type="l2",
             clip_value=ppo.clip_value,
             normalize_advantage=False,
+            # Plain modules rather than functional parameter copies: ~20% less per minibatch.
+            functional=False,
         )
 
     # ---- the loop -----------------------------------------------------------------------
@@ -190,6 +220,7 @@ class PPOTrainer:
                 rollout = next(batches)
                 t1 = time.perf_counter()
                 self._check_finite_rollout(rollout)
+                self.update_normaliser(rollout)
                 self.estimate(rollout)
                 t2 = time.perf_counter()
                 losses = self.optimise(rollout)
@@ -216,6 +247,12 @@ class PPOTrainer:
             progress.close()
             collector.shutdown()
         return self._finish()
+
+    def update_normaliser(self, rollout: TensorDictBase) -> None:
+        """Merge the rollout's raw policy inputs into the running normaliser (for the next cycle)."""
+        norm = find_transform(self.env, RunningObservationNorm)
+        if norm is not None:
+            norm.update(rollout.get(RAW_POLICY_INPUT))
 
     def estimate(self, rollout: TensorDictBase) -> None:
         """Once per rollout: the advantage (GAE) and the variance signal ``sigma_hat``."""
@@ -261,16 +298,23 @@ class PPOTrainer:
 
     def evaluate(self) -> tuple[float, float]:
         """Deterministic policy on ``eval_episodes`` fresh episodes: mean raw return and success rate."""
-        train_norm = find_transform(self.env, VecNormV2)
-        if train_norm is not None:
-            eval_norm = find_transform(self.eval_env, VecNormV2)
-            eval_norm.load_state_dict(train_norm.state_dict())
-            eval_norm.freeze()
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            td = self.eval_env.rollout(EPISODE_STEPS, self.actor, break_when_any_done=False)
+        td = self.evaluation_rollout(self.eval_env)
         episode_return = td.get(("next", EPISODE_REWARD))[:, -1].mean().item()
         success = td.get(("next", "success"))[:, -1].float().mean().item()
         return episode_return, success
+
+    def evaluation_rollout(self, env, callback=None) -> TensorDictBase:
+        """One episode per copy of ``env`` with the deterministic policy and training's frozen normaliser.
+
+        ``callback(env, td)`` runs after every step (``EnvBase.rollout``'s callback).
+        """
+        train_norm = find_transform(self.env, RunningObservationNorm)
+        if train_norm is not None:
+            find_transform(env, RunningObservationNorm).copy_stats_from(train_norm)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return env.rollout(
+                EPISODE_STEPS, self.actor, break_when_any_done=False, callback=callback
+            )
 
     # ---- metrics, checkpoints -------------------------------------------------------------
     def _cycle_row(self, rollout, losses, timings) -> dict:

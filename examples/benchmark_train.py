@@ -1,0 +1,166 @@
+"""End-to-end PPO training frames/s: our trainer against a stock TorchRL pipeline, in one invocation.
+
+The stock pipeline is written the way TorchRL's PPO example (``sota-implementations/ppo``)
+is: the dm_control env through ``DMControlWrapper``, one per worker in a ``SerialEnv`` (or
+``ParallelEnv``), the same transforms, a ``Collector``, ``GAE``, a replay buffer for the
+minibatches and ``ClipPPOLoss``, with the same networks and PPO hyperparameters as ours.
+
+Usage: ``python examples/benchmark_train.py [--ppo angorapy] [--cycles 3] [--parallel]``.
+Prints frames/s of both, their ratio, and our time split (collect / estimate / update).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import tempfile
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.envs import (
+    CatTensors,
+    ClipTransform,
+    Compose,
+    DMControlWrapper,
+    DoubleToFloat,
+    EnvCreator,
+    ParallelEnv,
+    RewardSum,
+    SerialEnv,
+    StepCounter,
+    TransformedEnv,
+    VecNorm,
+)
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from torchrl_varcur.envs import copy_seeds, load
+from torchrl_varcur.modules import make_actor, make_critic
+from torchrl_varcur.trainers import PPOTrainer
+
+CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
+
+
+def ours(cfg) -> tuple[float, dict]:
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = PPOTrainer(cfg, run_dir)
+        start = time.perf_counter()
+        trainer.fit()
+        elapsed = time.perf_counter() - start
+        rows = trainer.metrics.rows
+    split = {k: sum(r[f"time_{k}"] for r in rows) for k in ("collect", "estimate", "update")}
+    return trainer.frames / elapsed, split
+
+
+def stock(cfg, parallel: bool) -> float:
+    ppo, n = cfg.ppo, cfg.num_envs
+    seeds = copy_seeds(cfg.seed, n)
+
+    def make(seed):
+        return lambda: DMControlWrapper(load(cfg.env.name, random=seed))
+
+    makers = [EnvCreator(make(s)) for s in seeds] if parallel else [make(s) for s in seeds]
+    base = ParallelEnv(n, makers) if parallel else SerialEnv(n, makers)
+    env = TransformedEnv(
+        base,
+        Compose(
+            DoubleToFloat(),
+            StepCounter(),
+            RewardSum(),
+            CatTensors(["observation", "desired_goal"], "policy_input", del_keys=False),
+            # TorchRL's running normaliser, configured as its PPO example configures it.
+            VecNorm(in_keys=["policy_input"], decay=0.99999, eps=1e-2),
+            ClipTransform(in_keys=["policy_input"], low=-10, high=10),
+        ),
+    )
+    in_features = env.observation_spec["policy_input"].shape[-1]
+    actor = make_actor(
+        ["policy_input"], in_features, env.action_spec, policy=ppo.policy, num_cells=ppo.num_cells
+    )
+    critic = make_critic(["policy_input"], in_features, num_cells=ppo.num_cells)
+    loss = ClipPPOLoss(
+        actor,
+        critic,
+        clip_epsilon=ppo.clip_epsilon,
+        entropy_bonus=False,
+        critic_coeff=0.5 * ppo.critic_coeff,
+        loss_critic_type="l2",
+        clip_value=ppo.clip_value,
+    )
+    gae = GAE(gamma=ppo.gamma, lmbda=ppo.lmbda, value_network=critic, average_gae=True)
+    optim = torch.optim.Adam(loss.parameters(), lr=ppo.lr, eps=ppo.adam_eps)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=ppo.frames_per_cycle,
+        total_frames=ppo.frames_per_cycle * cfg.cycles,
+        reset_at_each_iter=ppo.reset_per_cycle,
+    )
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(ppo.frames_per_cycle),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=ppo.minibatch_size,
+    )
+    start = time.perf_counter()
+    frames = 0
+    for data in collector:
+        frames += data.numel()
+        with torch.no_grad():
+            gae(data)
+        buffer.extend(data.reshape(-1))
+        for _ in range(ppo.epochs):
+            for batch in buffer:
+                out = loss(batch)
+                total = out["loss_objective"] + out["loss_critic"]
+                optim.zero_grad()
+                total.backward()
+                optim.step()
+    elapsed = time.perf_counter() - start
+    collector.shutdown()  # closes the env too
+    return frames / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--ppo", default="angorapy", choices=["angorapy", "fast"])
+    parser.add_argument("--env", default="panda_reach")
+    parser.add_argument("--cycles", type=int, default=3)
+    parser.add_argument(
+        "--parallel",
+        action="store_true",
+        help="stock pipeline on ParallelEnv (2 workers' processes)",
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    overrides = [
+        f"ppo={args.ppo}",
+        f"env={args.env}",
+        f"cycles={args.cycles}",
+        "progress=false",
+        "logger=none",
+    ]
+    overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=overrides)
+    ours_fps, split = ours(cfg)
+    stock_fps = stock(cfg, args.parallel)
+    frames = cfg.ppo.frames_per_cycle
+    print(
+        f"ppo={args.ppo} env={args.env}: {cfg.num_envs} envs, {frames} frames per cycle, {args.cycles} cycles"
+    )
+    print(f"  ours (PPOTrainer, batched env)               {ours_fps:8.0f} frames/s")
+    label = "ParallelEnv" if args.parallel else "SerialEnv"
+    print(f"  stock TorchRL (DMControlWrapper + {label:<11s}) {stock_fps:8.0f} frames/s")
+    print(f"  ratio ours / stock: {ours_fps / stock_fps:.1f} x")
+    total = sum(split.values())
+    print("  our time split: " + ", ".join(f"{k} {v / total:.0%}" for k, v in split.items()))
+    if args.ppo == "angorapy":
+        minutes = 500 * frames / ours_fps / 60
+        print(f"  thesis-length run (500 cycles x {frames} frames) at this rate: {minutes:.1f} min")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,45 @@
+"""Evaluate a trained policy: ``python examples/evaluate.py checkpoint=RUN/checkpoints/last.pt``.
+
+Options (key=value): ``episodes=100``, ``seed=12345``, ``video=episode.gif`` (or ``.mp4``,
+needs imageio-ffmpeg), ``out=result.json``. Prints return and success with 95% intervals.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from omegaconf import OmegaConf  # noqa: E402
+
+from torchrl_varcur.trainers.checkpoint import atomic_write_json  # noqa: E402
+from torchrl_varcur.trainers.evaluation import evaluate_checkpoint  # noqa: E402
+
+
+def main() -> None:
+    args = OmegaConf.from_cli()
+    if "checkpoint" not in args:
+        sys.exit(__doc__)
+    result = evaluate_checkpoint(
+        args.checkpoint,
+        episodes=int(args.get("episodes", 100)),
+        seed=int(args.get("seed", 12345)),
+        video=args.get("video"),
+    )
+    print(
+        f"{result['episodes']} episodes: return {result['return_mean']:.3f} "
+        f"[{result['return_ci'][0]:.3f}, {result['return_ci'][1]:.3f}], success {result['success_rate']:.3f} "
+        f"[{result['success_ci'][0]:.3f}, {result['success_ci'][1]:.3f}] (95% CI)"
+    )
+    if "video" in result:
+        print(f"video: {result['video']}")
+    if "out" in args:
+        atomic_write_json(args.out, result)
+    else:
+        print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -19,10 +19,16 @@ device: cpu
 progress: true             # tqdm progress bar
 
 hydra:
-  job:
-    chdir: false
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${env.name}/${variant.name}/seed_${seed}
+    # One directory per job, named by its overrides (variant=tv,seed=3): re-running the
+    # same sweep into the same hydra.sweep.dir finds, skips or resumes each job.
+    subdir: ${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [progress, resume, hydra.launcher.n_jobs]
+

@@ -234,7 +234,9 @@ def test_evaluate_checkpoint_reports_intervals_and_writes_a_video(tmp_path):
     from torchrl_varcur.trainers.evaluation import evaluate_checkpoint
 
     PPOTrainer(make_cfg(), tmp_path).fit()
-    result = evaluate_checkpoint(tmp_path / "checkpoints" / "last.pt", episodes=6, video=tmp_path / "ep.gif")
+    result = evaluate_checkpoint(
+        tmp_path / "checkpoints" / "last.pt", episodes=6, video=tmp_path / "ep.gif"
+    )
     low, high = result["return_ci"]
     assert low <= result["return_mean"] <= high
     s_low, s_high = result["success_ci"]

@@ -42,6 +42,7 @@ from torchrl_varcur.trainers.env_factory import (
     make_transformed_env,
 )
 from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
+from torchrl_varcur.trainers.run_dir import is_complete
 from torchrl_varcur.variance import make_variance_network
 
 log = logging.getLogger(__name__)
@@ -456,17 +457,6 @@ def _progress(cfg, start: int):
             desc=f"{cfg.variant.name}/{cfg.env.name}/s{cfg.seed}",
             unit="cycle",
         )
-
-
-def is_complete(run_dir) -> bool:
-    """Whether ``run_dir`` holds the ``summary.json`` of a finished run."""
-    import json
-
-    path = pathlib.Path(run_dir) / "summary.json"
-    try:
-        return bool(json.loads(path.read_text()).get("complete"))
-    except (OSError, ValueError):
-        return False
 
 
 __all__ = ["NonFiniteError", "PPOTrainer", "is_complete", "library_versions"]

@@ -1,0 +1,17 @@
+# @package hydra.launcher
+# Slurm through submitit (pip install -e ".[sweep]"): `-m hydra/launcher=slurm ...`.
+# One job per run: PPO here is CPU-bound and single-threaded (torch_threads=1, env copies
+# stepped in one process), so 2 CPUs and 4 GB are plenty; set partition/account for your site.
+defaults:
+  - submitit_slurm
+
+timeout_min: 120            # ppo=fast runs take minutes; ppo=angorapy ~20-30 min on one core
+cpus_per_task: 2
+mem_gb: 4
+tasks_per_node: 1
+nodes: 1
+partition: null             # e.g. hydra.launcher.partition=cpu
+account: null
+array_parallelism: 64       # at most this many array tasks at once
+max_num_timeout: 3          # requeue a timed-out job (it resumes from its checkpoint)
+submitit_folder: ${hydra.sweep.dir}/.submitit/%j

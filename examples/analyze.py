@@ -1,0 +1,29 @@
+"""Analyse a sweep: ``python examples/analyze.py sweep_dir=multirun/<date>/<time> [out_dir=...]``.
+
+Writes runs.csv, anova.csv, tukey.csv, table1.csv, welch.csv, games_howell.csv, iqm.csv,
+improvement.csv, figures (PNG + SVG) and report.md / report.html (default
+``<sweep_dir>/analysis``), and prints the report's reading.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from omegaconf import OmegaConf
+
+from torchrl_varcur.analysis import analyze, plain_reading
+
+
+def main() -> None:
+    args = OmegaConf.from_cli()
+    if "sweep_dir" not in args:
+        sys.exit(__doc__)
+    tables = analyze(
+        args.sweep_dir, args.get("out_dir"), bootstrap_reps=int(args.get("bootstrap_reps", 2000))
+    )
+    print(plain_reading(tables))
+    print(tables["anova"].to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()

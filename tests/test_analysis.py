@@ -1,0 +1,183 @@
+"""Sweep statistics against independent computations, and sweeps through Hydra's launchers."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from torchrl_varcur.analysis import (
+    analyze,
+    collect_runs,
+    games_howell,
+    iqm,
+    one_way_anova,
+    probability_of_improvement,
+    table1,
+    tukey_hsd,
+    welch_anova,
+)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def synthetic(
+    effect: float, n: int = 8, seed: int = 0, variants=("original", "tv", "evad")
+) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i, v in enumerate(variants):
+        for s in range(n):
+            rows.append(
+                {
+                    "env": "E",
+                    "variant": v,
+                    "seed": s,
+                    "best_iteration": 20 + effect * i + rng.normal(0, 2),
+                    "best_reward": -5 + rng.normal(0, 1 + i),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("effect", [0.0, 5.0])
+def test_anova_matches_scipy_and_has_one_observation_per_run(effect):
+    data = synthetic(effect)
+    res = one_way_anova(data, "best_iteration")
+    ref = sps.f_oneway(*[d.best_iteration for _, d in data.groupby("variant")])
+    assert res["F"] == pytest.approx(ref.statistic, rel=1e-10)
+    assert res["p"] == pytest.approx(ref.pvalue, rel=1e-8)
+    assert (res["df_between"], res["df_within"]) == (2, len(data) - 3)
+    assert (res["p"] < 0.05) == (effect > 0)
+
+
+def test_tukey_and_table1_against_hand_computed_means():
+    data = synthetic(5.0)
+    tk = tukey_hsd(data, "best_iteration")
+    means = data.groupby("variant").best_iteration.mean()
+    assert len(tk) == 3
+    for row in tk.itertuples():
+        assert row.meandiff == pytest.approx(means[row.group2] - means[row.group1], abs=1e-3)
+        assert row.reject == (row.p_adj < 0.05)
+        assert row.lower < row.meandiff < row.upper
+    t1 = table1(data, tk)
+    assert set(t1.variant) == {"tv", "evad"}
+    for row in t1.itertuples():
+        assert row.meandiff == pytest.approx(means[row.variant] - means["original"])
+    assert t1.set_index("variant").loc["evad", "significant"]
+
+
+def test_welch_and_games_howell_reduce_to_welch_t_test_for_two_groups():
+    data = synthetic(3.0, variants=("original", "tv"))
+    x, y = (d.best_reward.to_numpy() for _, d in data.groupby("variant"))
+    t = sps.ttest_ind(y, x, equal_var=False)
+    w = welch_anova(data, "best_reward")
+    assert w["F"] == pytest.approx(t.statistic**2, rel=1e-8)
+    assert w["p"] == pytest.approx(t.pvalue, rel=1e-6)
+    gh = games_howell(data, "best_reward")
+    assert gh.p_adj.iloc[0] == pytest.approx(t.pvalue, rel=1e-4)
+    assert gh.meandiff.iloc[0] == pytest.approx(y.mean() - x.mean())
+
+
+def test_robust_aggregates_hand_computed():
+    assert iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert probability_of_improvement([3, 2], [1, 2]) == pytest.approx((1 + 1 + 1 + 0.5) / 4)
+
+
+def _sweep(tmp_path, launcher_args, overrides):
+    small = [
+        "cycles=2",
+        "num_envs=4",
+        "ppo.frames_per_cycle=256",
+        "ppo.minibatch_size=128",
+        "ppo.epochs=1",
+        "eval_every=2",
+        "eval_episodes=4",
+        "progress=false",
+        "logger=none",
+    ]
+    cmd = [
+        sys.executable,
+        str(ROOT / "examples" / "train.py"),
+        "-m",
+        *overrides,
+        *small,
+        f"hydra.sweep.dir={tmp_path}",
+        *launcher_args,
+    ]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+
+
+@pytest.mark.parametrize(
+    "launcher",
+    [
+        ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
+        ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
+    ],
+    ids=["joblib", "submitit_local"],
+)
+def test_sweep_through_a_launcher_produces_a_complete_report(launcher, tmp_path):
+    out = _sweep(tmp_path, launcher, ["variant=original,tv", "seed=0,1"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    tables = analyze(tmp_path, bootstrap_reps=50)
+    runs = tables["runs"]
+    assert sorted(runs.status) == ["complete"] * 4
+    assert sorted(zip(runs.variant, runs.seed, strict=True)) == [
+        ("original", 0),
+        ("original", 1),
+        ("tv", 0),
+        ("tv", 1),
+    ]
+    anova = tables["anova"]
+    assert (anova.df_within == 4 - 2).all()  # one observation per run
+    for name in (
+        "runs.csv",
+        "anova.csv",
+        "tukey.csv",
+        "table1.csv",
+        "report.md",
+        "report.html",
+        "boxes_PandaReachDense.png",
+    ):
+        assert (tmp_path / "analysis" / name).is_file(), name
+
+
+def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_path):
+    out = _sweep(tmp_path, [], ["variant=original", "seed=0,-1"])
+    assert out.returncode != 0  # Hydra reports the failure at the end ...
+    runs, _ = collect_runs(tmp_path)
+    status = dict(zip(runs.seed, runs.status, strict=True))
+    assert status == {0: "complete", -1: "failed"}  # ... after running every job
+    failed_dir = tmp_path / runs[runs.status == "failed"].run_dir.iloc[0]
+    assert "seed must be an integer >= 0" in (failed_dir / "error.txt").read_text()
+    report = analyze(tmp_path, bootstrap_reps=20)
+    assert "failed" in (tmp_path / "analysis" / "report.md").read_text()
+    assert list(report["runs"].status).count("failed") == 1
+    done_dir = tmp_path / runs[runs.status == "complete"].run_dir.iloc[0]
+    before = json.loads((done_dir / "summary.json").read_text())
+    mtime = (done_dir / "summary.json").stat().st_mtime_ns
+    _sweep(tmp_path, [], ["variant=original", "seed=0,-1"])  # the same sweep again
+    assert (done_dir / "summary.json").stat().st_mtime_ns == mtime
+    assert json.loads((done_dir / "summary.json").read_text()) == before
+
+
+def test_missing_and_incomplete_runs_are_listed(tmp_path):
+    (tmp_path / "multirun.yaml").write_text(
+        "hydra:\n  overrides:\n    task: ['variant=original,tv', 'seed=0']\n  launcher: {}\nppo: {name: fast}\ncycles: 2\nnum_envs: 4\n"
+
+    )
+    job = tmp_path / "seed=0,variant=original"
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "overrides.yaml").write_text("- variant=original\n- seed=0\n")
+    (job / ".hydra" / "config.yaml").write_text(
+        "variant: {name: original}\nform: {name: effective}\nenv: {name: PandaReachDense}\nseed: 0\n"
+    )
+    runs, _ = collect_runs(tmp_path)
+    assert dict(zip(runs.variant, runs.status, strict=True)) == {
+        "original": "incomplete",
+        "tv": "missing",
+    }

@@ -1,0 +1,84 @@
+"""Figures of a sweep (matplotlib, PNG + SVG): learning curves, box plots (thesis Figure 6), IQM."""
+
+from __future__ import annotations
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+
+def _save(fig, out_dir: pathlib.Path, name: str) -> str:
+    for ext in ("png", "svg"):
+        fig.savefig(out_dir / f"{name}.{ext}", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return f"{name}.png"
+
+
+def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") -> list[str]:
+    """Per env: median and interquartile band over seeds of ``value`` against frames, per variant."""
+    out_dir = pathlib.Path(out_dir)
+    names = []
+    for env, d in curves.groupby("env", sort=True):
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        for variant, dv in d.groupby("variant", sort=True):
+            q = dv.groupby("frames")[value].quantile([0.25, 0.5, 0.75]).unstack()
+            line = ax.plot(q.index, q[0.5], label=variant, lw=1.4)[0]
+            ax.fill_between(q.index, q[0.25], q[0.75], color=line.get_color(), alpha=0.15, lw=0)
+        ax.set(
+            xlabel="frames",
+            ylabel=f"{value} (median, IQR over seeds)",
+            title=f"{env}: learning curves",
+        )
+        ax.legend(fontsize=7, ncol=2)
+        names.append(_save(fig, out_dir, f"curves_{env}"))
+    return names
+
+
+def box_plots(runs: pd.DataFrame, out_dir, metrics=("best_reward", "best_iteration")) -> list[str]:
+    """Per env: box plots of each metric per variant (the thesis' Figure 6), runs as dots."""
+    out_dir = pathlib.Path(out_dir)
+    names = []
+    for env, d in runs.groupby("env", sort=True):
+        variants = sorted(d.variant.unique())
+        fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4.5), squeeze=False)
+        for ax, metric in zip(axes[0], metrics, strict=True):
+            data = [d[d.variant == v][metric].dropna().to_numpy() for v in variants]
+            ax.boxplot(data, tick_labels=variants)
+            for i, x in enumerate(data, start=1):
+                ax.plot(
+                    np.full(len(x), i) + np.linspace(-0.08, 0.08, len(x)),
+                    x,
+                    ".",
+                    color="k",
+                    alpha=0.5,
+                )
+            ax.set(title=f"{env}: {metric}", ylabel=metric)
+            ax.tick_params(axis="x", rotation=45)
+        names.append(_save(fig, out_dir, f"boxes_{env}"))
+    return names
+
+
+def iqm_plot(iqm: pd.DataFrame, out_dir) -> list[str]:
+    """IQM with 95% stratified bootstrap CIs per variant, one panel per metric."""
+    out_dir = pathlib.Path(out_dir)
+    metrics = list(iqm.metric.unique())
+    if not metrics:
+        return []
+    fig, axes = plt.subplots(
+        1,
+        len(metrics),
+        figsize=(5 * len(metrics), 0.45 * iqm.variant.nunique() + 1.5),
+        squeeze=False,
+    )
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        d = iqm[iqm.metric == metric].sort_values("variant")
+        y = np.arange(len(d))
+        ax.errorbar(d.iqm, y, xerr=[d.iqm - d.ci_low, d.ci_high - d.iqm], fmt="o", capsize=3)
+        ax.set_yticks(y, d.variant)
+        ax.set(title=f"IQM of {metric} (95% CI)", xlabel=metric)
+    return [_save(fig, out_dir, "iqm")]

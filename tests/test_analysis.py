@@ -168,7 +168,6 @@ def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_
 def test_missing_and_incomplete_runs_are_listed(tmp_path):
     (tmp_path / "multirun.yaml").write_text(
         "hydra:\n  overrides:\n    task: ['variant=original,tv', 'seed=0']\n  launcher: {}\nppo: {name: fast}\ncycles: 2\nnum_envs: 4\n"
-
     )
     job = tmp_path / "seed=0,variant=original"
     (job / ".hydra").mkdir(parents=True)

@@ -58,7 +58,8 @@ def box_plots(runs: pd.DataFrame, out_dir, metrics=("best_reward", "best_iterati
                     alpha=0.5,
                 )
             ax.set(title=f"{env}: {metric}", ylabel=metric)
-            ax.tick_params(axis="x", rotation=45)
+            plt.setp(ax.get_xticklabels(), rotation=45, ha="right")
+
         names.append(_save(fig, out_dir, f"boxes_{env}"))
     return names
 

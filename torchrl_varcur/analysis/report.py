@@ -141,11 +141,10 @@ def _sweep_config(sweep_dir: pathlib.Path) -> list[str]:
 
 
 def _p(p: float) -> str:
-    return (
-        "n/a"
-        if p is None or (isinstance(p, float) and math.isnan(p))
-        else ("< 0.001" if p < 1e-3 else f"{p:.3f}")
-    )
+    """``p < 0.001`` or ``p = 0.123`` (``p n/a`` when undefined)."""
+    if p is None or (isinstance(p, float) and math.isnan(p)):
+        return "p n/a"
+    return "p < 0.001" if p < 1e-3 else f"p = {p:.3f}"
 
 
 def plain_reading(tables: dict[str, pd.DataFrame]) -> str:
@@ -173,9 +172,9 @@ def plain_reading(tables: dict[str, pd.DataFrame]) -> str:
             else "shows no significant difference between variants"
         )
         parts.append(
-            f"On {row.env}, {row.metric} {verdict} (one-way ANOVA, F({row.df_between}, {row.df_within}) = {row.F:.2f}, p = {_p(row.p)})"
+            f"On {row.env}, {row.metric} {verdict} (one-way ANOVA, F({row.df_between}, {row.df_within}) = {row.F:.2f}, {_p(row.p)})"
             + (
-                f"; group variances differ (Brown-Forsythe p = {_p(row.levene_p)}), so Welch's ANOVA and Games-Howell are reported too."
+                f"; group variances differ (Brown-Forsythe {_p(row.levene_p)}), so Welch's ANOVA and Games-Howell are reported too."
                 if row.levene_p < ALPHA
                 else "."
             )
@@ -191,6 +190,21 @@ def plain_reading(tables: dict[str, pd.DataFrame]) -> str:
         else:
             parts.append(
                 f"Against original on {env}, Tukey HSD finds no variant whose best_iteration differs significantly."
+            )
+    tukey = tables["tukey"]
+    for (env, metric), d in tukey.groupby(["env", "metric"]):
+        if metric == "best_iteration":
+            continue
+        vs = d[d.reject.astype(bool) & ((d.group1 == "original") | (d.group2 == "original"))]
+        if len(vs):
+            # meandiff = mean(group2) - mean(group1): orient it as variant - original.
+            desc = ", ".join(
+                f"{r.group2 if r.group1 == 'original' else r.group1} "
+                f"({(r.meandiff if r.group1 == 'original' else -r.meandiff):+.3g})"
+                for r in vs.itertuples()
+            )
+            parts.append(
+                f"Tukey HSD: {metric} on {env} differs significantly from original for {desc}."
             )
     df = tables["anova"].df_within
     if len(df):

@@ -245,3 +245,17 @@ def test_evaluate_checkpoint_reports_intervals_and_writes_a_video(tmp_path):
     # Deterministic policy, same seed: the same numbers again.
     again = evaluate_checkpoint(tmp_path / "checkpoints" / "last.pt", episodes=6)
     assert again["return_mean"] == result["return_mean"]
+
+
+def test_tensorboard_logger_writes_events(tmp_path):
+    pytest.importorskip("tensorboard")
+    PPOTrainer(make_cfg("logger=tensorboard"), tmp_path).fit()
+    assert any((tmp_path / "logs").rglob("events.out.tfevents.*"))
+
+
+def test_slurm_launcher_config_composes_with_our_defaults():
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher")
+    assert (launcher.cpus_per_task, launcher.mem_gb, launcher.array_parallelism) == (2, 4, 64)

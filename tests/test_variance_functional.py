@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from torchrl_varcur.variance.functional import (
     discounted_segment_sum,
     pooled_variance,
+    remaining_count,
     remaining_count_target,
     segment_end_index,
     segment_variance,
@@ -65,7 +66,7 @@ def rollouts(draw):
 @given(rollouts())
 def test_segment_variance_matches_naive_loop(data):
     reward, done = data
-    v, n = segment_variance(reward, done)
+    v, n = segment_variance(reward, done), remaining_count(done)
     assert v.shape == reward.shape and n.shape == reward.shape
     for rv, dv, vv, nv in zip(rows(reward), rows(done), rows(v), rows(n), strict=True):
         ref_v, ref_n = naive_variance(rv, dv)
@@ -87,8 +88,8 @@ def test_discounted_segment_sum_matches_naive_loop(data, factor):
 def test_time_dim_other_than_minus_two():
     reward = torch.randn(4, 17, 1, dtype=torch.float64)
     done = torch.rand(4, 17, 1) < 0.2
-    v, _ = segment_variance(reward, done)
-    v_t, _ = segment_variance(reward.transpose(0, 1), done.transpose(0, 1), time_dim=0)
+    v = segment_variance(reward, done)
+    v_t = segment_variance(reward.transpose(0, 1), done.transpose(0, 1), time_dim=0)
     torch.testing.assert_close(v_t.transpose(0, 1), v)
     y = discounted_segment_sum(reward.squeeze(-1), done.squeeze(-1), 0.9, time_dim=-1)
     torch.testing.assert_close(y, discounted_segment_sum(reward, done, 0.9).squeeze(-1))
@@ -98,9 +99,9 @@ def test_hand_computed_segments():
     # Two segments: [1, 3 | done] and the horizon-cut tail [5, 5, 8].
     reward = torch.tensor([1.0, 3.0, 5.0, 5.0, 8.0])[:, None]
     done = torch.tensor([False, True, False, False, False])[:, None]
-    v, n = segment_variance(reward, done)
+    v, n = segment_variance(reward, done), remaining_count(done)
     torch.testing.assert_close(v[:, 0], torch.tensor([1.0, 0.0, 2.0, 2.25, 0.0]))
-    torch.testing.assert_close(n[:, 0], torch.tensor([2.0, 1.0, 3.0, 2.0, 1.0]))
+    torch.testing.assert_close(n[:, 0], torch.tensor([2, 1, 3, 2, 1]))
     assert segment_end_index(done)[:, 0].tolist() == [1, 1, 4, 4, 4]
     y = discounted_segment_sum(reward, done, 0.5)
     torch.testing.assert_close(y[:, 0], torch.tensor([2.5, 3.0, 5 + 2.5 + 2.0, 5 + 4.0, 8.0]))
@@ -110,7 +111,7 @@ def test_hand_computed_segments():
 
 def test_float32_constant_large_reward_has_zero_variance():
     reward = torch.full((2, 50, 1), 1234.5678, dtype=torch.float32)
-    v, _ = segment_variance(reward, torch.zeros_like(reward, dtype=torch.bool))
+    v = segment_variance(reward, torch.zeros_like(reward, dtype=torch.bool))
     assert v.dtype == torch.float32 and (v == 0).all()
 
 
@@ -136,7 +137,7 @@ def test_count_target_fixed_point_is_remaining_length():
     done = torch.zeros(T, 1, dtype=torch.bool)
     done[3] = True  # first segment terminated at step 3
     terminated = done.clone()
-    _, n = segment_variance(torch.zeros(T, 1), done)
+    n = remaining_count(done).float()
     # True remaining lengths: first episode ends at 3; the second is cut at T-1 with
     # `horizon_left` more steps to come after the cut.
     remaining = torch.tensor(

@@ -18,6 +18,7 @@ from tensordict.utils import NestedKey
 from torchrl_varcur.variance.functional import (
     discounted_segment_sum,
     pooled_variance,
+    remaining_count,
     remaining_count_target,
     segment_variance,
 )
@@ -186,7 +187,7 @@ class TrueVarianceEstimator(VarianceBonusBase):
         self.trace_decay = float(trace_decay)
 
     def signal(self, tensordict, reward, done, terminated, time_dim):
-        v, _ = segment_variance(reward, done, time_dim=time_dim)
+        v = segment_variance(reward, done, time_dim=time_dim)
         if self.trace_decay > 0:
             v = discounted_segment_sum(v, done, self.trace_decay, time_dim=time_dim)
         return {self._tensor_keys.variance_bonus: v}
@@ -266,7 +267,8 @@ class PooledVarianceEstimator(VarianceBonusBase):
             terminated = done
         var_t, count_t = self.predict(tensordict)
         var_t1, count_t1 = self.predict(tensordict.get("next"))
-        v, n = segment_variance(reward, done, time_dim=time_dim)
+        v = segment_variance(reward, done, time_dim=time_dim)
+        n = remaining_count(done, time_dim=time_dim).to(reward.dtype)
         pool = pooled_variance(v, n, var_t, count_t, var_t1, count_t1, terminated)
         sigma = discounted_segment_sum(pool, done, self.trace_decay, time_dim=time_dim)
         if self.count_target == "as_run":

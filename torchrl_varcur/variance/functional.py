@@ -18,6 +18,7 @@ __all__ = [
     "away_from_zero",
     "discounted_segment_sum",
     "pooled_variance",
+    "remaining_count",
     "remaining_count_target",
     "segment_end_index",
     "segment_sum",
@@ -102,14 +103,21 @@ def discounted_segment_sum(
     return _from_time_last(y, time_dim).to(x.dtype)
 
 
+def remaining_count(done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor:
+    """``n_t = e_t - t + 1``: the rewards still to come in ``t``'s segment (int64)."""
+    end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
+    return _from_time_last(end - torch.arange(end.shape[-1], device=end.device) + 1, time_dim)
+
+
 def segment_variance(
     reward: torch.Tensor, done: torch.Tensor, *, time_dim: int = -2
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``v_t = Var(r_t .. r_e)`` (population, ddof 0) and ``n_t = e - t + 1`` (spec section 2).
+) -> torch.Tensor:
+    """``v_t = Var(r_t .. r_e)``, population variance (ddof 0) of the segment's remaining rewards (spec section 2).
 
     Reverse cumulative sums of 1, r, r^2 reset at segment ends, O(T). The rewards are
     shifted by the segment's last reward first (variance is shift-invariant), which keeps
     ``E[r^2] - E[r]^2`` free of cancellation for large constant rewards. ``v_e = 0``.
+    The counts ``n_t`` are :func:`remaining_count`.
     """
     _check(reward, done, time_dim)
     end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
@@ -121,9 +129,7 @@ def segment_variance(
     n = (end - torch.arange(end.shape[-1], device=end.device) + 1).double()
     mean = s1 / n
     var = (s2 / n - mean * mean).clamp_min(0.0)
-    return _from_time_last(var, time_dim).to(reward.dtype), _from_time_last(n, time_dim).to(
-        reward.dtype
-    )
+    return _from_time_last(var, time_dim).to(reward.dtype)
 
 
 def pooled_variance(

@@ -197,3 +197,18 @@ def test_threaded_stepping_matches_serial():
     b = threaded.rollout(15, policy=lambda td: td.set("action", threaded.action_spec.rand()))
     threaded.close()
     torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_batched_env_runs_inside_torchrl_parallel_env():
+    from torchrl.envs import EnvCreator, ParallelEnv
+
+    env = ParallelEnv(2, EnvCreator(lambda: make_env("PandaReachDense", num_envs=3, seed=0)))
+    try:
+        check_env_specs(env, seed=0)
+        td = env.rollout(EPISODE_STEPS, break_when_any_done=False)
+        assert td.shape == (2, 3, EPISODE_STEPS)
+        assert td["next", "truncated"][..., -1, 0].all()
+        # Workers are seeded apart: their goals differ.
+        assert not torch.equal(td["desired_goal"][0, :, 0], td["desired_goal"][1, :, 0])
+    finally:
+        env.close()

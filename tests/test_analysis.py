@@ -163,6 +163,15 @@ def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_
     _sweep(tmp_path, [], ["variant=original", "seed=0,-1"])  # the same sweep again
     assert (done_dir / "summary.json").stat().st_mtime_ns == mtime
     assert json.loads((done_dir / "summary.json").read_text()) == before
+    # A half-finished job (checkpoint, no summary) resumes from its checkpoint, not from scratch.
+    metrics = (done_dir / "metrics.csv").read_text()
+    (done_dir / "summary.json").unlink()
+    _sweep(tmp_path, [], ["variant=original", "seed=0,-1"])
+    resumed = json.loads((done_dir / "summary.json").read_text())
+    assert {k: v for k, v in resumed.items() if k not in ("wall_time", "fps")} == {
+        k: v for k, v in before.items() if k not in ("wall_time", "fps")
+    }
+    assert (done_dir / "metrics.csv").read_text() == metrics
 
 
 def test_missing_and_incomplete_runs_are_listed(tmp_path):

@@ -64,7 +64,7 @@ def validate_config(cfg: DictConfig | Mapping) -> DictConfig:
     _positive_int(env, "num_threads", "env.num_threads")
     _choice(cfg.logger.backend, LOGGERS, "logger.backend")
     _choice(ppo.policy, POLICIES, "ppo.policy")
-    cycles = _positive_int(cfg, "cycles")
+    _positive_int(cfg, "cycles")
     num_envs = _positive_int(cfg, "num_envs")
     frames = _positive_int(ppo, "frames_per_cycle", "ppo.frames_per_cycle")
     if frames % num_envs:
@@ -102,5 +102,4 @@ def validate_config(cfg: DictConfig | Mapping) -> DictConfig:
     _positive_int(cfg, "torch_threads")
     if not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise ConfigError(f"seed must be an integer >= 0, got {cfg.seed!r}")
-    del cycles
     return cfg

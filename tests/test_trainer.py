@@ -259,3 +259,15 @@ def test_slurm_launcher_config_composes_with_our_defaults():
     launcher = cfg.hydra.launcher
     assert launcher._target_.endswith("SlurmLauncher")
     assert (launcher.cpus_per_task, launcher.mem_gb, launcher.array_parallelism) == (2, 4, 64)
+
+
+def test_wandb_offline_logger_stays_in_the_run_dir(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    for var in ("WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    PPOTrainer(make_cfg("logger=wandb"), tmp_path / "run").fit()
+    assert any((tmp_path / "run" / "logs").rglob("*.wandb"))
+    home = tmp_path / "home"
+    assert not any("wandb" in str(p.relative_to(home)) for p in home.rglob("*"))

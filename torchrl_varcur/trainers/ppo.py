@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import pathlib
 import time
 import warnings
@@ -383,6 +384,10 @@ class PPOTrainer:
 
         kwargs = {}
         if backend == "wandb":
+            # W&B keeps a cache and a config directory under $HOME by default; keep them in
+            # the run directory (a user's own WANDB_* settings win).
+            for var in ("WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR"):
+                os.environ.setdefault(var, str(self.run_dir / "logs" / "wandb-home" / var.lower()))
             kwargs["wandb_kwargs"] = {
                 "project": self.cfg.logger.project,
                 "mode": "offline" if self.cfg.logger.offline else "online",

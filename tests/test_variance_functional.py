@@ -30,7 +30,7 @@ def naive_end(done_row):
 
 def rows(x):
     """``[*B, T, 1]`` -> list of length-T numpy rows."""
-    return x.reshape(-1, x.shape[-2]).numpy() if x.shape[-1] == 1 else None
+    return x.reshape(-1, x.shape[-2]).numpy()
 
 
 def naive_variance(r_row, d_row):

@@ -175,24 +175,23 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         **overrides,
     ) -> ClipPPOVarianceLoss:
         """The loss for a :class:`Variant` row realised in a :class:`Form` (see ``from_variant``)."""
-        form_ = form
-        variant = realise(variant, form_)
+        variant = realise(variant, form)
         estimator = make_estimator(
             variant.signal,
             trace_decay=kappa * lmbda,
-            tv_trace=form_.tv_trace_decay == "kappa_lmbda",
-            count_target=form_.count_target,
-            truncation_as_termination=form_.truncation_as_termination,
+            tv_trace=form.tv_trace_decay == "kappa_lmbda",
+            count_target=form.count_target,
+            truncation_as_termination=form.truncation_as_termination,
             seed=seed,
             variance_network=variance_network,
             network_in_keys=critic_network.in_keys,
         )
         kwargs = {
             "variance_coeff": variant.variance_coeff,
-            "placement": form_.placement,
+            "placement": form.placement,
             "division": variant.division,
             "estimator": estimator,
-            "network_loss_scale": form_.network_loss_scale,
+            "network_loss_scale": form.network_loss_scale,
             "entropy_bonus": variant.entropy_coeff > 0,
             "entropy_coeff": variant.entropy_coeff,
         }

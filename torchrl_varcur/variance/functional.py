@@ -61,18 +61,23 @@ def segment_end_index(done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor
     return _from_time_last(end, time_dim)
 
 
-def _reverse_cumsum_with_zero(x: torch.Tensor) -> torch.Tensor:
-    # C_t = sum_{s >= t} x_s, with C_T = 0 appended (time last).
+def _sum_to_end(x: torch.Tensor, end: torch.Tensor) -> torch.Tensor:
+    # sum_{s=t}^{e_t} x_s = C_t - C_{e_t + 1}, with C_t = sum_{s >= t} x_s and C_T = 0 (time last).
     c = x.flip(-1).cumsum(-1).flip(-1)
-    return torch.cat([c, torch.zeros_like(c[..., :1])], -1)
+    c = torch.cat([c, torch.zeros_like(c[..., :1])], -1)
+    return c[..., :-1] - c.gather(-1, end + 1)
+
+
+def _count_to_end(end: torch.Tensor) -> torch.Tensor:
+    # n_t = e_t - t + 1 (time last).
+    return end - torch.arange(end.shape[-1], device=end.device) + 1
 
 
 def segment_sum(x: torch.Tensor, done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor:
     """Undiscounted sum of ``x`` from ``t`` to the segment's end: ``C_t - C_{e_t + 1}``, O(T)."""
     _check(x, done, time_dim)
     end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
-    c = _reverse_cumsum_with_zero(_to_time_last(x, time_dim).double())
-    out = c[..., :-1] - c.gather(-1, end + 1)
+    out = _sum_to_end(_to_time_last(x, time_dim).double(), end)
     return _from_time_last(out, time_dim).to(x.dtype)
 
 
@@ -106,7 +111,7 @@ def discounted_segment_sum(
 def remaining_count(done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor:
     """``n_t = e_t - t + 1``: the rewards still to come in ``t``'s segment (int64)."""
     end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
-    return _from_time_last(end - torch.arange(end.shape[-1], device=end.device) + 1, time_dim)
+    return _from_time_last(_count_to_end(end), time_dim)
 
 
 def segment_variance(
@@ -123,10 +128,8 @@ def segment_variance(
     end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
     r = _to_time_last(reward, time_dim).double()
     z = r - r.gather(-1, end)
-    c1, c2 = _reverse_cumsum_with_zero(z), _reverse_cumsum_with_zero(z * z)
-    s1 = c1[..., :-1] - c1.gather(-1, end + 1)
-    s2 = c2[..., :-1] - c2.gather(-1, end + 1)
-    n = (end - torch.arange(end.shape[-1], device=end.device) + 1).double()
+    s1, s2 = _sum_to_end(z, end), _sum_to_end(z * z, end)
+    n = _count_to_end(end).double()
     mean = s1 / n
     var = (s2 / n - mean * mean).clamp_min(0.0)
     return _from_time_last(var, time_dim).to(reward.dtype)

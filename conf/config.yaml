@@ -14,8 +14,7 @@ eval_every: 5              # evaluate the deterministic policy every k cycles (a
 eval_episodes: 32          # fresh evaluation episodes per evaluation
 checkpoint_every: 5        # checkpoint every k cycles (and at the end), atomically
 resume: false              # true: continue the run in hydra.run.dir; or a run directory path
-torch_threads: 1           # torch intra-op threads (1 = deterministic and fastest for 64-64 MLPs)
-device: cpu
+torch_threads: 1           # torch intra-op threads (1 = deterministic and fastest for 64-64 MLPs); training runs on the CPU
 progress: true             # tqdm progress bar
 
 hydra:
@@ -30,5 +29,5 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [progress, resume, hydra.launcher.n_jobs]
+        exclude_keys: [progress, resume, hydra.launcher.n_jobs, env.num_threads]
 

@@ -188,9 +188,11 @@ def test_bad_input_raises():
         dm_env.step(np.zeros(4))
 
 
-def test_threaded_stepping_matches_serial():
+@pytest.mark.parametrize("num_threads", [2, 3])
+def test_threaded_stepping_matches_serial(num_threads):
     serial = make_env("PandaPushDense", num_envs=4, seed=9)
-    threaded = make_env("PandaPushDense", num_envs=4, seed=9, num_threads=2)
+    threaded = make_env("PandaPushDense", num_envs=4, seed=9, num_threads=num_threads)
+
     torch.manual_seed(1)
     a = serial.rollout(15, policy=lambda td: td.set("action", serial.action_spec.rand()))
     torch.manual_seed(1)

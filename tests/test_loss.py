@@ -204,9 +204,15 @@ def test_every_variant_and_form_runs(variant, form):
     loss = ClipPPOVarianceLoss.from_variant(variant, actor, critic, form=form, **kw)
     if loss.estimator is not None:
         loss.estimator(td)
+    torch.manual_seed(0)  # the entropy of a TanhNormal is a sample estimate
     out = loss(td.reshape(-1))
     for key, value in out.items():
         assert torch.isfinite(value).all(), key
+    # The trainer indexes minibatches of only the entries the loss reads: same result.
+    torch.manual_seed(0)
+    selected = loss(td.reshape(-1).select(*loss.minibatch_keys(), strict=False))
+    torch.testing.assert_close(selected, out, rtol=0, atol=0)
+
     spec = VARIANTS[variant]
     assert loss.variance_coeff == spec.variance_coeff
     assert ("loss_entropy" in out.keys()) == (spec.entropy_coeff > 0)

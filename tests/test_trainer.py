@@ -102,6 +102,7 @@ def test_same_seed_gives_identical_metrics(tmp_path):
 
 
 def test_kill_and_resume_equals_uninterrupted(tmp_path):
+
     overrides = ["variant=noise", "cycles=6", "ppo.frames_per_cycle=1024", "eval_every=2"]
     reference = PPOTrainer(make_cfg(*overrides), tmp_path / "ref")
     ref_summary = reference.fit()

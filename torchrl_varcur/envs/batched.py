@@ -40,7 +40,9 @@ class PandaBatchEnv(EnvBase):
         num_envs: number of copies (>= 1).
         seed: seeds copy ``i`` with ``copy_seeds(seed, num_envs)[i]``; ``None`` draws fresh entropy.
         device: device of the output tensors (simulation runs on the CPU).
-        num_threads: threads stepping the physics (MuJoCo releases the GIL); 1 = serial.
+        num_threads: threads stepping the physics (MuJoCo releases the GIL): the calling
+            thread steps one share of the copies, ``num_threads - 1`` pool threads the rest;
+            1 = serial. The result does not depend on it.
         **task_kwargs: task options (``reward_type``, ``distance_threshold``, ``goal_range``).
 
     Examples:
@@ -73,7 +75,8 @@ class PandaBatchEnv(EnvBase):
         self._datas = [p.data.ptr for p in self.physics]
         self._controller = self.tasks[0].controller(base.model.ptr)
         self._steps = np.zeros(num_envs, dtype=np.int64)
-        self._pool = ThreadPoolExecutor(num_threads) if num_threads > 1 else None
+        # The caller steps the first chunk itself: one pool hand-off per step, not two.
+        self._pool = ThreadPoolExecutor(num_threads - 1) if num_threads > 1 else None
         self._chunks = np.array_split(np.arange(num_envs), num_threads)
         self._make_specs()
         self.set_seed(seed)
@@ -167,7 +170,13 @@ class PandaBatchEnv(EnvBase):
         if self._pool is None:
             self._step_physics(self._chunks[0])
         else:
-            list(self._pool.map(self._step_physics, self._chunks))
+            futures = [self._pool.submit(self._step_physics, c) for c in self._chunks[1:]]
+            try:
+                self._step_physics(self._chunks[0])
+            finally:
+                for future in futures:
+                    future.result()
+
         self._steps += 1
         obs = self._observe()
         if not np.isfinite(obs["observation"]).all():

@@ -1,7 +1,9 @@
 """Running normalisation for the trainer's envs: observations and discounted-return reward scaling.
 
 Both keep their statistics in :class:`RunningMoments` (Chan et al.'s parallel update of
-count, mean and M2, in float64), so they checkpoint through ``state_dict()``.
+count, mean and M2, in float64), so they checkpoint through ``state_dict()``. The moments
+are updated through NumPy views of their buffers: the reward scaling merges a batch at every
+env step, where a dozen torch calls on 12 numbers cost more than the rest of the transform.
 
 * :class:`RunningObservationNorm` is TorchRL's ``ObservationNorm`` (a fast affine map) whose
   ``loc``/``scale`` follow running moments updated from each collected rollout. TorchRL's
@@ -14,6 +16,7 @@ count, mean and M2, in float64), so they checkpoint through ``state_dict()``.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torch import nn
@@ -31,25 +34,32 @@ class RunningMoments(nn.Module):
         self.register_buffer("mean", torch.zeros(self.shape, dtype=torch.float64))
         self.register_buffer("m2", torch.zeros(self.shape, dtype=torch.float64))
 
-    def update(self, batch: torch.Tensor) -> None:
-        """Merge a batch (leading dims pooled) into the moments: exact, order-independent."""
-        x = batch.detach().double().reshape(-1, *self.shape)
+    def update(self, batch: torch.Tensor | np.ndarray) -> None:
+        """Merge a batch (leading dims pooled) into the moments: exact, order-independent.
+
+        ``count' = c + n``, ``mean' = mean + delta n / count'``,
+        ``M2' = M2 + M2_batch + delta^2 c n / count'`` with ``delta = mean_batch - mean``.
+        """
+        if isinstance(batch, torch.Tensor):
+            batch = batch.detach().cpu().numpy()
+        x = np.asarray(batch, dtype=np.float64).reshape(-1, *self.shape)
         n = x.shape[0]
         if n == 0:
             return
+        count, mean, m2 = self.count.numpy(), self.mean.numpy(), self.m2.numpy()  # views
         mean_b = x.mean(0)
         m2_b = ((x - mean_b) ** 2).sum(0)
-        delta = mean_b - self.mean
-        total = self.count + n
-        self.mean += delta * n / total
-        self.m2 += m2_b + delta**2 * self.count * n / total
-        self.count.fill_(total)
+        delta = mean_b - mean
+        total = count + n
+        m2 += m2_b + delta**2 * count * n / total
+        mean += delta * n / total
+        count[...] = total
 
     def std(self, eps: float) -> torch.Tensor:
         """``sqrt(Var + eps)`` (population variance); 1 until two samples have been seen."""
-        if self.count < 2:
+        if self.count.numpy() < 2:
             return torch.ones(self.shape, dtype=torch.float64)
-        return (self.m2 / self.count + eps).sqrt()
+        return torch.as_tensor(np.sqrt(self.m2.numpy() / self.count.numpy() + eps))
 
 
 class RunningObservationNorm(ObservationNorm):
@@ -137,15 +147,17 @@ class DiscountedReturnScaling(Transform):
         reward = next_tensordict.get(key)
         if self.returns.shape != reward.shape:
             self.returns = torch.zeros(reward.shape, dtype=torch.float64)
-        self.returns = self.gamma * self.returns + reward
+        returns = self.returns.numpy()  # a view: updated in place
+        returns *= self.gamma
+        returns += reward.detach().cpu().numpy()
         if not self.frozen:
-            self.moments.update(self.returns)
+            self.moments.update(returns)
         next_tensordict.set(
             key, (reward / self.moments.std(self.eps)).clamp(-self.clip, self.clip).to(reward.dtype)
         )
         done = next_tensordict.get("done", None)
         if done is not None:
-            self.returns = self.returns.masked_fill(done.reshape(self.returns.shape), 0.0)
+            returns[done.reshape(returns.shape).cpu().numpy()] = 0.0
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -198,7 +198,32 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         kwargs.update(overrides)
         return cls(actor_network, critic_network, **kwargs)
 
+    def minibatch_keys(self) -> list[NestedKey]:
+        """The entries :meth:`forward` reads once the advantage is in the rollout.
+
+        Selecting them before indexing minibatches (``rollout.select(*keys, strict=False)``)
+        leaves the loss unchanged and saves copying the rollout's other entries each time.
+        """
+        keys = self.tensor_keys
+        wanted = [
+            *self.actor_network.in_keys,
+            *self.critic_network.in_keys,
+            keys.action,
+            keys.sample_log_prob,
+            keys.advantage,
+            keys.value_target,
+            keys.value,
+            keys.variance_bonus,
+            keys.variance_target,
+            keys.count_target,
+            ("next", EXTRINSIC_REWARD),
+        ]
+        if self.variance_network is not None:
+            wanted += self.variance_network.in_keys
+        return list(dict.fromkeys(wanted))
+
     # ---- the hook: the advantage as the surrogate sees it ----------------------------
+
     def _maybe_normalize_advantage(self, advantage, tensordict, *, update_norm):
         advantage = super()._maybe_normalize_advantage(
             advantage, tensordict, update_norm=update_norm

@@ -129,7 +129,12 @@ class PPOTrainer:
             value_network=self.critic,
             average_gae=ppo.normalize_advantage,
         )
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=ppo.lr, eps=ppo.adam_eps)
+        # fused: one kernel per update step instead of a dozen ops per parameter (~10% of a
+        # 64-sample minibatch's update); Adam's arithmetic to the last bit or so.
+        self.optim = torch.optim.Adam(
+            self.loss.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=True
+        )
+
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
@@ -273,18 +278,26 @@ class PPOTrainer:
     def optimise(self, rollout: TensorDictBase) -> dict[str, float]:
         """``epochs`` passes of shuffled minibatches through the loss; mean of each term."""
         ppo = self.cfg.ppo
-        flat = rollout.reshape(-1)
+        flat = rollout.reshape(-1).select(*self.loss.minibatch_keys(), strict=False)
         sums: dict[str, float] = {}
         count = 0
         for _ in range(ppo.epochs):
             # Shuffle with torch's global generator: checkpointed, so a resumed run repeats it.
-            for idx in torch.randperm(flat.numel()).split(ppo.minibatch_size):
-                terms = self.loss(flat[idx])
+            # One gather per epoch; the minibatches are then views of consecutive slices.
+            shuffled = flat[torch.randperm(flat.numel())]
+            for batch in shuffled.split(ppo.minibatch_size):
+                terms = self.loss(batch)
+
                 loss_terms = {k: v for k, v in terms.items() if k.startswith("loss_")}
-                for key, value in loss_terms.items():
-                    if not torch.isfinite(value).all():
-                        raise NonFiniteError(self._nonfinite_message(f"loss term {key!r}"))
                 total = sum(loss_terms.values())
+                if not torch.isfinite(total).all():  # a non-finite term makes the sum so
+                    bad = (
+                        f"loss term {k!r}" for k, v in loss_terms.items() if not v.isfinite().all()
+                    )
+                    raise NonFiniteError(
+                        self._nonfinite_message(next(bad, "sum of the loss terms"))
+                    )
+
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 if ppo.max_grad_norm is not None:

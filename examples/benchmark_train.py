@@ -6,7 +6,8 @@ is: the dm_control env through ``DMControlWrapper``, one per worker in a ``Seria
 minibatches and ``ClipPPOLoss``, with the same networks and PPO hyperparameters as ours.
 
 Usage: ``python examples/benchmark_train.py [--ppo angorapy] [--cycles 3] [--parallel]``.
-Prints frames/s of both, their ratio, and our time split (collect / estimate / update).
+Prints frames/s of both (whole runs, set-up included), their ratio, and where our cycles'
+time goes (env: physics, Panda env, TorchRL transforms; policy inference; estimators; update).
 """
 
 from __future__ import annotations
@@ -40,22 +41,41 @@ from torchrl.objectives.value import GAE
 from torchrl_varcur.envs import copy_seeds, load
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.trainers import PPOTrainer
+from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
 
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
+STAGE_ORDER = [
+    "env step (all)",
+    "  Panda env (IK, physics, observation)",
+    "    of which MuJoCo physics",
+    "  TorchRL transforms",
+    "policy inference",
+    "collector and env wrapping (rest of collect)",
+    "estimators (GAE + variance)",
+    "update (ClipPPOVarianceLoss + Adam)",
+]
 
 
-def ours(cfg) -> tuple[float, dict]:
-    with tempfile.TemporaryDirectory() as run_dir:
+def ours(cfg) -> tuple[float, dict, float]:
+    """Frames/s of a whole ``fit``, seconds per cycle in each stage, and mean seconds per cycle."""
+    with tempfile.TemporaryDirectory() as run_dir, StageTimer() as timer:
         trainer = PPOTrainer(cfg, run_dir)
+        time_trainer_stages(trainer, timer)
         start = time.perf_counter()
         trainer.fit()
         elapsed = time.perf_counter() - start
         rows = trainer.metrics.rows
-    split = {k: sum(r[f"time_{k}"] for r in rows) for k in ("collect", "estimate", "update")}
-    return trainer.frames / elapsed, split
+    collect = sum(r["time_collect"] for r in rows)
+    stages = {k: v / len(rows) for k, v in timer.totals.items()}
+    stages["collector and env wrapping (rest of collect)"] = (
+        collect - timer.totals["env step (all)"] - timer.totals["policy inference"]
+    ) / len(rows)
+    per_cycle = sum(r["time_collect"] + r["time_estimate"] + r["time_update"] for r in rows)
+    return trainer.frames / elapsed, stages, per_cycle / len(rows)
 
 
-def stock(cfg, parallel: bool) -> float:
+def stock(cfg, parallel: bool) -> tuple[float, float, float]:
+    """Frames/s of the stock pipeline, and its mean seconds per cycle collecting and updating."""
     ppo, n = cfg.ppo, cfg.num_envs
     seeds = copy_seeds(cfg.seed, n)
 
@@ -105,8 +125,11 @@ def stock(cfg, parallel: bool) -> float:
         batch_size=ppo.minibatch_size,
     )
     start = time.perf_counter()
-    frames = 0
+    frames, collect, update = 0, 0.0, 0.0
+    tick = time.perf_counter()
     for data in collector:
+        collect += time.perf_counter() - tick
+        tick = time.perf_counter()
         frames += data.numel()
         with torch.no_grad():
             gae(data)
@@ -118,9 +141,11 @@ def stock(cfg, parallel: bool) -> float:
                 optim.zero_grad()
                 total.backward()
                 optim.step()
+        update += time.perf_counter() - tick
+        tick = time.perf_counter()
     elapsed = time.perf_counter() - start
     collector.shutdown()  # closes the env too
-    return frames / elapsed
+    return frames / elapsed, collect / cfg.cycles, update / cfg.cycles
 
 
 def main() -> None:
@@ -145,8 +170,8 @@ def main() -> None:
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("config", overrides=overrides)
-    ours_fps, split = ours(cfg)
-    stock_fps = stock(cfg, args.parallel)
+    ours_fps, stages, ours_cycle = ours(cfg)
+    stock_fps, stock_collect, stock_update = stock(cfg, args.parallel)
     frames = cfg.ppo.frames_per_cycle
     print(
         f"ppo={args.ppo} env={args.env}: {cfg.num_envs} envs, {frames} frames per cycle, {args.cycles} cycles"
@@ -155,11 +180,17 @@ def main() -> None:
     label = "ParallelEnv" if args.parallel else "SerialEnv"
     print(f"  stock TorchRL (DMControlWrapper + {label:<11s}) {stock_fps:8.0f} frames/s")
     print(f"  ratio ours / stock: {ours_fps / stock_fps:.1f} x")
-    total = sum(split.values())
-    print("  our time split: " + ", ".join(f"{k} {v / total:.0%}" for k, v in split.items()))
+    print(f"  seconds per cycle, ours {ours_cycle:.3f}:")
+    for name in sorted(stages, key=STAGE_ORDER.index):
+        seconds = stages[name]
+        print(f"    {name:<48s} {seconds:6.3f}  ({seconds / ours_cycle:4.0%})")
+    print(f"  seconds per cycle, stock: collect {stock_collect:.3f}, update {stock_update:.3f}")
     if args.ppo == "angorapy":
-        minutes = 500 * frames / ours_fps / 60
-        print(f"  thesis-length run (500 cycles x {frames} frames) at this rate: {minutes:.1f} min")
+        minutes = 500 * ours_cycle / 60
+        print(
+            f"  thesis-length run (500 cycles x {frames} frames) at this per-cycle time: {minutes:.1f} min"
+            " (evaluations, checkpoints and set-up not included)"
+        )
 
 
 if __name__ == "__main__":

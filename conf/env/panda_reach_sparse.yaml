@@ -1,4 +1,4 @@
 # @package env
 # panda-gym v3 semantics on MuJoCo (torchrl_varcur.envs): 50-step episodes, 25 Hz control.
 name: PandaReach
-num_threads: 2   # threads stepping the physics copies (MuJoCo releases the GIL); 1 for parallel sweep jobs
+num_threads: 1   # threads stepping the physics copies (MuJoCo releases the GIL); the result does not depend on it

@@ -1,0 +1,29 @@
+"""StageTimer: accumulates time inside wrapped methods and restores them."""
+
+import time
+import types
+
+from torchrl_varcur.trainers.profiling import StageTimer
+
+
+class Worker:
+    def work(self, seconds):
+        time.sleep(seconds)
+        return seconds
+
+
+def test_stage_timer_accumulates_and_restores():
+    worker = Worker()
+    original = worker.work
+    ns = types.SimpleNamespace(step=lambda n: n + 1)
+    original_step = ns.step
+    with StageTimer() as timer:
+        timer.wrap(worker, "work", "work")
+        timer.wrap(ns, "step", "big steps", when=lambda n: n > 10)
+        assert worker.work(0.02) == 0.02 and worker.work(0.01) == 0.01
+        assert ns.step(1) == 2 and ns.step(20) == 21
+    assert timer.calls == {"work": 2, "big steps": 1}
+    assert timer.totals["work"] >= 0.03  # sleep never returns early
+    # Class methods come back as the class's, instance attributes as themselves.
+    assert "work" not in vars(worker) and worker.work == original
+    assert ns.step is original_step

@@ -155,6 +155,7 @@ class DiscountedReturnScaling(Transform):
         next_tensordict.set(
             key, (reward / self.moments.std(self.eps)).clamp(-self.clip, self.clip).to(reward.dtype)
         )
+
         done = next_tensordict.get("done", None)
         if done is not None:
             returns[done.reshape(returns.shape).cpu().numpy()] = 0.0

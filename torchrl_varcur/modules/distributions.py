@@ -28,32 +28,58 @@ class ScaledBeta(D.Distribution):
     def __init__(
         self, alpha: torch.Tensor, beta: torch.Tensor, low=-1.0, high=1.0, validate_args=None
     ):
-        self.base = D.Beta(alpha, beta, validate_args=False)
+        # Written out rather than wrapping torch's Beta (a Dirichlet over a stacked pair):
+        # the policy builds one per env step and per minibatch, and the wrapper's checks and
+        # stacking cost more than the arithmetic.
+        self.alpha, self.beta = alpha, beta
         self.low = torch.as_tensor(low, dtype=alpha.dtype, device=alpha.device)
-        self.high = torch.as_tensor(high, dtype=alpha.dtype, device=alpha.device)
-        self._log_width = (self.high - self.low).log().expand(alpha.shape[-1:])
+        self.width = torch.as_tensor(high, dtype=alpha.dtype, device=alpha.device) - self.low
         super().__init__(alpha.shape[:-1], alpha.shape[-1:], validate_args=False)
 
+    @property
+    def high(self) -> torch.Tensor:
+        return self.low + self.width
+
     def _scale(self, x: torch.Tensor) -> torch.Tensor:
-        return self.low + (self.high - self.low) * x
+        return self.low + self.width * x
 
     def rsample(self, sample_shape=_NO_SAMPLE_SHAPE) -> torch.Tensor:
-        return self._scale(self.base.rsample(sample_shape))
+        """``X = G_a / (G_a + G_b)`` with ``G ~ Gamma(alpha | beta, 1)``, reparameterised
+        through torch's implicit Gamma gradient."""
+        shape = self._extended_shape(sample_shape)
+        g_a = torch._standard_gamma(self.alpha.expand(shape))
+        g_b = torch._standard_gamma(self.beta.expand(shape))
+        return self._scale(g_a / (g_a + g_b))
 
     def sample(self, sample_shape=_NO_SAMPLE_SHAPE) -> torch.Tensor:
         with torch.no_grad():
             return self.rsample(sample_shape)
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
-        x = ((value - self.low) / (self.high - self.low)).clamp(_EPS, 1 - _EPS)
-        return (self.base.log_prob(x) - self._log_width).sum(-1)
+        """``sum_i (a-1) log x + (b-1) log(1-x) - log B(a, b) - log(high - low)``."""
+        a, b = self.alpha, self.beta
+        x = ((value - self.low) / self.width).clamp(_EPS, 1 - _EPS)
+        log_beta_fn = torch.lgamma(a) + torch.lgamma(b) - torch.lgamma(a + b)
+        return ((a - 1) * x.log() + (b - 1) * torch.log1p(-x) - log_beta_fn - self.width.log()).sum(
+            -1
+        )
 
     def entropy(self) -> torch.Tensor:
-        return (self.base.entropy() + self._log_width).sum(-1)
+        """``sum_i log B(a, b) - (a-1) psi(a) - (b-1) psi(b) + (a+b-2) psi(a+b) + log(high - low)``."""
+        a, b = self.alpha, self.beta
+        total = a + b
+        log_beta_fn = torch.lgamma(a) + torch.lgamma(b) - torch.lgamma(total)
+        h = (
+            log_beta_fn
+            - (a - 1) * torch.digamma(a)
+            - (b - 1) * torch.digamma(b)
+            + (total - 2) * torch.digamma(total)
+        )
+        return (h + self.width.log()).sum(-1)
 
     @property
     def mean(self) -> torch.Tensor:
-        return self._scale(self.base.mean)
+        return self._scale(self.alpha / (self.alpha + self.beta))
 
     @property
     def mode(self) -> torch.Tensor:

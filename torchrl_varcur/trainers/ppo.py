@@ -211,7 +211,10 @@ class PPOTrainer:
             total_frames=-1,
             reset_at_each_iter=cfg.ppo.reset_per_cycle,
             auto_register_policy_transforms=False,
+            # Nothing reads ("collector", "traj_ids"): not tracking them saves ~3% of a rollout.
+            track_traj_ids=False,
         )
+
         # Restore after the collector's own first reset, so the next cycle starts exactly
         # where the checkpointed run would have.
         if state is not None:

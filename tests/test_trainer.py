@@ -1,5 +1,7 @@
 """The training app: files, determinism, kill-and-resume, divergence, config errors."""
 
+import csv
+import io
 import json
 import math
 import os
@@ -16,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from torchrl_varcur.objectives import VARIANTS
 from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer
 from torchrl_varcur.trainers.checkpoint import load_checkpoint
-from torchrl_varcur.trainers.metrics import TIMING_COLUMNS, read_metrics
+from torchrl_varcur.trainers.metrics import TIMING_COLUMNS, MetricsTable, read_metrics
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SMALL = [
@@ -86,7 +88,33 @@ def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
     assert on_disk["best_iteration"] == max(i for i, r in enumerate(rewards) if r == max(rewards))
 
 
+def test_metrics_table_writes_the_union_of_columns_like_csv_dictwriter(tmp_path):
+    rows = [
+        {"cycle": 0, "reward": -1.5},
+        {"cycle": 1, "reward": 0.1 + 0.2},
+        {"cycle": 2, "reward": -0.5, "eval_success": 0.25},  # a column appears
+        {"cycle": 3, "reward": math.nan},
+    ]
+    table = MetricsTable(rows[:1])
+    for row in rows[1:]:
+        table.append(row)
+    buf = io.StringIO()
+    writer = csv.DictWriter(
+        buf, ["cycle", "reward", "eval_success"], restval="", lineterminator="\n"
+    )
+    writer.writeheader()
+    writer.writerows(
+        {k: repr(v) if isinstance(v, float) else v for k, v in r.items()} for r in rows
+    )
+    assert table.to_csv() == buf.getvalue()
+    table.write(tmp_path / "m.csv")
+    back = read_metrics(tmp_path / "m.csv")
+    assert back[1]["reward"] == 0.1 + 0.2 and math.isnan(back[0]["eval_success"])
+    assert MetricsTable(back).to_csv().splitlines()[0] == "cycle,reward,eval_success"
+
+
 def test_same_seed_gives_identical_metrics(tmp_path):
+
     runs = [
         PPOTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / f"r{i}")
         for i, s in enumerate((3, 3, 4))

@@ -14,27 +14,41 @@ TIMING_COLUMNS = ("wall_time", "fps")
 
 
 class MetricsTable:
-    """Rows of per-cycle metrics, written whole and atomically after every cycle."""
+    """Rows of per-cycle metrics, written whole and atomically after every cycle.
+
+    Rows are formatted once (again only when a new column appears), so writing the table
+    after each of a run's cycles stays linear in its length, not quadratic.
+    """
 
     def __init__(self, rows: list[dict] | None = None):
-        self.rows = list(rows or [])
+        self.rows: list[dict] = []
+        self._columns: dict[str, None] = {}
+        self._lines: list[str] = []
+        for row in rows or []:
+            self.append(row)
 
     def append(self, row: dict) -> None:
-        self.rows.append(dict(row))
+        row = dict(row)
+        self.rows.append(row)
+        if any(k not in self._columns for k in row):
+            self._columns.update(dict.fromkeys(row))
+            self._lines = [self._format(r) for r in self.rows]
+        else:
+            self._lines.append(self._format(row))
 
     def columns(self) -> list[str]:
-        cols: list[str] = []
-        for row in self.rows:
-            cols.extend(k for k in row if k not in cols)
-        return cols
+        return list(self._columns)
+
+    def _format(self, row: dict) -> str:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=self.columns(), restval="", lineterminator="\n")
+        writer.writerow({k: _fmt(v) for k, v in row.items()})
+        return buf.getvalue()
 
     def to_csv(self) -> str:
         buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=self.columns(), restval="", lineterminator="\n")
-        writer.writeheader()
-        for row in self.rows:
-            writer.writerow({k: _fmt(v) for k, v in row.items()})
-        return buf.getvalue()
+        csv.writer(buf, lineterminator="\n").writerow(self.columns())
+        return buf.getvalue() + "".join(self._lines)
 
     def write(self, path) -> None:
         atomic_write_text(path, self.to_csv())

@@ -16,6 +16,7 @@ import argparse
 import pathlib
 import tempfile
 import time
+import warnings
 
 import torch
 from hydra import compose, initialize_config_dir
@@ -44,6 +45,10 @@ from torchrl_varcur.trainers import PPOTrainer
 from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
 
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
+# The stock pipeline uses VecNorm as TorchRL's PPO example does; its deprecation notice for
+# VecNormV2 (which returned NaN on this env, see torchrl_varcur/envs/transforms.py) is noise here.
+warnings.filterwarnings("ignore", message=".*VecNorm", category=FutureWarning)
+
 STAGE_ORDER = [
     "env step (all)",
     "  Panda env (IK, physics, observation)",
@@ -118,6 +123,7 @@ def stock(cfg, parallel: bool) -> tuple[float, float, float]:
         frames_per_batch=ppo.frames_per_cycle,
         total_frames=ppo.frames_per_cycle * cfg.cycles,
         reset_at_each_iter=ppo.reset_per_cycle,
+        auto_register_policy_transforms=False,
     )
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(ppo.frames_per_cycle),

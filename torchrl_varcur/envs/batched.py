@@ -176,7 +176,6 @@ class PandaBatchEnv(EnvBase):
             finally:
                 for future in futures:
                     future.result()
-
         self._steps += 1
         obs = self._observe()
         if not np.isfinite(obs["observation"]).all():

@@ -25,7 +25,11 @@ from torchrl.envs.transforms.utils import _get_reset
 
 
 class RunningMoments(nn.Module):
-    """Count, mean and sum of squared deviations of a stream of ``[..., *shape]`` batches."""
+    """Count, mean and sum of squared deviations of a stream of ``[..., *shape]`` batches.
+
+    The buffers stay on the CPU (they are updated through NumPy views); batches may come
+    from any device.
+    """
 
     def __init__(self, shape=()):
         super().__init__()

@@ -134,7 +134,6 @@ class PPOTrainer:
         self.optim = torch.optim.Adam(
             self.loss.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=True
         )
-
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
@@ -214,7 +213,6 @@ class PPOTrainer:
             # Nothing reads ("collector", "traj_ids"): not tracking them saves ~3% of a rollout.
             track_traj_ids=False,
         )
-
         # Restore after the collector's own first reset, so the next cycle starts exactly
         # where the checkpointed run would have.
         if state is not None:
@@ -290,7 +288,6 @@ class PPOTrainer:
             shuffled = flat[torch.randperm(flat.numel())]
             for batch in shuffled.split(ppo.minibatch_size):
                 terms = self.loss(batch)
-
                 loss_terms = {k: v for k, v in terms.items() if k.startswith("loss_")}
                 total = sum(loss_terms.values())
                 if not torch.isfinite(total).all():  # a non-finite term makes the sum so
@@ -300,7 +297,6 @@ class PPOTrainer:
                     raise NonFiniteError(
                         self._nonfinite_message(next(bad, "sum of the loss terms"))
                     )
-
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 if ppo.max_grad_norm is not None:

@@ -88,7 +88,21 @@ def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
     assert on_disk["best_iteration"] == max(i for i, r in enumerate(rewards) if r == max(rewards))
 
 
+@pytest.mark.parametrize(
+    "overrides", [("variant=ev", "form.placement=reward"), ("variant=evad", "form=thesis_as_run")]
+)
+def test_other_placements_train_through_the_selected_minibatch_keys(overrides, tmp_path):
+    # The trainer indexes only loss.minibatch_keys(): the shaped reward's extrinsic copy
+    # (placement=reward) and the as-run network loss's inputs must be among them.
+    PPOTrainer(make_cfg(*overrides), tmp_path).fit()
+
+    last = read_metrics(tmp_path / "metrics.csv")[-1]
+    for key in ("loss_objective", "loss_critic", "loss_variance_net", "variance_bonus_mean"):
+        assert math.isfinite(last[key]), key
+
+
 def test_metrics_table_writes_the_union_of_columns_like_csv_dictwriter(tmp_path):
+
     rows = [
         {"cycle": 0, "reward": -1.5},
         {"cycle": 1, "reward": 0.1 + 0.2},
@@ -217,6 +231,9 @@ def test_non_finite_observation_names_the_entry(tmp_path):
         ("ppo.minibatch_size=4096", "exceeds"),
         ("cycles=0", "cycles must be an integer >= 1"),
         ("ppo.lr=0", "ppo.lr must be > 0"),
+        ("form.placement=reward variant=evad", "divides by the advantage"),
+        ("form.count_target=growing", "unknown form.count_target"),
+        ("form.tv_trace_decay=1", "unknown form.tv_trace_decay"),
     ],
 )
 def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, monkeypatch):
@@ -227,10 +244,11 @@ def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, m
 
     monkeypatch.setattr(ppo_module, "make_transformed_env", forbidden)
     with pytest.raises(ConfigError, match=message):
-        PPOTrainer(make_cfg(override), tmp_path)
+        PPOTrainer(make_cfg(*override.split()), tmp_path)
 
 
 def test_unknown_group_choice_lists_the_options(tmp_path):
+
     out = subprocess.run(
         [
             sys.executable,

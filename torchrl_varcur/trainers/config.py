@@ -9,8 +9,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS, TASKS
 from torchrl_varcur.modules.models import POLICIES
-from torchrl_varcur.objectives.ppo_variance import PLACEMENTS
+from torchrl_varcur.objectives.ppo_variance import NETWORK_LOSS_SCALES, PLACEMENTS
 from torchrl_varcur.objectives.variants import FORMS, SIGNALS, VARIANTS
+from torchrl_varcur.variance.estimators import COUNT_TARGETS
 from torchrl_varcur.variance.functional import DIVISIONS
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
@@ -60,6 +61,21 @@ def validate_config(cfg: DictConfig | Mapping) -> DictConfig:
     _number(variant.variance_coeff, "variant.variance_coeff", low=0)
     _choice(form.name, FORMS, "form")
     _choice(form.placement, PLACEMENTS, "form.placement")
+    _choice(form.tv_trace_decay, ("none", "kappa_lmbda"), "form.tv_trace_decay")
+    _choice(form.division_override, (*DIVISIONS, None), "form.division_override")
+    _choice(form.count_target, COUNT_TARGETS, "form.count_target")
+    _choice(form.network_loss_scale, NETWORK_LOSS_SCALES, "form.network_loss_scale")
+    if not isinstance(form.truncation_as_termination, bool):
+        raise ConfigError(
+            f"form.truncation_as_termination must be true or false, got {form.truncation_as_termination!r}"
+        )
+    if form.placement == "reward" and variant.signal is not None and variant.division != "none":
+        raise ConfigError(
+            f"form.placement=reward adds c3 * sigma_hat to the reward before GAE: variant "
+            f"{variant.name!r} divides by the advantage (division {variant.division!r}); use "
+            "a variant without division or another placement"
+        )
+
     _choice(env.name, TASKS, "env.name")
     _positive_int(env, "num_threads", "env.num_threads")
     _choice(cfg.logger.backend, LOGGERS, "logger.backend")

@@ -49,17 +49,6 @@ CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
 # VecNormV2 (which returned NaN on this env, see torchrl_varcur/envs/transforms.py) is noise here.
 warnings.filterwarnings("ignore", message=".*VecNorm", category=FutureWarning)
 
-STAGE_ORDER = [
-    "env step (all)",
-    "  Panda env (IK, physics, observation)",
-    "    of which MuJoCo physics",
-    "  TorchRL transforms",
-    "policy inference",
-    "collector and env wrapping (rest of collect)",
-    "estimators (GAE + variance)",
-    "update (ClipPPOVarianceLoss + Adam)",
-]
-
 
 def ours(cfg) -> tuple[float, dict, float]:
     """Frames/s of a whole ``fit``, seconds per cycle in each stage, and mean seconds per cycle."""
@@ -71,10 +60,12 @@ def ours(cfg) -> tuple[float, dict, float]:
         elapsed = time.perf_counter() - start
         rows = trainer.metrics.rows
     collect = sum(r["time_collect"] for r in rows)
-    stages = {k: v / len(rows) for k, v in timer.totals.items()}
-    stages["collector and env wrapping (rest of collect)"] = (
-        collect - timer.totals["env step (all)"] - timer.totals["policy inference"]
-    ) / len(rows)
+    rest = collect - timer.totals["env step (all)"] - timer.totals["policy inference"]
+    stages = {}
+    for name, seconds in timer.totals.items():  # in the order they were wrapped
+        stages[name] = seconds / len(rows)
+        if name == "policy inference":
+            stages["collector and env wrapping (rest of collect)"] = rest / len(rows)
     per_cycle = sum(r["time_collect"] + r["time_estimate"] + r["time_update"] for r in rows)
     return trainer.frames / elapsed, stages, per_cycle / len(rows)
 
@@ -187,8 +178,7 @@ def main() -> None:
     print(f"  stock TorchRL (DMControlWrapper + {label:<11s}) {stock_fps:8.0f} frames/s")
     print(f"  ratio ours / stock: {ours_fps / stock_fps:.1f} x")
     print(f"  seconds per cycle, ours {ours_cycle:.3f}:")
-    for name in sorted(stages, key=STAGE_ORDER.index):
-        seconds = stages[name]
+    for name, seconds in stages.items():
         print(f"    {name:<48s} {seconds:6.3f}  ({seconds / ours_cycle:4.0%})")
     print(f"  seconds per cycle, stock: collect {stock_collect:.3f}, update {stock_update:.3f}")
     if args.ppo == "angorapy":

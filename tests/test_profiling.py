@@ -23,6 +23,7 @@ def test_stage_timer_accumulates_and_restores():
         assert worker.work(0.02) == 0.02 and worker.work(0.01) == 0.01
         assert ns.step(1) == 2 and ns.step(20) == 21
     assert timer.calls == {"work": 2, "big steps": 1}
+    assert list(timer.totals) == ["work", "big steps"]  # the order they were wrapped in
     assert timer.totals["work"] >= 0.03  # sleep never returns early
     # Class methods come back as the class's, instance attributes as themselves.
     assert "work" not in vars(worker) and worker.work == original

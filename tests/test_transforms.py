@@ -21,10 +21,12 @@ def test_running_moments_equal_numpy_over_the_concatenation(shape):
     seen = []
     for n in (1, 0, 7, 300, 2):
         batch = rng.normal(5.0, 3.0, (n, *shape))
+        if n == 7:  # a float32 tensor, as a rollout's entries are
+            batch = batch.astype(np.float32)
+            moments.update(torch.from_numpy(batch))
+        else:
+            moments.update(batch)
         seen.append(batch)
-        moments.update(torch.as_tensor(batch, dtype=torch.float32) if n == 7 else batch)
-        if n == 7:
-            seen[-1] = batch.astype(np.float32)
     data = np.concatenate(seen).astype(np.float64)
     assert moments.count.item() == len(data)
     np.testing.assert_allclose(moments.mean.numpy(), data.mean(0), rtol=1e-12)

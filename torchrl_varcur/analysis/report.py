@@ -240,21 +240,11 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         ("table", tables["table1"]),
         ("h2", "Tukey HSD, all pairs"),
         ("p", "Full table: `tukey.csv`. Significant pairs:"),
-        (
-            "table",
-            tables["tukey"][tables["tukey"].reject.astype(bool)]
-            if len(tables["tukey"])
-            else tables["tukey"],
-        ),
+        ("table", _significant(tables["tukey"])),
         ("h2", "Welch's ANOVA and Games-Howell (unequal variances)"),
         ("table", tables["welch"]),
         ("p", "Games-Howell significant pairs (full table: `games_howell.csv`):"),
-        (
-            "table",
-            tables["games_howell"][tables["games_howell"].reject.astype(bool)]
-            if len(tables["games_howell"])
-            else tables["games_howell"],
-        ),
+        ("table", _significant(tables["games_howell"])),
         ("h2", "Robust aggregates (rliable style)"),
         (
             "p",
@@ -266,6 +256,11 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
     ]
     blocks += [("img", f) for f in figures]
     return blocks
+
+
+def _significant(pairs: pd.DataFrame) -> pd.DataFrame:
+    """The rows of a pairwise table whose test rejects (the empty table as it is)."""
+    return pairs[pairs.reject.astype(bool)] if len(pairs) else pairs
 
 
 def _fmt_table(df: pd.DataFrame) -> pd.DataFrame:

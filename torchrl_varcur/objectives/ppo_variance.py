@@ -223,7 +223,6 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         return list(dict.fromkeys(wanted))
 
     # ---- the hook: the advantage as the surrogate sees it ----------------------------
-
     def _maybe_normalize_advantage(self, advantage, tensordict, *, update_norm):
         advantage = super()._maybe_normalize_advantage(
             advantage, tensordict, update_norm=update_norm

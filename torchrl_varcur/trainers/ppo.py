@@ -96,22 +96,16 @@ class PPOTrainer:
         self.frames_per_cycle = ppo.frames_per_cycle
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
-        env_kwargs = {
-            "obs_norm": ppo.obs_norm,
-            "gamma": ppo.gamma,
-            "num_threads": cfg.env.num_threads,
-        }
         self.env = make_transformed_env(
-            cfg.env.name, cfg.num_envs, cfg.seed, reward_scaling=ppo.reward_scaling, **env_kwargs
-        )
-        self.eval_env = make_transformed_env(
             cfg.env.name,
-            cfg.eval_episodes,
-            cfg.seed + _EVAL_SEED_OFFSET,
-            reward_scaling=False,
-            **env_kwargs,
+            cfg.num_envs,
+            cfg.seed,
+            obs_norm=ppo.obs_norm,
+            reward_scaling=ppo.reward_scaling,
+            gamma=ppo.gamma,
+            num_threads=cfg.env.num_threads,
         )
-        self.eval_env.reset()  # initialises the evaluation normaliser, loaded from training's at each evaluation
+        self.eval_env = self.make_eval_env(cfg.eval_episodes, cfg.seed + _EVAL_SEED_OFFSET)
         in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
         self.actor = make_actor(
             [POLICY_INPUT],

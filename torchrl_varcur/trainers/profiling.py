@@ -14,7 +14,8 @@ import time
 class StageTimer:
     """Accumulates the wall time spent in instance methods wrapped with :meth:`wrap`.
 
-    Use as a context manager: leaving it restores the original methods.
+    ``totals`` lists the labels in the order they were wrapped. Use as a context manager:
+    leaving it restores the original methods.
 
     Examples:
         >>> import types
@@ -34,6 +35,7 @@ class StageTimer:
     def wrap(self, obj, name: str, label: str, when=None) -> None:
         """Time ``obj.name(...)`` under ``label``; ``when(*args)`` False skips the call's time."""
         inner = getattr(obj, name)
+        self.totals.setdefault(label, 0.0)
 
         @functools.wraps(inner)
         def timed(*args, **kwargs):
@@ -74,9 +76,10 @@ def time_trainer_stages(trainer, timer: StageTimer) -> None:
     """
     env = trainer.env
     timer.wrap(env, "step_and_maybe_reset", "env step (all)")
-    timer.wrap(env.base_env, "_step_physics", "    of which MuJoCo physics")
     timer.wrap(env.base_env, "_step", "  Panda env (IK, physics, observation)")
+    timer.wrap(env.base_env, "_step_physics", "    of which MuJoCo physics")
     timer.wrap(env.transform, "_step", "  TorchRL transforms")
+
     batch = env.batch_size
     timer.wrap(
         trainer.actor,

@@ -1,14 +1,17 @@
 # torchrl_varcur training app: `python examples/train.py variant=evad`.
-# Each group mirrors a choice in the code; every key a sweep might touch is a plain key.
+# The schema (typed keys, checked as Hydra composes) is torchrl_varcur/trainers/schema.py;
+# the variant and form tables are Python (torchrl_varcur/objectives/variants.py), stored
+# in Hydra's ConfigStore: `python examples/train.py --help` lists every group's options.
 defaults:
-  - variant: original      # conf/variant/*.yaml: spec section 6
+  - train_config           # the schema: TrainConfig
+  - variant: original      # original | original_entropy | absolute | noise | tv | tvad | tvad_abs | ev | evad | evad_abs (spec section 6)
   - form: effective        # effective | paper | thesis_as_run (spec section 1)
   - env: panda_reach       # panda_reach | panda_push | panda_reach_sparse | panda_push_sparse
   - ppo: fast              # fast (ours, 2 CPU cores) | angorapy (the thesis' PPO)
   - logger: csv            # csv | tensorboard | wandb | none
   - _self_
 
-seed: 0                    # seeds torch, the env copies, the evaluation env and the noise variant
+seed: 0                    # seeds torch, the env copies, the evaluation env, the noise and the variance network
 # cycles and num_envs come from the ppo preset; override them here (cycles=N num_envs=K).
 eval_every: 5              # evaluate the deterministic policy every k cycles (and at the end)
 eval_episodes: 32          # fresh evaluation episodes per evaluation
@@ -30,4 +33,3 @@ hydra:
     config:
       override_dirname:
         exclude_keys: [progress, resume, hydra.launcher.n_jobs, env.num_threads]
-

@@ -41,6 +41,7 @@ def make_rollout(workers: int, horizon: int, obs_dim: int) -> TensorDict:
             },
         },
         [workers, horizon],
+        names=[None, "time"],
     )
 
 
@@ -67,7 +68,7 @@ def main() -> None:
     critic = ValueOperator(
         MLP(args.obs_dim, 1, num_cells=[64, 64], activation_class=torch.nn.Tanh), ["observation"]
     )
-    net = make_variance_network(["observation"], in_features=args.obs_dim)
+    net = make_variance_network(["observation"], args.obs_dim)
     gae = GAE(gamma=0.99, lmbda=0.95, value_network=critic)
     candidates = {
         "AbsoluteRewardBonus": AbsoluteRewardBonus(),

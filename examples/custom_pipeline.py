@@ -1,8 +1,9 @@
 """A stock TorchRL PPO on Pendulum-v1 with ``ClipPPOVarianceLoss`` swapped in for ``ClipPPOLoss``.
 
-Written the way TorchRL's own PPO example is: GymEnv + transforms, a ``Collector``, ``GAE``,
-a replay buffer for minibatches, Adam. The only changes for the variance term are the loss
-constructor and one call of ``loss.estimator`` next to GAE.
+Written the way TorchRL's own PPO example is: GymEnv + transforms, a ``Collector``, the
+loss's value estimator (GAE), a replay buffer for minibatches, Adam. The only changes for the
+variance term are the loss constructor; ``loss.value_estimator`` is GAE with the variance
+step around it.
 
 Usage: ``python examples/custom_pipeline.py [--variant evad] [--iterations 20]``.
 """
@@ -17,7 +18,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 from torchrl.envs import Compose, DoubleToFloat, GymEnv, StepCounter, TransformedEnv
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives.value import GAE
+from torchrl.objectives import ValueEstimators
 
 from torchrl_varcur.objectives import ClipPPOVarianceLoss
 
@@ -65,9 +66,7 @@ def run(
         critic_coeff=0.5,
         normalize_advantage=True,
     )
-    gae = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False)
-    if loss.variance_network is not None:  # materialise the EV network's lazy layers before Adam
-        loss.variance_network(env.fake_tensordict())
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
     optim = torch.optim.Adam(loss.parameters(), lr=3e-4)
     collector = Collector(
         env,
@@ -83,10 +82,7 @@ def run(
     )
     rewards = []
     for i, rollout in enumerate(collector):
-        with torch.no_grad():
-            gae(rollout)
-            if loss.estimator is not None:
-                loss.estimator(rollout)  # sigma_hat, once per rollout, like GAE
+        loss.value_estimator(rollout)  # GAE and sigma_hat, once per rollout
         buffer.extend(rollout.reshape(-1))
         for _ in range(epochs):
             for batch in buffer:

@@ -19,10 +19,17 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, is_complete
+from torchrl_varcur.trainers import (
+    ConfigError,
+    NonFiniteError,
+    PPOTrainer,
+    is_complete,
+    register_configs,
+)
 from torchrl_varcur.trainers.run_dir import clear_error, has_checkpoint, write_error
 
 log = logging.getLogger("train")
+register_configs()  # the schema and the variant / form tables, before Hydra composes
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")

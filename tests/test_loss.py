@@ -1,6 +1,7 @@
 """ClipPPOVarianceLoss: inert in the thesis' form, effective in ours (spec sections 1, 4, 5)."""
 
 import importlib.util
+import inspect
 import pathlib
 
 import pytest
@@ -9,10 +10,18 @@ from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torchrl._utils import _standardize
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from torchrl.objectives.value import GAE
 
-from torchrl_varcur.objectives import FORMS, VARIANTS, ClipPPOVarianceLoss
+from torchrl_varcur.objectives import (
+    FORMS,
+    VARIANTS,
+    ClipPPOVarianceLoss,
+    VarianceValueEstimator,
+    get_form,
+    get_variant,
+    realise,
+)
 from torchrl_varcur.variance import (
     PooledVarianceEstimator,
     TrueVarianceEstimator,
@@ -22,6 +31,7 @@ from torchrl_varcur.variance.functional import variance_term
 
 OBS, ACT, B, T = 5, 2, 4, 16
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+SIGNAL_VARIANTS = sorted(v for v, row in VARIANTS.items() if row.signal is not None)
 
 
 def make_actor_critic(seed=0):
@@ -37,7 +47,8 @@ def make_actor_critic(seed=0):
     return actor, critic
 
 
-def make_rollout(actor, critic, seed=1, reward=None, done_p=0.1):
+def make_rollout(actor, critic=None, seed=1, reward=None, done_p=0.1):
+    """A ``[B, T]`` rollout with actions and log-probs; with ``critic``, GAE's advantage."""
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(B, T + 1, OBS, generator=g)
     done = torch.rand(B, T, 1, generator=g) < done_p
@@ -52,10 +63,12 @@ def make_rollout(actor, critic, seed=1, reward=None, done_p=0.1):
             },
         },
         [B, T],
+        names=[None, "time"],
     )
     with torch.no_grad():
         actor(td)
-        GAE(gamma=0.99, lmbda=0.95, value_network=critic)(td)
+        if critic is not None:
+            GAE(gamma=0.99, lmbda=0.95, value_network=critic)(td)
     return td
 
 
@@ -63,7 +76,7 @@ def grads(loss_module, td, params):
     for p in params:
         p.grad = None
     out = loss_module(td)
-    total = sum(v for k, v in out.items() if k.startswith("loss_"))
+    total = sum(v.sum() for k, v in out.items() if k.startswith("loss_"))
     total.backward()
     return [p.grad.clone() for p in params], out
 
@@ -71,18 +84,28 @@ def grads(loss_module, td, params):
 KW = {"entropy_bonus": False, "normalize_advantage": True, "critic_coeff": 0.5, "clip_value": 0.2}
 
 
-@pytest.mark.parametrize("variant", ["absolute", "noise", "tv", "tvad", "tvad_abs", "ev", "evad"])
+def variant_loss(variant, actor, critic, form="effective", **kw):
+    loss = ClipPPOVarianceLoss.from_variant(variant, actor, critic, form=form, **kw)
+    return loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+
+
+@pytest.mark.parametrize("variant", SIGNAL_VARIANTS)
 @pytest.mark.parametrize("form", ["paper", "thesis_as_run"])
 def test_objective_placement_is_inert(variant, form):
     actor, critic = make_actor_critic()
-    td = make_rollout(actor, critic)
-    plain = ClipPPOLoss(actor, critic, **KW)
-    ours = ClipPPOVarianceLoss.from_variant(variant, actor, critic, form=form, **KW)
+    td = make_rollout(actor)
+    ours = variant_loss(variant, actor, critic, form=form, **KW)
     assert ours.placement == "objective"
-    with torch.no_grad():
-        ours.estimator(td)
+    plain = ClipPPOLoss(actor, critic, **KW)
+    plain.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    if ours.truncation_as_termination:  # the as-run value estimator's first step
+        td["next", "terminated"] = td["next", "done"].clone()
+    plain_td = td.clone()
+    plain.value_estimator(plain_td)
+    ours.value_estimator(td)
+    torch.testing.assert_close(td["advantage"], plain_td["advantage"], rtol=0, atol=0)
     params = list(actor.parameters()) + list(critic.parameters())
-    g_plain, out_plain = grads(plain, td.reshape(-1), params)
+    g_plain, out_plain = grads(plain, plain_td.reshape(-1), params)
     g_ours, out_ours = grads(ours, td.reshape(-1), params)
     for a, b in zip(g_plain, g_ours, strict=True):
         assert torch.equal(a, b)
@@ -90,6 +113,11 @@ def test_objective_placement_is_inert(variant, form):
     assert out_ours["loss_variance"].item() != 0.0
     assert not out_ours["loss_variance"].requires_grad
     assert torch.equal(out_plain["loss_objective"], out_ours["loss_objective"])
+    # Sign: eq. 6 maximises + c3 sigma (paper: -c3 mean); the thesis code added + c3 mean.
+    expected_sign = 1.0 if form == "thesis_as_run" else -1.0
+    assert torch.sign(out_ours["loss_variance"]) == expected_sign * torch.sign(
+        out_ours["variance_term_mean"]
+    )
 
 
 def _hand_advantage(td, loss, normalize):
@@ -107,7 +135,14 @@ def test_advantage_placement_equals_clip_ppo_with_shifted_advantage(division, no
     td = make_rollout(actor, critic)
     TrueVarianceEstimator()(td)
     kw = {**KW, "normalize_advantage": normalize}
-    ours = ClipPPOVarianceLoss(actor, critic, variance_coeff=0.06, division=division, **kw)
+    ours = ClipPPOVarianceLoss(
+        actor,
+        critic,
+        variance_estimator=TrueVarianceEstimator(),
+        variance_coeff=0.06,
+        division=division,
+        **kw,
+    )
     flat = td.reshape(-1)
     shifted = flat.clone().set("advantage", _hand_advantage(flat, ours, normalize))
     plain = ClipPPOLoss(actor, critic, **{**kw, "normalize_advantage": False})
@@ -126,10 +161,11 @@ def test_advantage_placement_with_constant_bonus_only_shifts():
     actor, critic = make_actor_critic()
     td = make_rollout(actor, critic).reshape(-1)
     td["variance_bonus"] = torch.full_like(td["advantage"], 2.0)
+    kw = {**KW, "normalize_advantage": False}
     ours = ClipPPOVarianceLoss(
-        actor, critic, variance_coeff=0.5, **{**KW, "normalize_advantage": False}
+        actor, critic, variance_estimator=TrueVarianceEstimator(), variance_coeff=0.5, **kw
     )
-    ref = ClipPPOLoss(actor, critic, **{**KW, "normalize_advantage": False})
+    ref = ClipPPOLoss(actor, critic, **kw)
     shifted = td.clone().set("advantage", td["advantage"] + 1.0)
     torch.testing.assert_close(
         ours(td)["loss_objective"], ref(shifted)["loss_objective"], rtol=0, atol=0
@@ -138,46 +174,61 @@ def test_advantage_placement_with_constant_bonus_only_shifts():
 
 def test_reward_placement_shapes_reward_before_gae():
     actor, critic = make_actor_critic()
-    td = make_rollout(actor, critic).exclude(
-        "advantage", "value_target", "state_value", ("next", "state_value")
+    td = make_rollout(actor)
+    ours = ClipPPOVarianceLoss(
+        actor,
+        critic,
+        variance_estimator=TrueVarianceEstimator(),
+        placement="reward",
+        variance_coeff=0.3,
+        **KW,
     )
-    TrueVarianceEstimator()(td)
-    ours = ClipPPOVarianceLoss(actor, critic, placement="reward", variance_coeff=0.3, **KW)
     ours.make_value_estimator(gamma=0.99, lmbda=0.95)
     shaped = td.clone()
-    shaped["next", "reward"] = td["next", "reward"] + 0.3 * td["variance_bonus"]
+    shaped["next", "reward"] = (
+        td["next", "reward"] + 0.3 * TrueVarianceEstimator()(td.clone())["variance_bonus"]
+    )
     ref = ClipPPOLoss(actor, critic, **KW)
     ref.make_value_estimator(gamma=0.99, lmbda=0.95)
+    # The loss computing its own advantage (ClipPPOLoss's path) shapes first ...
     torch.testing.assert_close(ours(td)["loss_objective"], ref(shaped)["loss_objective"])
     assert ("next", "reward_extrinsic") not in td.keys(True)  # the input is left alone
-    # With an advantage computed outside, the reward must have been shaped first.
+    # ... and so does its value estimator, once per rollout or again each epoch.
+    once = td.clone()
+    ours.value_estimator(once)
+    twice = once.clone()
+    ours.value_estimator(twice)
+    for rollout in (once, twice):
+        torch.testing.assert_close(rollout["next", "reward"], shaped["next", "reward"])
+        torch.testing.assert_close(rollout["next", "reward_extrinsic"], td["next", "reward"])
+    torch.testing.assert_close(once["advantage"], twice["advantage"], rtol=0, atol=0)
+    # With an advantage computed outside, unshaped: refused.
     gae_td = td.clone()
     GAE(gamma=0.99, lmbda=0.95, value_network=critic)(gae_td)
-    with pytest.raises(RuntimeError, match="shape_reward"):
+    TrueVarianceEstimator()(gae_td)
+    with pytest.raises(KeyError, match="not shaped"):
         ours(gae_td.reshape(-1))
-    pre = td.clone()
-    ours.shape_reward(pre)
-    torch.testing.assert_close(pre["next", "reward"], shaped["next", "reward"])
-    with pytest.raises(RuntimeError, match="already"):
-        ours.shape_reward(pre)
 
 
 def test_diagnostics_and_keys():
     actor, critic = make_actor_critic()
-    td = make_rollout(actor, critic)
-    loss = ClipPPOVarianceLoss.from_variant("evad", actor, critic, **KW)
-    loss.estimator(td)
+    td = make_rollout(actor)
+    loss = variant_loss("evad", actor, critic, **KW)
+    loss.value_estimator(td)
     out = loss(td.reshape(-1))
     plain = ClipPPOLoss(actor, critic, **KW)(td.reshape(-1))
     assert set(plain.keys()) <= set(out.keys())
+    assert set(out.keys()) == set(loss.out_keys) | {"explained_variance"} - {"entropy"}
     for key in (
         "loss_variance",
         "loss_variance_net",
         "variance_bonus_mean",
         "variance_bonus_std",
+        "variance_term_mean",
         "division_clamped_frac",
     ):
         assert key in out.keys(), key
+        assert key in loss.out_keys, key
     adv = _standardize(td.reshape(-1)["advantage"])
     torch.testing.assert_close(out["division_clamped_frac"], (adv.abs() < 0.1).float().mean())
     # The EV network trains through loss_variance_net only.
@@ -186,36 +237,38 @@ def test_diagnostics_and_keys():
     assert all(p.grad is None for p in actor.parameters())
 
 
-def test_loss_runs_its_estimator_when_bonus_missing():
+def test_a_forgotten_estimator_call_is_an_error_not_a_minibatch_estimate():
     actor, critic = make_actor_critic()
-    td = make_rollout(actor, critic)
-    loss = ClipPPOVarianceLoss(actor, critic, estimator=TrueVarianceEstimator(), **KW)
-    with_bonus = td.clone()
-    TrueVarianceEstimator()(with_bonus)
-    torch.testing.assert_close(loss(td)["loss_objective"], loss(with_bonus)["loss_objective"])
+    td = make_rollout(actor, critic)  # GAE ran, the variance step did not
+    loss = variant_loss("tv", actor, critic, **KW)
+    with pytest.raises(KeyError, match="loss.value_estimator"):
+        loss(td.reshape(-1))
+    # ... and the signal itself refuses a flat minibatch: it would treat samples as time.
+    with pytest.raises(ValueError, match="no dimension named 'time'"):
+        TrueVarianceEstimator()(td.reshape(-1))
 
 
 @pytest.mark.parametrize("form", sorted(FORMS))
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_every_variant_and_form_runs(variant, form):
     actor, critic = make_actor_critic()
-    td = make_rollout(actor, critic)
+    td = make_rollout(actor)
     kw = {k: v for k, v in KW.items() if k != "entropy_bonus"}
-    loss = ClipPPOVarianceLoss.from_variant(variant, actor, critic, form=form, **kw)
-    if loss.estimator is not None:
-        loss.estimator(td)
+    loss = variant_loss(variant, actor, critic, form=form, **kw)
+    loss.value_estimator(td)
     torch.manual_seed(0)  # the entropy of a TanhNormal is a sample estimate
     out = loss(td.reshape(-1))
     for key, value in out.items():
         assert torch.isfinite(value).all(), key
-    # The trainer indexes minibatches of only the entries the loss reads: same result.
+    # The trainer indexes minibatches of only the loss's in_keys: same result.
     torch.manual_seed(0)
-    selected = loss(td.reshape(-1).select(*loss.minibatch_keys(), strict=False))
+    selected = loss(td.reshape(-1).select(*loss.in_keys, strict=False))
     torch.testing.assert_close(selected, out, rtol=0, atol=0)
 
     spec = VARIANTS[variant]
     assert loss.variance_coeff == spec.variance_coeff
-    assert ("loss_entropy" in out.keys()) == (spec.entropy_coeff > 0)
+    assert loss.entropy_coeff.item() == pytest.approx(spec.entropy_coeff)
+    assert "loss_entropy" in out.keys()  # ClipPPOLoss's default entropy_bonus=True is kept
 
 
 @pytest.mark.parametrize(
@@ -226,9 +279,9 @@ def test_every_variant_and_form_runs(variant, form):
 @pytest.mark.parametrize("variant", ["absolute", "tvad", "evad", "evad_abs"])
 def test_numerically_safe_rewards(variant, reward):
     actor, critic = make_actor_critic()
-    td = make_rollout(actor, critic, reward=reward)
-    loss = ClipPPOVarianceLoss.from_variant(variant, actor, critic, **KW)
-    loss.estimator(td)
+    td = make_rollout(actor, reward=reward)
+    loss = variant_loss(variant, actor, critic, **KW)
+    loss.value_estimator(td)
     flat = td.reshape(-1)
     flat["advantage"] = torch.zeros_like(flat["advantage"])  # zero advantages too
     out = loss(flat)
@@ -237,7 +290,7 @@ def test_numerically_safe_rewards(variant, reward):
 
 
 def test_untrained_network_with_counts_near_one_is_finite():
-    net = make_variance_network(["observation"], in_features=OBS)
+    net = make_variance_network(["observation"], OBS)
     with torch.no_grad():
         last = net.module.mlp[-1]
         last.weight.zero_()
@@ -247,7 +300,9 @@ def test_untrained_network_with_counts_near_one_is_finite():
     PooledVarianceEstimator(net)(td)
     for key in ("variance_bonus", "variance_target", "count_target"):
         assert torch.isfinite(td[key]).all()
-    loss = ClipPPOVarianceLoss(actor, critic, division="signed", variance_network=net, **KW)
+    loss = ClipPPOVarianceLoss(
+        actor, critic, variance_estimator=PooledVarianceEstimator(net), division="signed", **KW
+    )
     assert all(torch.isfinite(v).all() for v in loss(td.reshape(-1)).values())
 
 
@@ -257,18 +312,172 @@ def test_bad_arguments_raise():
         ClipPPOVarianceLoss(actor, critic, variance_coeff=-0.1)
     with pytest.raises(ValueError, match="variance_coeff"):
         ClipPPOVarianceLoss(actor, critic, variance_coeff=float("nan"))
-    with pytest.raises(ValueError, match="placement"):
+    with pytest.raises(ValueError, match="unknown placement"):
         ClipPPOVarianceLoss(actor, critic, placement="value")
-    with pytest.raises(ValueError, match="division"):
+    with pytest.raises(ValueError, match="unknown division"):
         ClipPPOVarianceLoss(actor, critic, division="log")
     with pytest.raises(ValueError, match="eps"):
         ClipPPOVarianceLoss(actor, critic, eps=0.0)
-    with pytest.raises(ValueError, match="no advantage"):
+    with pytest.raises(ValueError, match="objective_sign"):
+        ClipPPOVarianceLoss(actor, critic, objective_sign=0.5)
+    with pytest.raises(ValueError, match="cannot divide"):
         ClipPPOVarianceLoss(actor, critic, placement="reward", division="signed")
     with pytest.raises(ValueError, match="unknown variant"):
         ClipPPOVarianceLoss.from_variant("curious", actor, critic)
     with pytest.raises(ValueError, match="unknown form"):
         ClipPPOVarianceLoss.from_variant("tv", actor, critic, form="literal")
+    lazy = ValueOperator(MLP(out_features=1, num_cells=[4]), in_keys=["observation"])
+    with pytest.raises(ValueError, match="in_features"):
+        ClipPPOVarianceLoss.from_variant("ev", actor, lazy)
+
+
+def test_bonus_and_advantage_shapes_must_match():
+    actor, critic = make_actor_critic()
+    td = make_rollout(actor, critic).reshape(-1)
+    td["variance_bonus"] = torch.ones(td.shape[0])  # [N] against the advantage's [N, 1]
+    loss = ClipPPOVarianceLoss(actor, critic, variance_estimator=TrueVarianceEstimator(), **KW)
+    with pytest.raises(ValueError, match="must match"):
+        loss(td)
+
+
+# ---- ClipPPOLoss's whole contract: swapping the class name loses nothing --------------------
+def _pair(**kw):
+    actor, critic = make_actor_critic()
+    return actor, critic, ClipPPOLoss(actor, critic, **kw), ClipPPOVarianceLoss(actor, critic, **kw)
+
+
+@pytest.mark.parametrize("reduction", ["mean", "sum", "none"])
+@pytest.mark.parametrize("functional", [True, False])
+@pytest.mark.parametrize("normalize", [True, False])
+@pytest.mark.parametrize("precomputed", [True, False])
+def test_without_a_signal_it_is_clip_ppo_loss(reduction, functional, normalize, precomputed):
+    kw = {"reduction": reduction, "functional": functional, "normalize_advantage": normalize}
+    actor, critic, plain, ours = _pair(**kw)
+    td = make_rollout(actor, critic if precomputed else None)
+    data = td.reshape(-1) if precomputed else td
+    params = list(actor.parameters()) + list(critic.parameters())
+    torch.manual_seed(0)
+    g_plain, out_plain = grads(plain, data.clone(), params)
+    torch.manual_seed(0)
+    g_ours, out_ours = grads(ours, data.clone(), params)
+    for a, b in zip(g_plain, g_ours, strict=True):
+        assert torch.equal(a, b)
+    for key in out_plain.keys():
+        assert torch.equal(out_plain[key], out_ours[key]), key
+    # loss_variance is there, zero, and shaped like the other loss_* terms.
+    assert out_ours["loss_variance"].shape == out_ours["loss_objective"].shape
+    assert not out_ours["loss_variance"].any()
+
+
+def test_advantage_norm_is_updated_as_clip_ppo_loss_updates_it():
+    from torchrl.modules.value_norm import RunningValueNorm
+
+    actor, critic = make_actor_critic()
+    plain = ClipPPOLoss(actor, critic, advantage_norm=RunningValueNorm(shape=(1,)))
+    ours = ClipPPOVarianceLoss(
+        actor,
+        critic,
+        advantage_norm=RunningValueNorm(shape=(1,)),
+        variance_estimator=TrueVarianceEstimator(),
+    )
+    td = make_rollout(actor)  # no advantage: both losses compute it and update the norm
+    for _ in range(2):
+        torch.manual_seed(0)
+        a = plain(td.clone())
+        torch.manual_seed(0)
+        b = ours(td.clone())
+    torch.testing.assert_close(
+        plain.advantage_norm.state_dict(), ours.advantage_norm.state_dict(), rtol=0, atol=0
+    )
+    assert not torch.equal(a["loss_objective"], b["loss_objective"])  # the term acts
+
+
+def test_defaults_and_deprecated_aliases_are_clip_ppo_loss_s():
+    actor, critic = make_actor_critic()
+    plain, ours = ClipPPOLoss(actor, critic), ClipPPOVarianceLoss(actor, critic)
+    for attr in ("entropy_bonus", "normalize_advantage", "loss_critic_type", "reduction"):
+        assert getattr(plain, attr) == getattr(ours, attr), attr
+    for buf in ("entropy_coeff", "critic_coeff", "clip_epsilon"):
+        assert torch.equal(getattr(plain, buf), getattr(ours, buf)), buf
+    aliased = ClipPPOVarianceLoss(actor=actor, critic=critic)
+    assert aliased.actor_network is not None and aliased.critic_network is not None
+    aliased = ClipPPOVarianceLoss.from_variant("tv", actor=actor, critic=critic)
+    assert aliased.critic_network is not None
+    # from_variant: the caller's ClipPPOLoss arguments win over the variant's c2.
+    loss = ClipPPOVarianceLoss.from_variant("original", actor, critic, entropy_coeff=0.02)
+    assert loss.entropy_coeff.item() == pytest.approx(0.02)
+    loss = ClipPPOVarianceLoss.from_variant("original", actor, critic, entropy_coeff=0.0)
+    td = make_rollout(actor, critic).reshape(-1)
+    assert loss(td)["loss_entropy"].item() == 0.0
+
+
+def test_keyword_call_and_select_out_keys():
+    # ClipPPOLoss's @dispatch: tensors as keyword arguments named after the in_keys
+    # ("next_reward" for ("next", "reward")), a tuple of the selected out_keys back.
+    actor, critic, plain, ours = _pair()
+    td = make_rollout(actor, critic).reshape(-1)
+
+    def kwargs_for(loss):
+        return {
+            "_".join(key) if isinstance(key, tuple) else key: td[key]
+            for key in loss.in_keys
+            if key in td.keys(True)
+        }
+
+    for loss in (plain, ours):
+        loss.select_out_keys("loss_objective", "loss_critic")
+        out = loss(**kwargs_for(loss))
+        assert isinstance(out, tuple) and len(out) == 2
+        # The same entries as a tensordict (ClipPPOLoss's in_keys lack the advantage, so
+        # it estimates one from the given entries either way).
+        full = loss(td.select(*(k for k in loss.in_keys if k in td.keys(True))))
+        torch.testing.assert_close(out[0], full["loss_objective"], rtol=0, atol=0)
+        torch.testing.assert_close(out[1], full["loss_critic"], rtol=0, atol=0)
+    # With the advantage given, both losses return the same numbers.
+    a, b = plain(td.clone()), ours(td.clone())
+    assert torch.equal(a["loss_objective"], b["loss_objective"])
+
+
+def test_set_keys_reach_the_value_estimator_and_the_signal():
+    actor, critic = make_actor_critic()
+    loss = variant_loss("tv", actor, critic, **KW)
+    loss.set_keys(advantage="adv", variance_bonus="sigma")
+    td = make_rollout(actor)
+    loss.value_estimator(td)
+    assert "adv" in td.keys() and "sigma" in td.keys() and "advantage" not in td.keys()
+    assert "sigma" in loss.in_keys and "adv" in loss.in_keys
+    out = loss(td.reshape(-1))
+    assert torch.isfinite(out["variance_bonus_mean"])
+
+
+@pytest.mark.parametrize("value_type", [ValueEstimators.TD0, ValueEstimators.TDLambda])
+def test_other_torchrl_value_estimators_get_the_variance_step(value_type):
+    actor, critic = make_actor_critic()
+    loss = ClipPPOVarianceLoss.from_variant("tv", actor, critic, **KW)
+    loss.make_value_estimator(value_type, gamma=0.99)
+    assert isinstance(loss.value_estimator, VarianceValueEstimator)
+    td = make_rollout(actor)
+    loss.value_estimator(td)
+    assert "variance_bonus" in td.keys() and "advantage" in td.keys()
+    # The default estimator, built lazily as TorchRL does, is wrapped too.
+    lazy = ClipPPOVarianceLoss.from_variant("tv", actor, critic, **KW)
+    assert isinstance(lazy.value_estimator, VarianceValueEstimator)
+
+
+def test_the_hook_we_override_is_still_clip_ppo_loss_s():
+    # The one private extension point we use: if TorchRL renames or re-signs it, fail here.
+    params = list(inspect.signature(ClipPPOLoss._maybe_normalize_advantage).parameters)
+    assert params == ["self", "advantage", "tensordict", "update_norm"]
+
+
+def test_realised_spec_records_what_the_form_changes():
+    spec = realise(get_variant("evad"), get_form("thesis_as_run"))
+    assert spec.division == "signed_batch_mean" and spec.placement == "objective"
+    assert spec.variant == "evad" and spec.form == "thesis_as_run"
+    changed = realise(
+        type(get_variant("tv"))("tv", variance_coeff=0.3, signal="tv"), get_form("effective")
+    )
+    assert changed.variant == "tv[variance_coeff=0.3]"
 
 
 def _custom_pipeline():
@@ -280,11 +489,14 @@ def _custom_pipeline():
     return module
 
 
-@pytest.mark.parametrize("variant", ["absolute", "noise", "tv", "tvad", "ev"])
+@pytest.mark.parametrize(
+    "variant", ["absolute", "noise", "tv", "tvad", "tvad_abs", "ev", "evad", "evad_abs"]
+)
 def test_short_training_in_thesis_form_ends_bitwise_equal_to_original(variant):
     pipeline = _custom_pipeline()
     quiet = {"iterations": 2, "frames_per_batch": 200, "epochs": 2, "log": lambda *_: None}
-    reference, _ = pipeline.run("original", **quiet)
+    # As-run treats time limits as terminal: compare with original under the same rule.
+    reference, _ = pipeline.run("original", form="thesis_as_run", **quiet)
     actor, _ = pipeline.run(variant, form="thesis_as_run", **quiet)
     for a, b in zip(reference.parameters(), actor.parameters(), strict=True):
         assert torch.equal(a, b)

@@ -92,7 +92,7 @@ def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
     "overrides", [("variant=ev", "form.placement=reward"), ("variant=evad", "form=thesis_as_run")]
 )
 def test_other_placements_train_through_the_selected_minibatch_keys(overrides, tmp_path):
-    # The trainer indexes only loss.minibatch_keys(): the shaped reward's extrinsic copy
+    # The trainer indexes only loss.in_keys: the shaped reward's extrinsic copy
     # (placement=reward) and the as-run network loss's inputs must be among them.
     PPOTrainer(make_cfg(*overrides), tmp_path).fit()
 
@@ -224,19 +224,20 @@ def test_non_finite_observation_names_the_entry(tmp_path):
     [
         ("ppo.frames_per_cycle=201", "divisible by num_envs"),
         ("ppo.frames_per_cycle=128", "shorter than an episode"),
-        ("variant.variance_coeff=-0.1", "variant.variance_coeff must be >= 0"),
+        ("variant.variance_coeff=-0.1", "variant.variance_coeff must be a finite number >= 0"),
         ("ppo.critic_coeff=-1", "ppo.critic_coeff must be >= 0"),
-        ("env.name=PandaSlide", "valid choices: \\['PandaPush', 'PandaPushDense'"),
-        ("variant.signal=curiosity", "unknown variant.signal"),
         ("ppo.minibatch_size=4096", "exceeds"),
         ("cycles=0", "cycles must be an integer >= 1"),
         ("ppo.lr=0", "ppo.lr must be > 0"),
-        ("form.placement=reward variant=evad", "divides by the advantage"),
-        ("form.count_target=growing", "unknown form.count_target"),
-        ("form.tv_trace_decay=1", "unknown form.tv_trace_decay"),
+        ("form.placement=reward variant=evad", "cannot divide by the advantage"),
+        ("variant=original variant.division=signed", "no signal to divide"),
+        ("env.num_threads=0", "env.num_threads must be an integer >= 1"),
+        ("ppo.num_cells=[]", "ppo.num_cells must be a non-empty list"),
+        ("+cylces=2", "unknown config key cylces"),
     ],
 )
 def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, monkeypatch):
+    # (Unknown choices of typed fields fail earlier still, as Hydra composes: test_conf.py.)
     import torchrl_varcur.trainers.ppo as ppo_module
 
     def forbidden(*args, **kwargs):

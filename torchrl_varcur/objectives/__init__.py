@@ -1,7 +1,22 @@
-"""PPO losses with the reward-variance term, and the thesis' variant table."""
+"""PPO losses with the reward-variance term, the variance step around GAE, and the variant table."""
 
-from torchrl_varcur.objectives.ppo_variance import PLACEMENTS, ClipPPOVarianceLoss, make_estimator
-from torchrl_varcur.objectives.variants import FORMS, VARIANTS, Form, Variant, get_form, get_variant
+from torchrl_varcur.objectives.ppo_variance import (
+    PLACEMENTS,
+    ClipPPOVarianceLoss,
+    input_features,
+    make_estimator,
+)
+from torchrl_varcur.objectives.value import VarianceValueEstimator
+from torchrl_varcur.objectives.variants import (
+    FORMS,
+    VARIANTS,
+    Form,
+    VarianceSpec,
+    Variant,
+    get_form,
+    get_variant,
+    realise,
+)
 
 __all__ = [
     "FORMS",
@@ -10,7 +25,11 @@ __all__ = [
     "ClipPPOVarianceLoss",
     "Form",
     "Variant",
+    "VarianceSpec",
+    "VarianceValueEstimator",
     "get_form",
     "get_variant",
+    "input_features",
     "make_estimator",
+    "realise",
 ]

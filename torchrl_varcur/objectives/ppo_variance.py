@@ -1,14 +1,17 @@
 """``ClipPPOVarianceLoss``: TorchRL's ``ClipPPOLoss`` with the reward-variance term (spec sections 4-5).
 
 This is where the variance term enters PPO. Everything else — surrogate, clipping, critic
-loss, entropy, keys, value estimator — is ``ClipPPOLoss``'s own: the subclass hooks into
-the one place where the advantage is final (``_maybe_normalize_advantage``, after the
-optional z-scoring) and, per ``placement``:
+loss, entropy, keys, reductions, call styles — is ``ClipPPOLoss``'s own. Per ``placement``:
 
 * ``advantage``: ``A' = A + c3 * sigma_hat * factor`` replaces ``A`` in the clipped surrogate;
 * ``reward``: ``r' = r + c3 * sigma_hat`` before the advantage is estimated;
-* ``objective``: ``loss_variance = -c3 * mean(sigma_hat * factor)``, as the thesis did.
-  ``sigma_hat`` is data, so this term has no gradient: it changes the reported loss only.
+* ``objective``: ``loss_variance = sign * c3 * mean(sigma_hat * factor)``, as the thesis did
+  (``sign = -1``: eq. 6 maximises the term; ``+1``: the thesis code's sign). ``sigma_hat`` is
+  data, so this term has no gradient: it changes the reported loss only.
+
+``sigma_hat`` itself comes from the loss's value estimator
+(:class:`~torchrl_varcur.objectives.value.VarianceValueEstimator`, installed by
+:meth:`ClipPPOVarianceLoss.make_value_estimator`), once per rollout, like the advantage.
 """
 
 from __future__ import annotations
@@ -18,293 +21,417 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
+from torch import nn
 from torchrl.objectives import ClipPPOLoss
 
-from torchrl_varcur.objectives.variants import Form, Variant, get_form, get_variant, realise
+from torchrl_varcur.objectives.value import VarianceValueEstimator
+from torchrl_varcur.objectives.variants import (
+    Division,
+    NetworkLossScale,
+    Placement,
+    Signal,
+    VarianceSpec,
+    check_placement,
+    get_form,
+    get_variant,
+    realise,
+)
 from torchrl_varcur.variance.estimators import (
     AbsoluteRewardBonus,
     PooledVarianceEstimator,
     TrueVarianceEstimator,
     UniformNoiseBonus,
+    VarianceBonusBase,
 )
-from torchrl_varcur.variance.functional import DIVISIONS, away_from_zero, variance_term
+from torchrl_varcur.variance.functional import away_from_zero, variance_term
 from torchrl_varcur.variance.network import make_variance_network
 
-PLACEMENTS = ("advantage", "reward", "objective")
-NETWORK_LOSS_SCALES = ("none", "c3")
-EXTRINSIC_REWARD = "reward_extrinsic"
+PLACEMENTS = tuple(p.value for p in Placement)
+NETWORK_LOSS_SCALES = tuple(s.value for s in NetworkLossScale)
+DIAGNOSTICS = (
+    "variance_bonus_mean",
+    "variance_bonus_std",
+    "variance_term_mean",
+    "division_clamped_frac",
+)
 
 
 class ClipPPOVarianceLoss(ClipPPOLoss):
     """Clipped PPO with a reward-variance bonus ``sigma_hat`` (thesis eq. 6 and 12).
 
+    A drop-in for ``ClipPPOLoss``: the same arguments, defaults, keys, reductions and call
+    styles. Without a ``variance_estimator`` it computes exactly what ``ClipPPOLoss`` does.
+
     Args:
         actor_network, critic_network: as for ``ClipPPOLoss``.
 
     Keyword Args:
+        variance_estimator (VarianceBonusBase, optional): the signal module, e.g.
+            :class:`~torchrl_varcur.variance.TrueVarianceEstimator`. It runs inside
+            ``loss.value_estimator``, once per rollout.
         variance_coeff (float): c3 >= 0. Defaults to ``0.06``.
         placement (str): ``"advantage"`` (default), ``"reward"`` or ``"objective"``.
         division (str): ``"none"``, ``"signed"``, ``"abs"`` or ``"signed_batch_mean"`` (eq. 12).
         eps (float): division guard, ``|A| >= eps``. Defaults to ``0.1``.
-        estimator (TensorDictModuleBase, optional): writes ``"variance_bonus"`` when the input
-            lacks it (e.g. :class:`~torchrl_varcur.variance.TrueVarianceEstimator`). Like GAE,
-            it needs the rollout's time dimension: run it once per rollout, before minibatching.
-        variance_network (TensorDictModuleBase, optional): Estimated Variance network, trained
-            by ``loss_variance_net``; defaults to a :class:`PooledVarianceEstimator`'s own.
+        objective_sign (float): sign of ``loss_variance`` under ``placement="objective"``:
+            ``-1`` (eq. 6, default) or ``+1`` (the thesis code).
         network_loss_scale (str): ``"none"`` or ``"c3"`` (as-run: ``c3 * L``, divided by the
             minibatch mean advantage when a division is set).
-        **clip_ppo_kwargs: passed to ``ClipPPOLoss``.
+        truncation_as_termination (bool): the value estimator treats time limits as
+            terminal (as-run). Defaults to ``False``.
+        **kwargs: ``ClipPPOLoss``'s own arguments.
 
-    Returns (``forward``): everything ``ClipPPOLoss`` returns, plus ``loss_variance``,
-    ``loss_variance_net`` (with a variance network), ``variance_bonus_mean``,
+    Returns (``forward``): everything ``ClipPPOLoss`` returns, plus ``loss_variance`` (shaped
+    like the other ``loss_*`` under every ``reduction``), ``loss_variance_net`` (when the
+    signal has a network) and, with a signal, the diagnostics ``variance_bonus_mean``,
     ``variance_bonus_std``, ``variance_term_mean`` (``c3 * mean(sigma_hat * factor)``) and
-    ``division_clamped_frac``.
+    ``division_clamped_frac``. Sum the ``loss_*`` entries, as for any TorchRL loss.
 
     Examples:
-        >>> loss = ClipPPOVarianceLoss.from_variant("evad", actor, critic)  # doctest: +SKIP
-        >>> gae(rollout); loss.estimator(rollout)                           # doctest: +SKIP
-        >>> sum(v for k, v in loss(minibatch).items() if k.startswith("loss_"))  # doctest: +SKIP
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import NormalParamExtractor, TensorDictModule
+        >>> from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+        >>> actor = ProbabilisticActor(
+        ...     TensorDictModule(torch.nn.Sequential(MLP(3, 4, num_cells=[8]),
+        ...         NormalParamExtractor()), in_keys=["observation"], out_keys=["loc", "scale"]),
+        ...     in_keys=["loc", "scale"], distribution_class=TanhNormal, return_log_prob=True)
+        >>> critic = ValueOperator(MLP(3, 1, num_cells=[8]), in_keys=["observation"])
+        >>> loss = ClipPPOVarianceLoss.from_variant("evad", actor, critic)
+        >>> loss.make_value_estimator(gamma=0.99, lmbda=0.95)  # doctest: +ELLIPSIS
+        ClipPPOVarianceLoss(...)
+        >>> done = torch.zeros(2, 5, 1, dtype=torch.bool)
+        >>> rollout = TensorDict({"observation": torch.randn(2, 5, 3), "next": {
+        ...     "observation": torch.randn(2, 5, 3), "reward": torch.randn(2, 5, 1),
+        ...     "done": done, "terminated": done}}, [2, 5], names=[None, "time"])
+        >>> with torch.no_grad():
+        ...     _ = actor(rollout)
+        ...     _ = loss.value_estimator(rollout)  # GAE and sigma_hat, once per rollout
+        >>> out = loss(rollout.reshape(-1))        # any minibatch of it
+        >>> total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_critic', 'loss_entropy', 'loss_objective', 'loss_variance', 'loss_variance_net']
     """
 
     @dataclass
     class _AcceptedKeys(ClipPPOLoss._AcceptedKeys):
-        """``ClipPPOLoss``'s keys plus ``variance_bonus``, ``variance_target``, ``count_target``."""
+        """``ClipPPOLoss``'s keys plus ``variance_bonus`` and ``reward_extrinsic``."""
 
         variance_bonus: NestedKey = "variance_bonus"
-        variance_target: NestedKey = "variance_target"
-        count_target: NestedKey = "count_target"
+        reward_extrinsic: NestedKey = "reward_extrinsic"
 
     default_keys = _AcceptedKeys
 
     def __init__(
         self,
-        actor_network,
-        critic_network,
+        actor_network=None,
+        critic_network=None,
         *,
+        variance_estimator: VarianceBonusBase | None = None,
         variance_coeff: float = 0.06,
         placement: str = "advantage",
         division: str = "none",
         eps: float = 0.1,
-        estimator: TensorDictModuleBase | None = None,
-        variance_network: TensorDictModuleBase | None = None,
+        objective_sign: float = -1.0,
         network_loss_scale: str = "none",
-        **clip_ppo_kwargs,
+        truncation_as_termination: bool = False,
+        **kwargs,
     ):
         if not (
             isinstance(variance_coeff, (int, float))
+            and not isinstance(variance_coeff, bool)
             and math.isfinite(variance_coeff)
             and variance_coeff >= 0
         ):
             raise ValueError(
                 f"variance_coeff (c3) must be a finite number >= 0, got {variance_coeff!r}"
             )
-        if placement not in PLACEMENTS:
-            raise ValueError(f"placement must be one of {PLACEMENTS}, got {placement!r}")
-        if division not in DIVISIONS:
-            raise ValueError(f"division must be one of {DIVISIONS}, got {division!r}")
-        if placement == "reward" and division != "none":
-            raise ValueError(
-                "placement='reward' adds c3 * sigma_hat to the reward before GAE: no advantage to divide by"
-            )
+        placement = Placement.parse(placement, "placement")
+        division = Division.parse(division, "division")
+        check_placement(placement, division)
         if not eps > 0:
             raise ValueError(f"eps must be > 0, got {eps!r}")
-        if network_loss_scale not in NETWORK_LOSS_SCALES:
-            raise ValueError(
-                f"network_loss_scale must be one of {NETWORK_LOSS_SCALES}, got {network_loss_scale!r}"
-            )
-        super().__init__(actor_network, critic_network, **clip_ppo_kwargs)
+        if objective_sign not in (-1, 1):
+            raise ValueError(f"objective_sign must be -1 or +1, got {objective_sign!r}")
+        network_loss_scale = NetworkLossScale.parse(network_loss_scale, "network_loss_scale")
+        if variance_estimator is not None and not isinstance(variance_estimator, nn.Module):
+            raise TypeError("variance_estimator must be a TensorDict module (nn.Module)")
+        super().__init__(actor_network, critic_network, **kwargs)
+        self.variance_estimator = variance_estimator
         self.variance_coeff = float(variance_coeff)
-        self.placement = placement
-        self.division = division
+        self.placement = placement.value
+        self.division = division.value
         self.eps = float(eps)
-        self.network_loss_scale = network_loss_scale
-        self.estimator = estimator
-        if variance_network is None and isinstance(estimator, PooledVarianceEstimator):
-            variance_network = estimator.variance_network
-        self.variance_network = variance_network
-        self._last = {}
+        self.objective_sign = float(objective_sign)
+        self.network_loss_scale = network_loss_scale.value
+        self.truncation_as_termination = bool(truncation_as_termination)
+        self._forward_value_estimator_keys()
+
+    @property
+    def variance_network(self) -> nn.Module | None:
+        """The signal's own network, trained by ``loss_variance_net`` (None without one)."""
+        signal = self.variance_estimator
+        return None if signal is None else signal.network
 
     # ---- construction from the variant table -----------------------------------------
     @classmethod
     def from_variant(
         cls,
         name: str,
-        actor_network,
-        critic_network,
+        actor_network=None,
+        critic_network=None,
         *,
         form: str = "effective",
-        lmbda: float = 0.95,
-        kappa: float = 0.99,
-        seed: int = 0,
-        variance_network: TensorDictModuleBase | None = None,
-        **overrides,
+        **kwargs,
     ) -> ClipPPOVarianceLoss:
-        """The loss for a named variant of spec section 6, in ``form`` ``effective`` (default),
-        ``paper`` or ``thesis_as_run``; ``overrides`` replace any constructor argument.
+        """The loss for a named variant of spec section 6 in ``form`` ``effective`` (default),
+        ``paper`` or ``thesis_as_run``.
 
-        ``lmbda`` and ``kappa`` set the trace decay ``kappa * lmbda`` of the estimators;
-        ``seed`` seeds the Noise variant's generator. Without ``variance_network``, the EV
-        variants build a 64-64 tanh network on the critic's input keys.
+        What each variant sets (c2 = entropy, c3 = variance; kappa = 0.99 for all):
+
+        ================  =====  =====  ========  ========
+        variant           c2     c3     signal    division
+        ================  =====  =====  ========  ========
+        original          0      –      –         –
+        original_entropy  0.01   –      –         –
+        absolute          0      0.06   absolute  none
+        noise             0      0.06   noise     none
+        tv                0      0.06   tv        none
+        tvad              0      0.06   tv        signed
+        tvad_abs          0      0.06   tv        abs
+        ev                0      0.06   ev        none
+        evad              0      0.06   ev        signed
+        evad_abs          0      0.06   ev        abs
+        ================  =====  =====  ========  ========
+
+        ``realise(get_variant(name), get_form(form))`` shows what a form changes (placement,
+        division, targets). Keyword arguments are :meth:`from_spec`'s; the caller's
+        ``ClipPPOLoss`` arguments (``entropy_coeff``, ``entropy_bonus``, ...) win over the
+        variant's.
         """
         return cls.from_spec(
-            get_variant(name),
-            get_form(form),
-            actor_network,
-            critic_network,
-            lmbda=lmbda,
-            kappa=kappa,
-            seed=seed,
-            variance_network=variance_network,
-            **overrides,
+            realise(get_variant(name), get_form(form)), actor_network, critic_network, **kwargs
         )
 
     @classmethod
     def from_spec(
         cls,
-        variant: Variant,
-        form: Form,
-        actor_network,
-        critic_network,
+        spec: VarianceSpec,
+        actor_network=None,
+        critic_network=None,
         *,
         lmbda: float = 0.95,
         kappa: float = 0.99,
         seed: int = 0,
         variance_network: TensorDictModuleBase | None = None,
-        **overrides,
+        in_features: int | None = None,
+        num_cells=(64, 64),
+        **kwargs,
     ) -> ClipPPOVarianceLoss:
-        """The loss for a :class:`Variant` row realised in a :class:`Form` (see ``from_variant``)."""
-        variant = realise(variant, form)
-        estimator = make_estimator(
-            variant.signal,
-            trace_decay=kappa * lmbda,
-            tv_trace=form.tv_trace_decay == "kappa_lmbda",
-            count_target=form.count_target,
-            truncation_as_termination=form.truncation_as_termination,
-            seed=seed,
-            variance_network=variance_network,
-            network_in_keys=critic_network.in_keys,
-        )
-        kwargs = {
-            "variance_coeff": variant.variance_coeff,
-            "placement": form.placement,
-            "division": variant.division,
-            "estimator": estimator,
-            "network_loss_scale": form.network_loss_scale,
-            "entropy_bonus": variant.entropy_coeff > 0,
-            "entropy_coeff": variant.entropy_coeff,
-        }
-        kwargs.update(overrides)
-        return cls(actor_network, critic_network, **kwargs)
+        """The loss for a realised :class:`~torchrl_varcur.objectives.variants.VarianceSpec`.
 
-    def minibatch_keys(self) -> list[NestedKey]:
-        """The entries :meth:`forward` reads once the advantage is in the rollout.
-
-        Selecting them before indexing minibatches (``rollout.select(*keys, strict=False)``)
-        leaves the loss unchanged and saves copying the rollout's other entries each time.
+        ``lmbda`` and ``kappa`` set the trace decay ``kappa * lmbda`` of the estimators;
+        ``seed`` seeds the Noise variant's generator and the variance network's weights.
+        Without ``variance_network``, the EV variants build a ``num_cells`` tanh network
+        (:func:`~torchrl_varcur.variance.make_variance_network`) on the critic's input
+        keys, of size ``in_features`` (read from the critic's first ``nn.Linear`` if not
+        given). ``kwargs`` are constructor arguments and win over the spec's.
         """
-        keys = self.tensor_keys
-        wanted = [
-            *self.actor_network.in_keys,
-            *self.critic_network.in_keys,
-            keys.action,
-            keys.sample_log_prob,
-            keys.advantage,
-            keys.value_target,
-            keys.value,
-            keys.variance_bonus,
-            keys.variance_target,
-            keys.count_target,
-            ("next", EXTRINSIC_REWARD),
-        ]
-        if self.variance_network is not None:
-            wanted += self.variance_network.in_keys
-        return list(dict.fromkeys(wanted))
+        actor_network = kwargs.pop("actor", actor_network)
+        critic_network = kwargs.pop("critic", critic_network)
+        estimator = None
+        if spec.signal is not None:
+            if spec.signal == Signal.ev and variance_network is None:
+                if critic_network is None:
+                    raise ValueError(
+                        "Estimated Variance needs a critic_network or a variance_network"
+                    )
+                variance_network = make_variance_network(
+                    list(critic_network.in_keys),
+                    in_features if in_features is not None else input_features(critic_network),
+                    num_cells=num_cells,
+                    seed=seed,
+                )
+            estimator = make_estimator(
+                spec.signal,
+                trace_decay=kappa * lmbda,
+                tv_trace=spec.tv_trace,
+                count_target=spec.count_target.value,
+                seed=seed,
+                variance_network=variance_network,
+            )
+        defaults = {
+            "variance_estimator": estimator,
+            "variance_coeff": spec.variance_coeff,
+            "placement": spec.placement.value,
+            "division": spec.division.value,
+            "network_loss_scale": spec.network_loss_scale.value,
+            "truncation_as_termination": spec.truncation_as_termination,
+            "objective_sign": spec.objective_sign,
+            "entropy_coeff": spec.entropy_coeff,
+        }
+        return cls(actor_network, critic_network, **{**defaults, **kwargs})
 
-    # ---- the hook: the advantage as the surrogate sees it ----------------------------
+    # ---- the value estimator: GAE with the variance step -------------------------------
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        """``ClipPPOLoss.make_value_estimator`` (GAE by default), wrapped in the variance step.
+
+        ``loss.value_estimator(rollout)`` then writes ``advantage``, ``value_target`` and
+        ``variance_bonus`` in the order every form needs
+        (:class:`~torchrl_varcur.objectives.value.VarianceValueEstimator`).
+        """
+        if isinstance(value_type, VarianceValueEstimator):
+            value_type = value_type.advantage_estimator
+        super().make_value_estimator(value_type, **hyperparams)
+        self._value_estimator = VarianceValueEstimator(
+            self._value_estimator,
+            self.variance_estimator,
+            placement=self.placement,
+            variance_coeff=self.variance_coeff,
+            truncation_as_termination=self.truncation_as_termination,
+        )
+        self._forward_value_estimator_keys()
+        return self
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        keys = self.tensor_keys
+        estimator = getattr(self, "_value_estimator", None)
+        if isinstance(estimator, VarianceValueEstimator):
+            estimator.set_keys(
+                variance_bonus=keys.variance_bonus, reward_extrinsic=keys.reward_extrinsic
+            )
+        elif getattr(self, "variance_estimator", None) is not None:
+            self.variance_estimator.set_keys(variance_bonus=keys.variance_bonus)
+        super()._forward_value_estimator_keys(**kwargs)
+
+    def _set_in_keys(self):
+        super()._set_in_keys()
+        keys = self.tensor_keys
+        extra = [keys.advantage, keys.value_target]
+        if self.clip_value is not None:
+            extra.append(keys.value)
+        signal = getattr(self, "variance_estimator", None)
+        if signal is not None:
+            extra.append(keys.variance_bonus)
+            extra += [k for k in signal.in_keys + signal.out_keys if k not in extra]
+            if self.placement == "reward":
+                extra.append(("next", keys.reward_extrinsic))
+        self._in_keys = list(dict.fromkeys([*self._in_keys, *extra]))
+
+    @property
+    def out_keys(self):
+        if self._out_keys is None:
+            keys = list(super().out_keys) + ["loss_variance"]
+            if self.variance_network is not None:
+                keys.append("loss_variance_net")
+            if self.variance_estimator is not None:
+                keys += list(DIAGNOSTICS)
+            self._out_keys = keys
+        return self._out_keys
+
+    @out_keys.setter
+    def out_keys(self, values):
+        self._out_keys = values
+
+    # ---- the variance term where it meets the advantage --------------------------------
     def _maybe_normalize_advantage(self, advantage, tensordict, *, update_norm):
+        # ClipPPOLoss's one extension point where the surrogate's advantage is final (after
+        # its optional z-scoring or ValueNorm scaling): no public route gives the same
+        # gradients with those options on, since ClipPPOLoss transforms whatever advantage
+        # it reads. The override is stateless; tests pin it against ClipPPOLoss.
         advantage = super()._maybe_normalize_advantage(
             advantage, tensordict, update_norm=update_norm
         )
-        self._last = {"advantage_mean": advantage.detach().mean()}
         bonus = tensordict.get(self.tensor_keys.variance_bonus, None)
-        if bonus is None or self.placement == "reward":
+        if self.placement != "advantage" or bonus is None or self.variance_estimator is None:
             return advantage
-        term, clamped = variance_term(bonus, advantage, self.division, self.eps)
-        self._last.update(term=term, clamped=clamped)
-        if self.placement == "advantage":
-            return advantage + self.variance_coeff * term
-        return advantage
+        return advantage + self.variance_coeff * self._term(bonus, advantage)[0]
 
-    def shape_reward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """``placement="reward"``: ``r' = r + c3 * sigma_hat`` in place, before GAE.
+    def _term(self, bonus: torch.Tensor, advantage: torch.Tensor):
+        if bonus.shape != advantage.shape:
+            raise ValueError(
+                f"variance_bonus has shape {tuple(bonus.shape)} where the advantage has "
+                f"{tuple(advantage.shape)}: they must match (no broadcasting)"
+            )
+        return variance_term(bonus, advantage, self.division, self.eps)
 
-        Keeps the extrinsic reward under ``("next", "reward_extrinsic")``; ``sigma_hat`` must
-        already be in ``tensordict`` (computed from the extrinsic reward).
-        """
+    def _bonus(self, tensordict: TensorDictBase) -> torch.Tensor | None:
         keys = self.tensor_keys
-        reward_key = ("next", keys.reward)
-        if ("next", EXTRINSIC_REWARD) in tensordict.keys(True):
-            raise RuntimeError("the reward of this tensordict has already been shaped")
-        reward = tensordict.get(reward_key)
-        tensordict.set(("next", EXTRINSIC_REWARD), reward)
-        bonus = tensordict.get(keys.variance_bonus).to(reward.dtype)
-        tensordict.set(reward_key, reward + self.variance_coeff * bonus)
-        return tensordict
+        if self.variance_estimator is None:
+            return None
+        bonus = tensordict.get(keys.variance_bonus, None)
+        if bonus is None:
+            raise KeyError(
+                f"{keys.variance_bonus!r} is missing while the advantage is given: compute "
+                "both with loss.value_estimator(rollout), once per rollout before minibatching "
+                "(it runs GAE and the variance signal)"
+            )
+        if self.placement == "reward" and ("next", keys.reward_extrinsic) not in tensordict.keys(
+            True
+        ):
+            raise KeyError(
+                "placement='reward' with an advantage computed elsewhere: the reward was not "
+                "shaped; compute the advantage with loss.value_estimator(rollout)"
+            )
+        return bonus.detach()
 
+    @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """``ClipPPOLoss``'s terms with the variance term placed as configured."""
         tensordict = tensordict.clone(False)
         keys = self.tensor_keys
-        has_bonus = keys.variance_bonus in tensordict.keys(True)
-        if not has_bonus and self.estimator is not None:
-            self.estimator(tensordict)
-            has_bonus = True
-        if has_bonus and self.placement == "reward":
-            if keys.advantage not in tensordict.keys(True):
-                self.shape_reward(tensordict)
-            elif ("next", EXTRINSIC_REWARD) not in tensordict.keys(True):
-                raise RuntimeError(
-                    "placement='reward' with a precomputed advantage: call loss.shape_reward(rollout) before GAE"
-                )
-        self._last = {}
+        computed = tensordict.get(keys.advantage, None) is None
+        if computed:  # as ClipPPOLoss does, but here, so that sigma_hat lands in this copy
+            self.value_estimator(
+                tensordict,
+                params=self._cached_critic_network_params_detached,
+                target_params=self.target_critic_network_params,
+            )
+        bonus = self._bonus(tensordict)
+        with torch.no_grad():
+            # The advantage the surrogate sees; ClipPPOLoss would update a ValueNorm here
+            # when it computed the advantage itself, so this call does.
+            advantage = ClipPPOLoss._maybe_normalize_advantage(
+                self, tensordict.get(keys.advantage), tensordict, update_norm=computed
+            )
         out = super().forward(tensordict)
-        zero = torch.zeros((), device=out.device)
-        loss_variance = zero
-        term = self._last.get("term")
-        if has_bonus:
-            bonus = tensordict.get(keys.variance_bonus).detach()
+        loss_variance = torch.zeros_like(advantage)
+        if bonus is not None:
             out.set("variance_bonus_mean", bonus.mean())
-            out.set("variance_bonus_std", bonus.std() if bonus.numel() > 1 else zero)
-        if term is not None:
-            term_mean = self.variance_coeff * term.mean()
-            out.set("variance_term_mean", term_mean)
-            out.set("division_clamped_frac", self._last["clamped"])
-            if self.placement == "objective":
-                # A number computed from data: no gradient reaches any parameter.
-                loss_variance = -term_mean
-        out.set("loss_variance", loss_variance)
-        if self.variance_network is not None and keys.variance_target in tensordict.keys(True):
-            out.set("loss_variance_net", self._variance_network_loss(tensordict))
+            out.set("variance_bonus_std", bonus.std() if bonus.numel() > 1 else bonus.sum() * 0)
+            if self.placement == "reward":
+                out.set("variance_term_mean", self.variance_coeff * bonus.mean())
+                out.set("division_clamped_frac", torch.zeros((), device=bonus.device))
+            else:
+                term, clamped = self._term(bonus, advantage)
+                out.set("variance_term_mean", self.variance_coeff * term.mean())
+                out.set("division_clamped_frac", clamped)
+                if self.placement == "objective":
+                    # A number computed from data: no gradient reaches any parameter.
+                    loss_variance = self.objective_sign * self.variance_coeff * term
+        out.set("loss_variance", self._reduce_loss(loss_variance, tensordict).squeeze(-1))
+        if self.variance_network is not None:
+            net_loss = self.variance_estimator.network_loss(tensordict)
+            if self.network_loss_scale == "c3":
+                net_loss = self.variance_coeff * net_loss
+                if self.division != "none":
+                    net_loss = net_loss / away_from_zero(advantage.mean(), self.eps)
+            out.set("loss_variance_net", self._reduce_loss(net_loss, tensordict).squeeze(-1))
         return out
 
-    def _variance_network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """Regression of the EV network: MSE on the variance, MSE on log-counts."""
-        keys = self.tensor_keys
-        net = self.variance_network
-        pred = net(tensordict.select(*net.in_keys).copy())
-        var_pred, count_pred = (pred.get(k) for k in net.out_keys[:2])
-        var_target = tensordict.get(keys.variance_target).detach()
-        count_target = tensordict.get(keys.count_target).detach()
-        loss = (var_pred - var_target).pow(2).mean() + (
-            count_pred.log() - count_target.clamp_min(1).log()
-        ).pow(2).mean()
-        if self.network_loss_scale == "c3":
-            loss = self.variance_coeff * loss
-            if self.division != "none":
-                loss = loss / away_from_zero(self._last["advantage_mean"], self.eps)
-        return loss
+
+def input_features(module: nn.Module) -> int:
+    """``in_features`` of the first ``nn.Linear`` in ``module`` (its input size)."""
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear):
+            if not isinstance(layer.weight, nn.parameter.UninitializedParameter):
+                return layer.in_features
+            break  # a lazy first layer: its size is not known yet
+    raise ValueError(
+        f"cannot read the input size of {type(module).__name__}: pass in_features= or "
+        "variance_network="
+    )
 
 
 def make_estimator(
@@ -313,26 +440,21 @@ def make_estimator(
     trace_decay: float = 0.99 * 0.95,
     tv_trace: bool = False,
     count_target: str = "remaining",
-    truncation_as_termination: bool = False,
     seed: int = 0,
     variance_network: TensorDictModuleBase | None = None,
-    network_in_keys=("observation",),
-) -> TensorDictModuleBase | None:
-    """The estimator module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, or None)."""
+) -> VarianceBonusBase | None:
+    """The signal module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, or None)."""
     if signal is None:
         return None
-    if signal == "absolute":
+    signal = Signal.parse(signal, "signal")
+    if signal == Signal.absolute:
         return AbsoluteRewardBonus()
-    if signal == "noise":
+    if signal == Signal.noise:
         return UniformNoiseBonus(seed=seed)
-    if signal == "tv":
+    if signal == Signal.tv:
         return TrueVarianceEstimator(trace_decay=trace_decay if tv_trace else 0.0)
-    if signal == "ev":
-        network = variance_network or make_variance_network(list(network_in_keys), seed=seed)
-        return PooledVarianceEstimator(
-            network,
-            trace_decay=trace_decay,
-            count_target=count_target,
-            truncation_as_termination=truncation_as_termination,
-        )
-    raise ValueError(f"unknown signal {signal!r}")
+    if variance_network is None:
+        raise ValueError("Estimated Variance needs a variance_network")
+    return PooledVarianceEstimator(
+        variance_network, trace_decay=trace_decay, count_target=count_target
+    )

@@ -1,45 +1,192 @@
-"""The thesis' variants (spec section 6) and the three forms they come in (spec section 1).
+"""The thesis' variants (spec section 6), the three forms they come in (spec section 1), and
+what a variant realised in a form computes.
 
-``VARIANTS`` is the table of section 6; ``FORMS`` says how each form realises it:
+The dataclasses are the schema: :class:`Variant` and :class:`Form` are registered in Hydra's
+``ConfigStore`` (``variant=evad``, ``form=thesis_as_run``) from the tables below, their typed
+fields reject unknown choices when the config is composed, and their constructors check
+meaning (coefficients, combinations). :func:`realise` gives the :class:`VarianceSpec` that a
+loss is built from and that every run writes down.
+
+Forms:
 
 * ``effective`` (default): the term reaches the policy gradient through the advantage;
 * ``paper``: the equations as printed (eq. 6: the term added to the objective);
-* ``thesis_as_run``: what the thesis code computed (objective placement, minibatch-mean
-  division, discounted True Variance, the growing count target, the network loss scaled by
-  c3, TimeLimit truncation treated as termination).
-
-``conf/variant/*.yaml`` mirror these tables for Hydra; a test keeps the two in step.
+* ``thesis_as_run``: what the thesis code computed (objective placement with its sign,
+  minibatch-mean division, discounted True Variance, the diverging EV targets and the
+  network loss scaled by c3, TimeLimit truncation treated as termination).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import dataclasses
+import math
+from dataclasses import dataclass
+from enum import Enum
 
-SIGNALS = ("absolute", "noise", "tv", "ev")
+from omegaconf import MISSING
+
 KAPPA = 0.99
 
 
-@dataclass(frozen=True)
+class Choice(str, Enum):
+    """A config choice: compares equal to its string value and prints as it."""
+
+    def __str__(self) -> str:
+        return self.value
+
+    def __format__(self, spec: str) -> str:
+        return format(self.value, spec)
+
+    @classmethod
+    def parse(cls, value, what: str):
+        """``value`` as a member (from a member or its string), or a ValueError naming ``what``."""
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(
+                f"unknown {what} {value!r}; valid choices: {[c.value for c in cls]}"
+            ) from None
+
+
+class Signal(Choice):
+    """Where sigma_hat comes from (spec sections 3 and 10)."""
+
+    absolute = "absolute"
+    noise = "noise"
+    tv = "tv"
+    ev = "ev"
+
+
+class Division(Choice):
+    """Eq. 12: the factor applied to sigma_hat (spec section 4)."""
+
+    none = "none"
+    signed = "signed"
+    abs = "abs"
+    signed_batch_mean = "signed_batch_mean"
+
+
+class Placement(Choice):
+    """Where the term enters (spec section 5)."""
+
+    advantage = "advantage"
+    reward = "reward"
+    objective = "objective"
+
+
+class TraceDecay(Choice):
+    """True Variance: eq. 9 ``v_t`` (``none``) or the as-run ``(kappa lambda)``-discounted sum."""
+
+    none = "none"
+    kappa_lmbda = "kappa_lmbda"
+
+
+class CountTarget(Choice):
+    """EV count target: the remaining length (``remaining``) or the thesis code's ``n + N_t + N_t1``."""
+
+    remaining = "remaining"
+    as_run = "as_run"
+
+
+class NetworkLossScale(Choice):
+    """EV network loss: as is (``none``) or times c3, over the mean advantage with a division (as-run)."""
+
+    none = "none"
+    c3 = "c3"
+
+
+@dataclass
 class Variant:
     """One row of the variant table: entropy c2, variance c3, signal and division."""
 
-    name: str
-    entropy_coeff: float = 0.0
-    variance_coeff: float = 0.0
-    signal: str | None = None
-    division: str = "none"
+    name: str = MISSING
+    entropy_coeff: float = 0.0  # c2
+    variance_coeff: float = 0.0  # c3 (0: no variance term)
+    signal: Signal | None = None
+    division: Division = Division.none
+
+    def __post_init__(self):
+        for key in ("entropy_coeff", "variance_coeff"):
+            value = getattr(self, key)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+                or value < 0
+            ):
+                raise ValueError(f"variant.{key} must be a finite number >= 0, got {value!r}")
+        if self.signal is not None:
+            self.signal = Signal.parse(self.signal, "variant.signal")
+        self.division = Division.parse(self.division, "variant.division")
+        if self.signal is None and self.division != Division.none:
+            raise ValueError(
+                f"variant {self.name!r} divides by the advantage (division {self.division}) "
+                "but has no signal to divide"
+            )
+
+
+@dataclass
+class Form:
+    """How a variant is realised: placement, True Variance trace, EV targets, network loss."""
+
+    name: str = MISSING
+    placement: Placement = Placement.advantage
+    tv_trace_decay: TraceDecay = TraceDecay.none
+    division_override: Division | None = None  # as-run replaces signed/abs divisions
+    count_target: CountTarget = CountTarget.remaining
+    network_loss_scale: NetworkLossScale = NetworkLossScale.none
+    truncation_as_termination: bool = False
+    # placement=objective: loss_variance = sign * c3 * mean(sigma * factor); -1: eq. 6
+    # maximises the term; +1: the thesis code added c3 * term to the loss it minimised.
+    objective_sign: float = -1.0
+
+    def __post_init__(self):
+        if self.objective_sign not in (-1, 1):
+            raise ValueError(f"form.objective_sign must be -1 or 1, got {self.objective_sign!r}")
+        self.objective_sign = float(self.objective_sign)
+        self.placement = Placement.parse(self.placement, "form.placement")
+        self.tv_trace_decay = TraceDecay.parse(self.tv_trace_decay, "form.tv_trace_decay")
+        if self.division_override is not None:
+            self.division_override = Division.parse(
+                self.division_override, "form.division_override"
+            )
+        self.count_target = CountTarget.parse(self.count_target, "form.count_target")
+        self.network_loss_scale = NetworkLossScale.parse(
+            self.network_loss_scale, "form.network_loss_scale"
+        )
+        if not isinstance(self.truncation_as_termination, bool):
+            raise ValueError(
+                "form.truncation_as_termination must be true or false, got "
+                f"{self.truncation_as_termination!r}"
+            )
 
 
 @dataclass(frozen=True)
-class Form:
-    """How a variant is realised: placement, True Variance trace, count target, network loss."""
+class VarianceSpec:
+    """What a variant realised in a form computes: everything the loss is built from.
 
-    placement: str = "advantage"
-    tv_trace_decay: str = "none"  # "none": eq. 9 (v_t); "kappa_lmbda": as-run discounted sum
-    division_override: str | None = None  # as-run replaces signed/abs divisions
-    count_target: str = "remaining"
-    network_loss_scale: str = "none"  # "none" | "c3" (as-run; divided by mean(A) with a division)
-    truncation_as_termination: bool = False
+    ``variant`` and ``form`` are the labels a run is filed under (:func:`label`).
+    """
+
+    variant: str
+    form: str
+    signal: Signal | None
+    division: Division
+    entropy_coeff: float
+    variance_coeff: float
+    placement: Placement
+    tv_trace: bool
+    count_target: CountTarget
+    network_loss_scale: NetworkLossScale
+    truncation_as_termination: bool
+    objective_sign: float
+
+    def to_dict(self) -> dict:
+        """Plain values (strings for choices), for ``summary.json`` and ``config.yaml``."""
+        return {
+            k: (v.value if isinstance(v, Choice) else v)
+            for k, v in dataclasses.asdict(self).items()
+        }
 
 
 _C3 = 0.06
@@ -48,28 +195,33 @@ VARIANTS: dict[str, Variant] = {
     for v in (
         Variant("original"),
         Variant("original_entropy", entropy_coeff=0.01),
-        Variant("absolute", variance_coeff=_C3, signal="absolute"),
-        Variant("noise", variance_coeff=_C3, signal="noise"),
-        Variant("tv", variance_coeff=_C3, signal="tv"),
-        Variant("tvad", variance_coeff=_C3, signal="tv", division="signed"),
-        Variant("tvad_abs", variance_coeff=_C3, signal="tv", division="abs"),
-        Variant("ev", variance_coeff=_C3, signal="ev"),
-        Variant("evad", variance_coeff=_C3, signal="ev", division="signed"),
-        Variant("evad_abs", variance_coeff=_C3, signal="ev", division="abs"),
+        Variant("absolute", variance_coeff=_C3, signal=Signal.absolute),
+        Variant("noise", variance_coeff=_C3, signal=Signal.noise),
+        Variant("tv", variance_coeff=_C3, signal=Signal.tv),
+        Variant("tvad", variance_coeff=_C3, signal=Signal.tv, division=Division.signed),
+        Variant("tvad_abs", variance_coeff=_C3, signal=Signal.tv, division=Division.abs),
+        Variant("ev", variance_coeff=_C3, signal=Signal.ev),
+        Variant("evad", variance_coeff=_C3, signal=Signal.ev, division=Division.signed),
+        Variant("evad_abs", variance_coeff=_C3, signal=Signal.ev, division=Division.abs),
     )
 }
 
 FORMS: dict[str, Form] = {
-    "effective": Form(),
-    "paper": Form(placement="objective"),
-    "thesis_as_run": Form(
-        placement="objective",
-        tv_trace_decay="kappa_lmbda",
-        division_override="signed_batch_mean",
-        count_target="as_run",
-        network_loss_scale="c3",
-        truncation_as_termination=True,
-    ),
+    f.name: f
+    for f in (
+        Form("effective"),
+        Form("paper", placement=Placement.objective),
+        Form(
+            "thesis_as_run",
+            placement=Placement.objective,
+            tv_trace_decay=TraceDecay.kappa_lmbda,
+            division_override=Division.signed_batch_mean,
+            count_target=CountTarget.as_run,
+            network_loss_scale=NetworkLossScale.c3,
+            truncation_as_termination=True,
+            objective_sign=1.0,
+        ),
+    )
 }
 
 
@@ -87,9 +239,64 @@ def get_form(name: str) -> Form:
     return FORMS[name]
 
 
-def realise(variant: Variant, form: Form) -> Variant:
-    """The variant with the form's division applied (as-run turns every division into
-    the minibatch-mean scalar)."""
-    if form.division_override is not None and variant.division != "none":
-        return replace(variant, division=form.division_override)
-    return variant
+def check_placement(placement, division) -> None:
+    """Reward placement adds ``c3 * sigma_hat`` before GAE: there is no advantage to divide by."""
+    if Placement(placement) == Placement.reward and Division(division) != Division.none:
+        raise ValueError(
+            f"placement 'reward' adds c3 * sigma_hat to the reward before GAE: it cannot "
+            f"divide by the advantage (division {division!r}); use a variant without "
+            "division or another placement"
+        )
+
+
+def label(row, table: dict) -> str:
+    """``row.name`` if ``row`` is that table entry; else the name with what differs,
+    e.g. ``tv[variance_coeff=0.3]``, so that a changed row is never filed under its old name."""
+    reference = table.get(row.name)
+    if reference is None:
+        return row.name
+    changed = [
+        f"{f.name}={_plain(getattr(row, f.name))}"
+        for f in dataclasses.fields(row)
+        if f.name != "name" and getattr(row, f.name) != getattr(reference, f.name)
+    ]
+    return f"{row.name}[{','.join(changed)}]" if changed else row.name
+
+
+def _plain(value):
+    return value.value if isinstance(value, Choice) else value
+
+
+def realise(variant: Variant, form: Form) -> VarianceSpec:
+    """What ``variant`` computes in ``form``: as-run turns every division into the minibatch-mean
+    scalar; the combination is checked (reward placement cannot divide)."""
+    division = variant.division
+    if form.division_override is not None and division != Division.none:
+        division = form.division_override
+    if variant.signal is not None:
+        check_placement(form.placement, division)
+    return VarianceSpec(
+        variant=label(variant, VARIANTS),
+        form=label(form, FORMS),
+        signal=variant.signal,
+        division=division,
+        entropy_coeff=float(variant.entropy_coeff),
+        variance_coeff=float(variant.variance_coeff),
+        placement=form.placement,
+        tv_trace=form.tv_trace_decay == TraceDecay.kappa_lmbda,
+        count_target=form.count_target,
+        network_loss_scale=form.network_loss_scale,
+        truncation_as_termination=form.truncation_as_termination,
+        objective_sign=form.objective_sign,
+    )
+
+
+def register_configs(store=None) -> None:
+    """Put the variant and form tables into Hydra's ``ConfigStore`` (groups ``variant``, ``form``)."""
+    from hydra.core.config_store import ConfigStore
+
+    store = store or ConfigStore.instance()
+    for name, variant in VARIANTS.items():
+        store.store(group="variant", name=name, node=variant)
+    for name, form in FORMS.items():
+        store.store(group="form", name=name, node=form)

@@ -2,8 +2,9 @@
 
 The loop in :meth:`PPOTrainer.fit` reads top to bottom like a single-file PPO; the pieces are
 TorchRL's (collector, GAE, ClipPPOLoss through ClipPPOVarianceLoss, transforms, loggers).
-The variance term enters in :meth:`PPOTrainer.estimate` (the signal, once per rollout) and
-inside ``ClipPPOVarianceLoss`` (where it meets the advantage).
+The variance term enters in :meth:`PPOTrainer.estimate` (``loss.value_estimator``: GAE and
+the signal, once per rollout) and inside ``ClipPPOVarianceLoss`` (where it meets the
+advantage).
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import os
 import pathlib
 import time
 import warnings
-from dataclasses import fields
 
 import numpy as np
 import torch
@@ -22,12 +22,12 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType, set_exploration_type
-from torchrl.objectives.value import GAE
+from torchrl.objectives import ValueEstimators
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS
 from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.modules import make_actor, make_critic
-from torchrl_varcur.objectives import ClipPPOVarianceLoss, Form, Variant
+from torchrl_varcur.objectives import ClipPPOVarianceLoss, realise
 from torchrl_varcur.trainers.checkpoint import (
     atomic_torch_save,
     atomic_write_json,
@@ -44,7 +44,7 @@ from torchrl_varcur.trainers.env_factory import (
 )
 from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
 from torchrl_varcur.trainers.run_dir import is_complete
-from torchrl_varcur.variance import make_variance_network
+from torchrl_varcur.trainers.schema import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -78,13 +78,15 @@ class PPOTrainer:
     """PPO with a reward-variance variant on a Panda task, writing everything to ``run_dir``.
 
     Args:
-        cfg: the composed Hydra config (``conf/config.yaml``); validated first.
+        cfg: the composed Hydra config (``conf/config.yaml``), a plain mapping of the same
+            keys, or a :class:`~torchrl_varcur.trainers.schema.TrainConfig`; validated first.
         run_dir: where the config, ``metrics.csv``, ``summary.json``, checkpoints, logs and
             the learning-curve PNG go. Nothing is written elsewhere.
     """
 
-    def __init__(self, cfg: DictConfig, run_dir):
-        self.cfg = validate_config(cfg)
+    def __init__(self, cfg: DictConfig | TrainConfig, run_dir):
+        self.cfg = cfg = validate_config(cfg)
+        self.spec = realise(cfg.variant, cfg.form)
         self.run_dir = pathlib.Path(run_dir)
         self.ckpt_path = self.run_dir / "checkpoints" / "last.pt"
         self.summary_path = self.run_dir / "summary.json"
@@ -97,7 +99,7 @@ class PPOTrainer:
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         self.env = make_transformed_env(
-            cfg.env.name,
+            cfg.env.name.value,
             cfg.num_envs,
             cfg.seed,
             obs_norm=ppo.obs_norm,
@@ -111,23 +113,23 @@ class PPOTrainer:
             [POLICY_INPUT],
             in_features,
             self.env.action_spec,
-            policy=ppo.policy,
+            policy=ppo.policy.value,
             num_cells=ppo.num_cells,
         )
         self.critic = make_critic([POLICY_INPUT], in_features, num_cells=ppo.num_cells)
         self.loss = self._make_loss(in_features)
-        # Advantages z-scored per rollout (average_gae), not per minibatch (spec section 7).
-        self.gae = GAE(
-            gamma=ppo.gamma,
-            lmbda=ppo.lmbda,
-            value_network=self.critic,
-            average_gae=ppo.normalize_advantage,
-        )
         # fused: one kernel per update step instead of a dozen ops per parameter (~10% of a
         # 64-sample minibatch's update); Adam's arithmetic to the last bit or so.
         self.optim = torch.optim.Adam(
             self.loss.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=True
         )
+        # Gradient norms are clipped per network: one norm over policy, critic and variance
+        # network would let the variance network's gradient rescale the policy's.
+        self.clip_groups = [
+            list(m.parameters())
+            for m in (self.actor, self.critic, self.loss.variance_network)
+            if m is not None
+        ]
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
@@ -137,8 +139,7 @@ class PPOTrainer:
         """A trainer restored from ``checkpoints/last.pt`` (its run directory is the parent's parent)."""
         path = pathlib.Path(path)
         state = load_checkpoint(path)
-        cfg = OmegaConf.create(state["config"])
-        cfg.resume = True
+        cfg = dict(state["config"], resume=True)
         trainer = cls(cfg, path.parent.parent)
         trainer._restore(state)
         return trainer
@@ -147,7 +148,7 @@ class PPOTrainer:
         """An evaluation env: same transforms as training's but no reward scaling."""
         cfg = self.cfg
         env = make_transformed_env(
-            cfg.env.name,
+            cfg.env.name.value,
             num_episodes,
             seed,
             obs_norm=cfg.ppo.obs_norm,
@@ -160,22 +161,17 @@ class PPOTrainer:
 
     def _make_loss(self, in_features: int) -> ClipPPOVarianceLoss:
         cfg, ppo = self.cfg, self.cfg.ppo
-        variant = Variant(**OmegaConf.to_container(cfg.variant))
-        form = Form(**{f.name: cfg.form[f.name] for f in fields(Form)})
-        network = None
-        if variant.signal == "ev":
-            network = make_variance_network(
-                [POLICY_INPUT], in_features=in_features, num_cells=ppo.num_cells, seed=cfg.seed
-            )
-        return ClipPPOVarianceLoss.from_spec(
-            variant,
-            form,
+        loss = ClipPPOVarianceLoss.from_spec(
+            self.spec,
             self.actor,
             self.critic,
             lmbda=ppo.lmbda,
             kappa=ppo.kappa,
             seed=cfg.seed,
-            variance_network=network,
+            in_features=in_features,
+            num_cells=ppo.num_cells,
+            # No entropy term to compute where c2 = 0 (spec section 6).
+            entropy_bonus=self.spec.entropy_coeff > 0,
             clip_epsilon=ppo.clip_epsilon,
             # AngoraPy's value loss is c1 * 0.5 * (V - target)^2; TorchRL's "l2" is (V - target)^2.
             critic_coeff=0.5 * ppo.critic_coeff,
@@ -185,13 +181,21 @@ class PPOTrainer:
             # Plain modules rather than functional parameter copies: ~20% less per minibatch.
             functional=False,
         )
+        # GAE with the variance step around it; advantages z-scored per rollout
+        # (average_gae), not per minibatch (spec section 7).
+        return loss.make_value_estimator(
+            ValueEstimators.GAE,
+            gamma=ppo.gamma,
+            lmbda=ppo.lmbda,
+            average_gae=ppo.normalize_advantage,
+        )
 
     # ---- the loop -----------------------------------------------------------------------
     def fit(self) -> dict:
         """Train ``cfg.cycles`` cycles (from the last checkpoint when resuming); returns the summary."""
         cfg = self.cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(self.run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+        atomic_write_text(self.run_dir / "config.yaml", self.config_yaml())
         state = load_checkpoint(self.ckpt_path) if cfg.resume and self.ckpt_path.exists() else None
         if state is None:
             # Sampling draws from torch's global stream: seed it here, so that a trainer's
@@ -257,23 +261,14 @@ class PPOTrainer:
             norm.update(rollout.get(RAW_POLICY_INPUT))
 
     def estimate(self, rollout: TensorDictBase) -> None:
-        """Once per rollout: the advantage (GAE) and the variance signal ``sigma_hat``."""
-        loss, form = self.loss, self.cfg.form
-        with torch.no_grad():
-            if form.truncation_as_termination:
-                # As-run: the thesis code let TimeLimit truncation end episodes as terminal.
-                rollout.set(("next", "terminated"), rollout.get(("next", "done")).clone())
-            if loss.estimator is not None and loss.placement == "reward":
-                loss.estimator(rollout)
-                loss.shape_reward(rollout)  # r' = r + c3 * sigma_hat, before GAE
-            self.gae(rollout)
-            if loss.estimator is not None and loss.placement != "reward":
-                loss.estimator(rollout)  # sigma_hat on the scaled reward the loss sees
+        """Once per rollout: the advantage (GAE) and the variance signal ``sigma_hat``, in the
+        order the form needs (:class:`~torchrl_varcur.objectives.VarianceValueEstimator`)."""
+        self.loss.value_estimator(rollout)
 
     def optimise(self, rollout: TensorDictBase) -> dict[str, float]:
         """``epochs`` passes of shuffled minibatches through the loss; mean of each term."""
         ppo = self.cfg.ppo
-        flat = rollout.reshape(-1).select(*self.loss.minibatch_keys(), strict=False)
+        flat = rollout.reshape(-1).select(*self.loss.in_keys, strict=False)
         sums: dict[str, float] = {}
         count = 0
         for _ in range(ppo.epochs):
@@ -294,7 +289,8 @@ class PPOTrainer:
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
                 if ppo.max_grad_norm is not None:
-                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), ppo.max_grad_norm)
+                    for group in self.clip_groups:
+                        torch.nn.utils.clip_grad_norm_(group, ppo.max_grad_norm)
                 self.optim.step()
                 for key, value in terms.items():
                     sums[key] = sums.get(key, 0.0) + float(value.detach().mean())
@@ -360,9 +356,19 @@ class PPOTrainer:
             "logger": self.logger.state_dict()
             if self.logger is not None and hasattr(self.logger, "state_dict")
             else None,
-            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "config": self.config_dict(),
             "versions": library_versions(),
         }
+
+    def config_dict(self) -> dict:
+        """The run's config as plain values (choices as strings)."""
+        return OmegaConf.to_container(OmegaConf.structured(self.cfg), enum_to_str=True)
+
+    def config_yaml(self) -> str:
+        """``config.yaml``: the config, then what it realised (``realised``: the variant and
+        form as computed, e.g. the as-run division, and the labels the run is filed under)."""
+        record = {**self.config_dict(), "realised": self.spec.to_dict()}
+        return OmegaConf.to_yaml(OmegaConf.create(record))
 
     def save_checkpoint(self) -> None:
         """Write ``checkpoints/last.pt`` atomically (a crash keeps the previous one)."""
@@ -383,7 +389,7 @@ class PPOTrainer:
         )
 
     def _make_logger(self, state):
-        backend = self.cfg.logger.backend
+        backend = self.cfg.logger.backend.value
         if backend == "none":
             return None
         from torchrl.record.loggers import get_logger
@@ -400,7 +406,7 @@ class PPOTrainer:
                 "dir": str(self.run_dir / "logs"),
             }
         logger_state = state.get("logger") if state is not None else None
-        name = f"{self.cfg.variant.name}_{self.cfg.env.name}_s{self.cfg.seed}"
+        name = f"{self.spec.variant}_{self.cfg.env.name}_s{self.cfg.seed}"
         return get_logger(
             backend, str(self.run_dir / "logs"), name, state_dict=logger_state, **kwargs
         )
@@ -418,9 +424,10 @@ class PPOTrainer:
         cfg = self.cfg
         summary = {
             "complete": True,
-            "variant": cfg.variant.name,
-            "form": cfg.form.name,
-            "env": cfg.env.name,
+            "variant": self.spec.variant,
+            "form": self.spec.form,
+            "realised": self.spec.to_dict(),
+            "env": cfg.env.name.value,
             "ppo": cfg.ppo.name,
             "seed": cfg.seed,
             "cycles": cfg.cycles,
@@ -436,7 +443,7 @@ class PPOTrainer:
         plot_learning_curve(
             self.metrics.rows,
             self.run_dir / "learning_curve.png",
-            f"{cfg.variant.name} on {cfg.env.name}, seed {cfg.seed}",
+            f"{self.spec.variant} on {cfg.env.name}, seed {cfg.seed}",
         )
         atomic_write_json(self.summary_path, summary)
         return summary

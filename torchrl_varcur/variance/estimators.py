@@ -1,9 +1,15 @@
 """TensorDict modules writing the variance signal ``sigma_hat`` to ``"variance_bonus"`` (spec section 3).
 
-Each reads a rollout of batch shape ``[*B, T]`` (time is the last batch dimension, or the
-one named ``"time"``) with TorchRL's keys ``("next", "reward")``, ``("next", "done")`` and
-``("next", "terminated")``, and runs once per rollout, next to TorchRL's ``GAE``. The
-signal is computed without gradient: it is data, like the advantage.
+Each reads a rollout of batch shape ``[*B, T]`` with TorchRL's keys ``("next", "reward")``,
+``("next", "done")`` and ``("next", "terminated")``. Time is the dimension given as
+``time_dim``, else the one named ``"time"`` (TorchRL's collectors and ``rollout`` name it),
+else the last of two or more batch dimensions. A flat batch with no named time dimension
+(a shuffled minibatch) is refused by the signals that need time: their segments would be
+runs of unrelated samples.
+
+They run once per rollout, inside the loss's value estimator
+(:class:`~torchrl_varcur.objectives.VarianceValueEstimator`), next to TorchRL's ``GAE``.
+The signal is computed without gradient: it is data, like the advantage.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from torchrl_varcur.variance.functional import (
 )
 
 __all__ = [
+    "COUNT_TARGETS",
     "AbsoluteRewardBonus",
     "PooledVarianceEstimator",
     "TrueVarianceEstimator",
@@ -39,8 +46,13 @@ class VarianceBonusBase(TensorDictModuleBase):
 
     Keyword Args:
         time_dim (int, optional): batch dimension of time; defaults to the dimension named
-            ``"time"`` if any, else the last batch dimension.
+            ``"time"`` if any, else the last of two or more batch dimensions.
     """
+
+    #: Whether the signal runs along time (a flat minibatch is then refused).
+    needs_time = True
+    #: The network a loss trains through :meth:`network_loss` (None: no network).
+    network: torch.nn.Module | None = None
 
     @dataclass
     class _AcceptedKeys:
@@ -58,7 +70,6 @@ class VarianceBonusBase(TensorDictModuleBase):
         super().__init__()
         self._tensor_keys = self._AcceptedKeys()
         self.time_dim = time_dim
-        self._refresh_keys()
 
     @property
     def tensor_keys(self) -> _AcceptedKeys:
@@ -70,56 +81,64 @@ class VarianceBonusBase(TensorDictModuleBase):
             if not hasattr(self._tensor_keys, key):
                 raise ValueError(f"{key!r} is not an accepted key of {type(self).__name__}")
             setattr(self._tensor_keys, key, value)
-        self._refresh_keys()
 
-    def _refresh_keys(self) -> None:
+    @property
+    def in_keys(self) -> list:
         k = self._tensor_keys
-        self.in_keys = [
-            ("next", k.reward),
-            ("next", k.done),
-            ("next", k.terminated),
-            *self._extra_in_keys(),
-        ]
-        self.out_keys = [k.variance_bonus, *self._extra_out_keys()]
+        return [("next", k.reward), ("next", k.done), ("next", k.terminated)]
 
-    def _extra_in_keys(self) -> list:
-        return []
-
-    def _extra_out_keys(self) -> list:
-        return []
+    @property
+    def out_keys(self) -> list:
+        return [self._tensor_keys.variance_bonus]
 
     def _feature_time_dim(self, tensordict: TensorDictBase, tensor: torch.Tensor) -> int:
         # Time dim counted from the end of a [*B, T, *F] tensor.
-        if tensordict.batch_dims == 0:
-            raise ValueError(
-                "expected a rollout with at least a time batch dimension, got batch_size []"
-            )
+        names = tensordict.names if tensordict.batch_dims else []
         if self.time_dim is not None:
             t = self.time_dim % tensordict.batch_dims
-        elif "time" in (tensordict.names or []):
-            t = list(tensordict.names).index("time")
-        else:
+        elif "time" in names:
+            t = list(names).index("time")
+        elif tensordict.batch_dims >= 2:
             t = tensordict.batch_dims - 1
+        else:
+            raise ValueError(
+                f"{type(self).__name__} runs along time, but this tensordict of batch size "
+                f"{list(tensordict.batch_size)} has no dimension named 'time' (a flat or "
+                "shuffled minibatch?): run it on the rollout, before minibatching, or pass "
+                "time_dim"
+            )
         return t - tensor.ndim
 
     def _read(self, tensordict: TensorDictBase):
         k = self._tensor_keys
-        reward = tensordict.get(("next", k.reward))
-        done = tensordict.get(("next", k.done))
-        terminated = tensordict.get(("next", k.terminated), done)
-        return reward, done, terminated
+        values = []
+        for key in (k.reward, k.done, k.terminated):
+            value = tensordict.get(("next", key), None)
+            if value is None:
+                raise KeyError(
+                    f"{type(self).__name__} needs {('next', key)!r} in the rollout "
+                    f"(it has {sorted(map(str, tensordict.get('next').keys()))})"
+                    if "next" in tensordict.keys()
+                    else f"{type(self).__name__} needs the rollout's 'next' entries"
+                )
+            values.append(value)
+        return tuple(values)
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Writes ``sigma_hat`` (shape of the reward) to ``"variance_bonus"``."""
         reward, done, terminated = self._read(tensordict)
-        time_dim = self._feature_time_dim(tensordict, reward)
+        time_dim = self._feature_time_dim(tensordict, reward) if self.needs_time else None
         for key, value in self.signal(tensordict, reward, done, terminated, time_dim).items():
             tensordict.set(key, value)
         return tensordict
 
     def signal(self, tensordict, reward, done, terminated, time_dim) -> dict:
         raise NotImplementedError
+
+    def network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Per-sample regression loss of :attr:`network` on its targets in ``tensordict``."""
+        raise NotImplementedError(f"{type(self).__name__} has no network")
 
 
 class AbsoluteRewardBonus(VarianceBonusBase):
@@ -128,10 +147,13 @@ class AbsoluteRewardBonus(VarianceBonusBase):
     Examples:
         >>> from tensordict import TensorDict
         >>> td = TensorDict({"next": {"reward": torch.tensor([[-1.0], [2.0]]),
-        ...     "done": torch.zeros(2, 1, dtype=torch.bool)}}, [2])
+        ...     "done": torch.zeros(2, 1, dtype=torch.bool),
+        ...     "terminated": torch.zeros(2, 1, dtype=torch.bool)}}, [2])
         >>> AbsoluteRewardBonus()(td)["variance_bonus"].squeeze(-1)
         tensor([1., 2.])
     """
+
+    needs_time = False
 
     def signal(self, tensordict, reward, done, terminated, time_dim):
         return {self._tensor_keys.variance_bonus: reward.abs()}
@@ -146,10 +168,13 @@ class UniformNoiseBonus(VarianceBonusBase):
     Examples:
         >>> from tensordict import TensorDict
         >>> td = TensorDict({"next": {"reward": torch.zeros(3, 1),
-        ...     "done": torch.zeros(3, 1, dtype=torch.bool)}}, [3])
+        ...     "done": torch.zeros(3, 1, dtype=torch.bool),
+        ...     "terminated": torch.zeros(3, 1, dtype=torch.bool)}}, [3])
         >>> UniformNoiseBonus(seed=0)(td)["variance_bonus"].shape
         torch.Size([3, 1])
     """
+
+    needs_time = False
 
     def __init__(self, seed: int = 0, **kwargs):
         super().__init__(**kwargs)
@@ -175,7 +200,8 @@ class TrueVarianceEstimator(VarianceBonusBase):
     Examples:
         >>> from tensordict import TensorDict
         >>> td = TensorDict({"next": {"reward": torch.tensor([[1.0], [3.0], [5.0]]),
-        ...     "done": torch.zeros(3, 1, dtype=torch.bool)}}, [3])
+        ...     "done": torch.zeros(3, 1, dtype=torch.bool),
+        ...     "terminated": torch.zeros(3, 1, dtype=torch.bool)}}, [3], names=["time"])
         >>> TrueVarianceEstimator()(td)["variance_bonus"].squeeze(-1)
         tensor([2.6667, 1.0000, 0.0000])
     """
@@ -202,6 +228,7 @@ class PooledVarianceEstimator(VarianceBonusBase):
     Writes ``"variance_bonus"``, ``"variance_target"`` (= ``sigma_hat``) and
     ``"count_target"`` (the remaining episode length, bootstrapped at truncation and
     horizon cuts; ``count_target="as_run"`` gives the thesis code's ``n + N_t + N_t1``).
+    :meth:`network_loss` regresses the network on the two targets.
 
     Args:
         variance_network: a TensorDict module writing ``"var_pred" >= 0`` and
@@ -210,7 +237,6 @@ class PooledVarianceEstimator(VarianceBonusBase):
     Keyword Args:
         trace_decay (float): ``kappa * lmbda``; defaults to ``0.99 * 0.95``.
         count_target (str): ``"remaining"`` (default) or ``"as_run"``.
-        truncation_as_termination (bool): treat every ``done`` as terminal (as-run).
     """
 
     @dataclass
@@ -230,7 +256,6 @@ class PooledVarianceEstimator(VarianceBonusBase):
         *,
         trace_decay: float = 0.99 * 0.95,
         count_target: str = "remaining",
-        truncation_as_termination: bool = False,
         **kwargs,
     ):
         if not 0.0 <= trace_decay <= 1.0:
@@ -240,20 +265,21 @@ class PooledVarianceEstimator(VarianceBonusBase):
         super().__init__(**kwargs)
         self.variance_network = variance_network
         self.trace_decay = float(trace_decay)
-        self.count_target = count_target
-        self.truncation_as_termination = truncation_as_termination
-        self._refresh_keys()
+        self.count_target = str(count_target)
 
-    def _extra_in_keys(self):
-        network = getattr(self, "variance_network", None)  # unset during the base __init__
-        if network is None:
-            return []
-        net_in = list(network.in_keys)
-        return net_in + [("next", k) for k in net_in]
+    @property
+    def network(self) -> TensorDictModuleBase:
+        return self.variance_network
 
-    def _extra_out_keys(self):
+    @property
+    def in_keys(self) -> list:
+        net_in = list(self.variance_network.in_keys)
+        return super().in_keys + net_in + [("next", k) for k in net_in]
+
+    @property
+    def out_keys(self) -> list:
         k = self._tensor_keys
-        return [k.variance_target, k.count_target]
+        return [*super().out_keys, k.variance_target, k.count_target]
 
     def predict(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The network's ``(var_pred, count_pred)`` on ``tensordict`` (with gradient if enabled)."""
@@ -263,8 +289,6 @@ class PooledVarianceEstimator(VarianceBonusBase):
 
     def signal(self, tensordict, reward, done, terminated, time_dim):
         k = self._tensor_keys
-        if self.truncation_as_termination:
-            terminated = done
         var_t, count_t = self.predict(tensordict)
         var_t1, count_t1 = self.predict(tensordict.get("next"))
         v = segment_variance(reward, done, time_dim=time_dim)
@@ -276,3 +300,13 @@ class PooledVarianceEstimator(VarianceBonusBase):
         else:
             count = remaining_count_target(n, count_t1, done, terminated, time_dim=time_dim)
         return {k.variance_bonus: sigma, k.variance_target: sigma, k.count_target: count}
+
+    def network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``(var_pred - var_target)^2 + (log count_pred - log count_target)^2`` per sample."""
+        k = self._tensor_keys
+        var_pred, count_pred = self.predict(tensordict)
+        var_target = tensordict.get(k.variance_target).detach()
+        count_target = tensordict.get(k.count_target).detach()
+        return (var_pred - var_target).pow(2) + (
+            count_pred.log() - count_target.clamp_min(1).log()
+        ).pow(2)

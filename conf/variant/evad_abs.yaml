@@ -1,7 +1,0 @@
-# @package variant
-# Spec section 6 - Estimated Variance divided by |A|.
-name: evad_abs
-entropy_coeff: 0.0  # c2
-variance_coeff: 0.06  # c3 (0: no variance term)
-signal: ev  # absolute | noise | tv | ev | null
-division: abs  # none | signed | abs | signed_batch_mean (eq. 12)

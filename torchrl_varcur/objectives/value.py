@@ -1,0 +1,175 @@
+"""The variance step around TorchRL's advantage estimator: one owner for its fixed order.
+
+:class:`VarianceValueEstimator` is what ``ClipPPOVarianceLoss.make_value_estimator`` installs
+as ``loss.value_estimator``: TorchRL's own estimator (``GAE`` by default) with the variance
+signal computed where each form needs it. The trainer, the examples and a user's TorchRL
+script all call it the way they would call ``GAE``, once per rollout (or once per epoch, as
+TorchRL's PPO scripts do: everything it writes is recomputed from the rollout's own entries).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from torchrl_varcur.objectives.variants import Placement
+
+
+class VarianceValueEstimator(TensorDictModuleBase):
+    """TorchRL's advantage estimator with the variance step, in the one order every form needs.
+
+    1. ``truncation_as_termination`` (as-run): ``("next", "terminated")`` is set to
+       ``("next", "done")``, so that GAE and the signal treat a time limit as the end of the
+       episode, as the thesis code did;
+    2. ``placement="reward"``: ``sigma_hat`` from the extrinsic reward (kept under
+       ``("next", "reward_extrinsic")``), then ``r' = r + c3 * sigma_hat``;
+    3. the advantage estimator (``advantage``, ``value_target``);
+    4. other placements: ``sigma_hat`` on the reward the loss sees.
+
+    Args:
+        advantage_estimator: a TorchRL value estimator, e.g. ``GAE(...)``.
+        variance_estimator: the signal module (e.g. ``TrueVarianceEstimator()``), or None.
+
+    Keyword Args:
+        placement (str): ``"advantage"``, ``"reward"`` or ``"objective"``.
+        variance_coeff (float): c3, for ``placement="reward"``.
+        truncation_as_termination (bool): as-run time limits. Defaults to ``False``.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.modules import MLP, ValueOperator
+        >>> from torchrl.objectives.value import GAE
+        >>> from torchrl_varcur.variance import TrueVarianceEstimator
+        >>> critic = ValueOperator(MLP(3, 1, num_cells=[8]), in_keys=["observation"])
+        >>> estimator = VarianceValueEstimator(
+        ...     GAE(gamma=0.99, lmbda=0.95, value_network=critic), TrueVarianceEstimator()
+        ... )
+        >>> done = torch.zeros(2, 5, 1, dtype=torch.bool)
+        >>> rollout = TensorDict({"observation": torch.randn(2, 5, 3), "next": {
+        ...     "observation": torch.randn(2, 5, 3), "reward": torch.randn(2, 5, 1),
+        ...     "done": done, "terminated": done}}, [2, 5])
+        >>> sorted(k for k in estimator(rollout).keys() if isinstance(k, str))
+        ['advantage', 'next', 'observation', 'state_value', 'value_target', 'variance_bonus']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of the variance step: ``variance_bonus`` (written), ``reward_extrinsic``
+        (under ``"next"``, written with ``placement="reward"``). The advantage estimator's
+        own keys are set through :meth:`set_keys` too."""
+
+        variance_bonus: NestedKey = "variance_bonus"
+        reward_extrinsic: NestedKey = "reward_extrinsic"
+
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        advantage_estimator: TensorDictModuleBase,
+        variance_estimator: TensorDictModuleBase | None = None,
+        *,
+        placement: str = "advantage",
+        variance_coeff: float = 0.0,
+        truncation_as_termination: bool = False,
+    ):
+        super().__init__()
+        if isinstance(advantage_estimator, VarianceValueEstimator):
+            raise TypeError("advantage_estimator is already a VarianceValueEstimator")
+        self.advantage_estimator = advantage_estimator
+        # A reference, not a submodule: the loss owns the signal module and its network,
+        # so their parameters and state appear once in the loss's state_dict.
+        self.__dict__["variance_estimator"] = variance_estimator
+        self.placement = Placement.parse(placement, "placement")
+        self.variance_coeff = float(variance_coeff)
+        self.truncation_as_termination = bool(truncation_as_termination)
+        self._own_keys = self._AcceptedKeys()
+        self._wire_signal()
+
+    def _wire_signal(self) -> None:
+        signal = self.variance_estimator
+        if signal is None:
+            return
+        inner = self.advantage_estimator.tensor_keys
+        reward = self._own_keys.reward_extrinsic if self.placement == "reward" else inner.reward
+        signal.set_keys(
+            reward=reward,
+            done=inner.done,
+            terminated=inner.terminated,
+            variance_bonus=self._own_keys.variance_bonus,
+        )
+
+    @property
+    def tensor_keys(self):
+        """The advantage estimator's keys (``advantage``, ``reward``, ``done``, ...)."""
+        return self.advantage_estimator.tensor_keys
+
+    @property
+    def variance_keys(self) -> _AcceptedKeys:
+        """The keys of the variance step itself."""
+        return self._own_keys
+
+    def set_keys(self, **kwargs) -> None:
+        """Set keys of the variance step and of the advantage estimator (TorchRL's ``set_keys``)."""
+        own = {f.name for f in fields(self._AcceptedKeys)}
+        for key in own & kwargs.keys():
+            setattr(self._own_keys, key, kwargs.pop(key))
+        if kwargs:
+            self.advantage_estimator.set_keys(**kwargs)
+        self._wire_signal()
+
+    @property
+    def value_network(self):
+        return self.advantage_estimator.value_network
+
+    @property
+    def in_keys(self) -> list:
+        keys = list(self.advantage_estimator.in_keys)
+        if self.variance_estimator is not None:
+            keys += [k for k in self.variance_estimator.in_keys if k not in keys]
+        return keys
+
+    @property
+    def out_keys(self) -> list:
+        keys = list(self.advantage_estimator.out_keys)
+        if self.variance_estimator is not None:
+            keys += list(self.variance_estimator.out_keys)
+            if self.placement == "reward":
+                keys.append(("next", self._own_keys.reward_extrinsic))
+        return keys
+
+    @torch.no_grad()
+    def forward(
+        self,
+        tensordict: TensorDictBase,
+        *,
+        params: TensorDictBase | None = None,
+        target_params: TensorDictBase | None = None,
+    ) -> TensorDictBase:
+        """Writes ``advantage``, ``value_target`` and ``variance_bonus`` (and the signal's
+        targets) into ``tensordict``, in the order above."""
+        keys = self.tensor_keys
+        if self.truncation_as_termination:
+            # As-run: the thesis code let TimeLimit truncation end episodes as terminal.
+            tensordict.set(("next", keys.terminated), tensordict.get(("next", keys.done)).clone())
+        signal = self.variance_estimator
+        if signal is not None and self.placement == "reward":
+            extrinsic_key = ("next", self._own_keys.reward_extrinsic)
+            extrinsic = tensordict.get(extrinsic_key, None)
+            if extrinsic is None:  # first call on this rollout; later calls reshape from it
+                extrinsic = tensordict.get(("next", keys.reward))
+                tensordict.set(extrinsic_key, extrinsic)
+            signal(tensordict)  # sigma_hat from the extrinsic reward
+            bonus = tensordict.get(self._own_keys.variance_bonus).to(extrinsic.dtype)
+            tensordict.set(("next", keys.reward), extrinsic + self.variance_coeff * bonus)
+        self.advantage_estimator(tensordict, params=params, target_params=target_params)
+        if signal is not None and self.placement != "reward":
+            signal(tensordict)  # sigma_hat on the reward the loss sees
+        return tensordict
+
+    def value_estimate(self, tensordict, *args, **kwargs):
+        """The advantage estimator's ``value_estimate`` (no variance step)."""
+        return self.advantage_estimator.value_estimate(tensordict, *args, **kwargs)

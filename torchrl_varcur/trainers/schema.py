@@ -1,0 +1,164 @@
+"""The training config's schema: typed dataclasses registered as Hydra structured configs.
+
+``conf/config.yaml`` starts its defaults list with ``train_config`` (:class:`TrainConfig`),
+so every YAML value and command-line override is checked against these types as Hydra
+composes the config: an unknown choice (``env.name=PandaSlide``, ``form.placement=value``)
+fails there, listing the valid ones. Each dataclass's ``__post_init__`` checks what its
+own values mean (``lr > 0``, ``num_threads >= 1``); :func:`validate_config` adds the rules
+across groups. The ``variant`` and ``form`` groups are the Python tables of
+:mod:`torchrl_varcur.objectives.variants`, stored in the ``ConfigStore`` by
+:func:`register_configs`; ``conf/`` holds only the env, PPO and logger presets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from omegaconf import MISSING
+
+from torchrl_varcur.envs.suite import TASKS
+from torchrl_varcur.modules.models import POLICIES
+from torchrl_varcur.objectives.variants import Choice, Form, Variant
+from torchrl_varcur.objectives.variants import register_configs as _register_tables
+
+PandaTask = Choice("PandaTask", [(name, name) for name in TASKS])
+Policy = Choice("Policy", [(name, name) for name in POLICIES])
+
+
+class LoggerBackend(Choice):
+    """TorchRL's loggers (``none``: only ``metrics.csv`` and ``summary.json``)."""
+
+    csv = "csv"
+    tensorboard = "tensorboard"
+    wandb = "wandb"
+    none = "none"
+
+
+def _integer(value, what: str, low: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{what} must be an integer >= {low}, got {value!r}")
+
+
+def _number(value, what: str, *, low=None, high=None, strict_low=False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    if low is not None and (value < low or (strict_low and value == low)):
+        raise ValueError(f"{what} must be {'>' if strict_low else '>='} {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"{what} must be <= {high}, got {value!r}")
+
+
+@dataclass
+class EnvConfig:
+    """The Panda task (``conf/env/``)."""
+
+    name: PandaTask = MISSING
+    num_threads: int = 1  # threads stepping the physics copies; the result does not depend on it
+
+    def __post_init__(self):
+        self.name = PandaTask.parse(self.name, "env.name")
+        _integer(self.num_threads, "env.num_threads")
+
+
+@dataclass
+class PPOConfig:
+    """PPO's hyperparameters (``conf/ppo/``: ``fast``, ``angorapy``)."""
+
+    name: str = MISSING
+    frames_per_cycle: int = MISSING
+    epochs: int = MISSING
+    minibatch_size: int = MISSING
+    lr: float = MISSING
+    adam_eps: float = 1e-5
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    kappa: float = 0.99
+    clip_epsilon: float = 0.2
+    critic_coeff: float = 0.5
+    clip_value: float | None = 0.2
+    max_grad_norm: float | None = None
+    normalize_advantage: bool = True
+    reset_per_cycle: bool = True
+    obs_norm: bool = True
+    reward_scaling: bool = True
+    policy: Policy = MISSING
+    num_cells: list[int] = field(default_factory=lambda: [64, 64])
+
+    def __post_init__(self):
+        for key in ("frames_per_cycle", "epochs", "minibatch_size"):
+            _integer(getattr(self, key), f"ppo.{key}")
+        _number(self.lr, "ppo.lr", low=0, strict_low=True)
+        _number(self.adam_eps, "ppo.adam_eps", low=0, strict_low=True)
+        for key in ("gamma", "lmbda", "kappa"):
+            _number(getattr(self, key), f"ppo.{key}", low=0, high=1)
+        _number(self.clip_epsilon, "ppo.clip_epsilon", low=0, strict_low=True)
+        _number(self.critic_coeff, "ppo.critic_coeff", low=0)
+        for key in ("clip_value", "max_grad_norm"):
+            if getattr(self, key) is not None:
+                _number(getattr(self, key), f"ppo.{key}", low=0, strict_low=True)
+        self.policy = Policy.parse(self.policy, "ppo.policy")
+        cells = list(self.num_cells)
+        if not cells or any(isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in cells):
+            raise ValueError(
+                f"ppo.num_cells must be a non-empty list of positive integers, got {cells}"
+            )
+        self.num_cells = cells
+
+
+@dataclass
+class LoggerConfig:
+    """TorchRL logger under ``<run_dir>/logs`` (``conf/logger/``)."""
+
+    backend: LoggerBackend = LoggerBackend.csv
+    project: str = "torchrl_varcur"  # W&B project
+    offline: bool = True  # W&B offline mode
+
+    def __post_init__(self):
+        self.backend = LoggerBackend.parse(self.backend, "logger.backend")
+
+
+@dataclass
+class TrainConfig:
+    """The whole training config (``conf/config.yaml``)."""
+
+    variant: Variant = MISSING
+    form: Form = MISSING
+    env: EnvConfig = MISSING
+    ppo: PPOConfig = MISSING
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    seed: int = 0
+    cycles: int = MISSING
+    num_envs: int = MISSING
+    eval_every: int = 5
+    eval_episodes: int = 32
+    checkpoint_every: int = 5
+    resume: Any = False  # false, true (the run directory), or a run directory
+    torch_threads: int = 1
+    progress: bool = True
+
+    def __post_init__(self):
+        _integer(self.seed, "seed", low=0)
+        for key in (
+            "cycles",
+            "num_envs",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "torch_threads",
+        ):
+            _integer(getattr(self, key), key)
+        if not isinstance(self.resume, (bool, str)):
+            raise ValueError(f"resume must be true, false or a run directory, got {self.resume!r}")
+        if not isinstance(self.progress, bool):
+            raise ValueError(f"progress must be true or false, got {self.progress!r}")
+
+
+def register_configs(store=None) -> None:
+    """Register ``train_config`` (the schema) and the ``variant`` / ``form`` tables with Hydra."""
+    from hydra.core.config_store import ConfigStore
+
+    store = store or ConfigStore.instance()
+    store.store(name="train_config", node=TrainConfig)
+    _register_tables(store)

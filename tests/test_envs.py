@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from dm_control import mjcf
 from torchrl.envs import DMControlWrapper
 from torchrl.envs.utils import check_env_specs
 
@@ -214,3 +215,18 @@ def test_batched_env_runs_inside_torchrl_parallel_env():
         assert not torch.equal(td["desired_goal"][0, :, 0], td["desired_goal"][1, :, 0])
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("with_cube", [False, True])
+def test_named_sensor_layout_is_mujocos(with_cube):
+    import mujoco
+
+    from torchrl_varcur.envs.panda_model import build_scene, sensor_layout
+
+    physics = mjcf.Physics.from_mjcf_model(build_scene(with_cube=with_cube))
+    model, layout = physics.model.ptr, sensor_layout(with_cube)
+    assert model.nsensordata == layout.size
+    for name in layout.names:
+        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+        start = model.sensor_adr[i]
+        assert layout[name] == slice(start, start + model.sensor_dim[i]), name

@@ -12,8 +12,6 @@ import numpy as np
 
 from torchrl_varcur.envs.panda_model import JOINT_RANGES
 
-# panda-gym v3: actions are end-effector displacements of at most 5 cm per step.
-MAX_DISPLACEMENT = 0.05
 # Gripper pointing down (panda-gym's fixed end-effector orientation, a half turn about x).
 TCP_DOWN = np.diag([1.0, -1.0, -1.0])
 _DAMPING = 1e-2
@@ -25,7 +23,7 @@ JOINT_VELOCITY_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 class DifferentialIK:
     """Maps actions in [-1, 1]^3 to joint targets ``q + J^+ e`` (damped least squares).
 
-    ``e`` stacks the position error to the target ``p + 0.05 a`` (z clipped to the table
+    ``e`` stacks the position error to the target ``p + max_displacement * a`` (z clipped to the table
     top, as panda-gym does) and the orientation error to ``TCP_DOWN``;
     ``J^+ = J^T (J J^T + lambda^2 I)^-1``. The step is scaled to Franka's joint velocity
     limits over one control period, and the targets are clipped to the joint limits.
@@ -35,6 +33,7 @@ class DifferentialIK:
         self,
         model: mujoco.MjModel,
         control_timestep: float,
+        max_displacement: float,
         site: str = "panda/tcp",
         n_arm: int = 7,
     ):
@@ -43,6 +42,7 @@ class DifferentialIK:
         if self.site_id < 0:
             raise ValueError(f"site {site!r} not in the model")
         self.n_arm = n_arm
+        self.max_displacement = float(max_displacement)
         self.max_step = JOINT_VELOCITY_LIMITS * control_timestep
         # The arm's joints come first in the scene: their qpos and dof addresses are 0..6.
         if not (model.jnt_qposadr[:n_arm] == np.arange(n_arm)).all():
@@ -67,7 +67,7 @@ class DifferentialIK:
         """Joint position targets ``[N, 7]`` for actions ``[N, 3]`` (clipped to [-1, 1])."""
         qpos, jac, pos, xmat = self.read(datas)
         err = np.empty((len(datas), 6))
-        err[:, :3] = MAX_DISPLACEMENT * np.clip(action, -1.0, 1.0)
+        err[:, :3] = self.max_displacement * np.clip(action, -1.0, 1.0)
         # Keep the target above the table top: z_target = max(z + dz, 0).
         err[:, 2] = np.maximum(err[:, 2], -pos[:, 2])
         # Orientation error as a rotation vector (small-angle): 1/2 sum_k r_k x r*_k.

@@ -67,6 +67,48 @@ BASE_POSITION = (-0.6, 0.0, 0.0)
 CUBE_HALF_SIZE = 0.02
 
 
+class Layout:
+    """Named consecutive slices of a flat vector (a scene's ``sensordata``, an observation).
+
+    Examples:
+        >>> layout = Layout(("tcp_pos", 3), ("tcp_linvel", 3))
+        >>> layout["tcp_linvel"], layout.size
+        (slice(3, 6, None), 6)
+    """
+
+    def __init__(self, *fields: tuple[str, int]):
+        self.fields = tuple(fields)
+        self._slices, start = {}, 0
+        for name, size in self.fields:
+            if name in self._slices:
+                raise ValueError(f"duplicate field {name!r}")
+            self._slices[name] = slice(start, start + size)
+            start += size
+        self.size = start
+
+    def __getitem__(self, name: str) -> slice:
+        return self._slices[name]
+
+    def __add__(self, other: Layout) -> Layout:
+        return Layout(*self.fields, *other.fields)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.fields)
+
+
+#: ``sensordata`` of the Reach scene, and of the Push scene (which adds the cube's).
+REACH_SENSORS = Layout(("tcp_pos", 3), ("tcp_linvel", 3))
+PUSH_SENSORS = REACH_SENSORS + Layout(
+    ("cube_pos", 3), ("cube_quat", 4), ("cube_linvel", 3), ("cube_angvel", 3)
+)
+
+
+def sensor_layout(with_cube: bool) -> Layout:
+    """The named ``sensordata`` layout of the scene :func:`build_scene` composes."""
+    return PUSH_SENSORS if with_cube else REACH_SENSORS
+
+
 def _dh_quat(alpha: float) -> np.ndarray:
     """Quaternion (w, x, y, z) of a rotation by ``alpha`` about x."""
     return np.array([np.cos(alpha / 2), np.sin(alpha / 2), 0.0, 0.0])
@@ -170,8 +212,8 @@ def _look_at(eye, target) -> tuple[float, ...]:
 def build_scene(with_cube: bool) -> mjcf.RootElement:
     """Compose the task scene: table, Panda on it, goal marker, and (Push) a 4 cm cube.
 
-    Sensors, in order: ``tcp_pos``, ``tcp_linvel`` and, with the cube, ``cube_pos``,
-    ``cube_quat``, ``cube_linvel``, ``cube_angvel`` (all in the world frame).
+    Sensors (world frame) in the order of :func:`sensor_layout`: ``tcp_pos``, ``tcp_linvel``
+    and, with the cube, ``cube_pos``, ``cube_quat``, ``cube_linvel``, ``cube_angvel``.
     """
     scene = mjcf.RootElement(model="panda_push" if with_cube else "panda_reach")
     scene.option.set_attributes(
@@ -254,12 +296,18 @@ def build_scene(with_cube: bool) -> mjcf.RootElement:
             contype=0,
             conaffinity=0,
         )
-    sensor = scene.sensor
-    sensor.add("framepos", name="tcp_pos", objtype="site", objname=arm.tcp)
-    sensor.add("framelinvel", name="tcp_linvel", objtype="site", objname=arm.tcp)
+    sources = {
+        "tcp_pos": ("framepos", "site", arm.tcp),
+        "tcp_linvel": ("framelinvel", "site", arm.tcp),
+    }
     if with_cube:
-        sensor.add("framepos", name="cube_pos", objtype="body", objname=cube)
-        sensor.add("framequat", name="cube_quat", objtype="body", objname=cube)
-        sensor.add("framelinvel", name="cube_linvel", objtype="body", objname=cube)
-        sensor.add("frameangvel", name="cube_angvel", objtype="body", objname=cube)
+        sources.update(
+            cube_pos=("framepos", "body", cube),
+            cube_quat=("framequat", "body", cube),
+            cube_linvel=("framelinvel", "body", cube),
+            cube_angvel=("frameangvel", "body", cube),
+        )
+    for name in sensor_layout(with_cube).names:
+        kind, objtype, obj = sources[name]
+        scene.sensor.add(kind, name=name, objtype=objtype, objname=obj)
     return scene

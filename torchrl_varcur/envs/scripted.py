@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from torchrl_varcur.envs.controller import MAX_DISPLACEMENT
+from torchrl_varcur.envs.tasks import ACTION_SCALE, PandaPush, PandaReach
+
+_REACH, _PUSH = PandaReach.observation_layout, PandaPush.observation_layout
 
 
 def reach_action(tcp: np.ndarray, goal: np.ndarray, gain: float = 1.0) -> np.ndarray:
     """Proportional controller: displacement toward the goal, ``clip(k (g - p) / 0.05, -1, 1)``."""
-    return np.clip(gain * (goal - tcp) / MAX_DISPLACEMENT, -1.0, 1.0)
+    return np.clip(gain * (goal - tcp) / ACTION_SCALE, -1.0, 1.0)
 
 
 class ScriptedPusher:
@@ -23,7 +25,7 @@ class ScriptedPusher:
         self.phase = np.zeros(num_envs, dtype=np.int64)
 
     def __call__(self, observation: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        tcp, cube = observation[:, 0:3], observation[:, 6:9]
+        tcp, cube = observation[:, _PUSH["tcp_pos"]], observation[:, _PUSH["cube_pos"]]
         to_goal = goal[:, :2] - cube[:, :2]
         dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
         u = to_goal / np.maximum(dist, 1e-9)
@@ -50,7 +52,9 @@ def scripted_policy(name: str, num_envs: int):
 
     def policy(td):
         obs, goal = td["observation"].cpu().numpy(), td["desired_goal"].cpu().numpy()
-        action = reach_action(obs[:, :3], goal) if pusher is None else pusher(obs, goal)
+        action = (
+            reach_action(obs[:, _REACH["tcp_pos"]], goal) if pusher is None else pusher(obs, goal)
+        )
         return td.set("action", torch.as_tensor(action, dtype=torch.float32, device=td.device))
 
     return policy

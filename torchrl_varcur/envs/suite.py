@@ -11,13 +11,13 @@ from dm_control.rl import control
 from torchrl_varcur.envs.panda_model import build_scene
 from torchrl_varcur.envs.tasks import (
     CONTROL_TIMESTEP,
+    EPISODE_STEPS,
     N_SUB_STEPS,
     PandaPhysics,
     PandaPush,
     PandaReach,
 )
 
-EPISODE_STEPS = 50
 _DEFAULT_TIME_LIMIT = EPISODE_STEPS * CONTROL_TIMESTEP
 
 TASKS = {

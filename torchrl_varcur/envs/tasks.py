@@ -17,31 +17,30 @@ from dm_env import specs
 from scipy.spatial.transform import Rotation
 
 from torchrl_varcur.envs.controller import DifferentialIK
-from torchrl_varcur.envs.panda_model import CUBE_HALF_SIZE, NEUTRAL_QPOS, PHYSICS_TIMESTEP
+from torchrl_varcur.envs.panda_model import (
+    CUBE_HALF_SIZE,
+    NEUTRAL_QPOS,
+    PHYSICS_TIMESTEP,
+    PUSH_SENSORS,
+    REACH_SENSORS,
+    Layout,
+)
 
-DISTANCE_THRESHOLD = 0.05
+# The tasks' numbers (panda-gym v3), in one place.
+EPISODE_STEPS = 50  # episodes end by truncation after 50 control steps
+N_SUB_STEPS = 20  # 25 Hz control: 20 substeps of 2 ms
+CONTROL_TIMESTEP = N_SUB_STEPS * PHYSICS_TIMESTEP
+ACTION_SCALE = 0.05  # an action is an end-effector displacement of at most 5 cm per step
+DISTANCE_THRESHOLD = 0.05  # success within 5 cm
 GOAL_RANGE = 0.3
 OBJECT_RANGE = 0.3
 REWARD_TYPES = ("dense", "sparse")
-# panda-gym v3 controls at 25 Hz: 20 substeps of 2 ms.
-N_SUB_STEPS = 20
-CONTROL_TIMESTEP = N_SUB_STEPS * PHYSICS_TIMESTEP
 
 
 class PandaPhysics(mjcf.Physics):
-    """Physics of the Panda scenes, with the quantities the tasks talk about."""
-
-    def tcp_position(self) -> np.ndarray:
-        """Tool centre point position in the world frame."""
-        return self.named.data.sensordata["tcp_pos"].copy()
-
-    def goal_position(self) -> np.ndarray:
-        """Goal marker (mocap body) position."""
-        return self.data.mocap_pos[0].copy()
-
-    def cube_position(self) -> np.ndarray:
-        """Cube centre position (Push scenes only)."""
-        return self.named.data.sensordata["cube_pos"].copy()
+    """Physics of the Panda scenes. The tasks read many copies at once, as ``[N, k]``
+    arrays of ``sensordata`` named by the scene's :class:`Layout` (``REACH_SENSORS``,
+    ``PUSH_SENSORS``), rather than through per-copy accessors."""
 
 
 class PandaReach(base.Task):
@@ -53,6 +52,9 @@ class PandaReach(base.Task):
     """
 
     with_cube = False
+    sensors = REACH_SENSORS
+    #: The ``observation`` entry, by name.
+    observation_layout = Layout(("tcp_pos", 3), ("tcp_linvel", 3))
 
     def __init__(
         self,
@@ -102,7 +104,9 @@ class PandaReach(base.Task):
     def controller(self, model) -> DifferentialIK:
         """The IK controller for ``model`` (built once)."""
         if self._controller is None or self._controller.model is not model:
-            self._controller = DifferentialIK(model, control_timestep=self.control_timestep)
+            self._controller = DifferentialIK(
+                model, control_timestep=self.control_timestep, max_displacement=ACTION_SCALE
+            )
         return self._controller
 
     def reset_episode(self, physics, random: np.random.RandomState) -> None:
@@ -118,11 +122,12 @@ class PandaReach(base.Task):
 
     def achieved_goal(self, sensordata: np.ndarray) -> np.ndarray:
         """Tool centre point position ``[N, 3]``."""
-        return sensordata[:, 0:3]
+        return sensordata[:, self.sensors["tcp_pos"]]
 
     def observation(self, sensordata: np.ndarray) -> np.ndarray:
-        """TCP position and linear velocity ``[N, 6]``."""
-        return sensordata[:, 0:6]
+        """TCP position and linear velocity ``[N, 6]`` (:attr:`observation_layout`)."""
+        s = self.sensors
+        return np.concatenate([sensordata[:, s["tcp_pos"]], sensordata[:, s["tcp_linvel"]]], 1)
 
     def distance(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
         """Euclidean distance ``[N]``."""
@@ -154,6 +159,10 @@ class PandaPush(PandaReach):
     """
 
     with_cube = True
+    sensors = PUSH_SENSORS
+    observation_layout = PandaReach.observation_layout + Layout(
+        ("cube_pos", 3), ("cube_euler", 3), ("cube_linvel", 3), ("cube_angvel", 3)
+    )
 
     def __init__(self, *args, object_range: float = OBJECT_RANGE, **kwargs):
         super().__init__(*args, **kwargs)
@@ -176,13 +185,16 @@ class PandaPush(PandaReach):
 
     def achieved_goal(self, sensordata: np.ndarray) -> np.ndarray:
         """Cube position ``[N, 3]``."""
-        return sensordata[:, 6:9]
+        return sensordata[:, self.sensors["cube_pos"]]
 
     def observation(self, sensordata: np.ndarray) -> np.ndarray:
         """TCP position, velocity; cube position, Euler angles (xyz), velocities ``[N, 18]``."""
-        quat = sensordata[:, 9:13]
+        s = self.sensors
+        quat = sensordata[:, s["cube_quat"]]
         euler = Rotation.from_quat(quat, scalar_first=True).as_euler("xyz")
-        return np.concatenate([sensordata[:, 0:9], euler, sensordata[:, 13:19]], axis=1)
+        parts = [super().observation(sensordata), sensordata[:, s["cube_pos"]], euler]
+        parts += [sensordata[:, s["cube_linvel"]], sensordata[:, s["cube_angvel"]]]
+        return np.concatenate(parts, axis=1)
 
 
 def gather(physics_list) -> tuple[np.ndarray, np.ndarray]:

@@ -513,3 +513,27 @@ def test_custom_pipeline_example_trains_evad():
         "evad", iterations=3, frames_per_batch=200, epochs=2, log=lambda *_: None
     )[1]
     assert len(rewards) == 3 and all(torch.isfinite(torch.tensor(rewards)))
+
+
+@pytest.mark.parametrize("variant", ["evad", "tv", "original"])
+def test_torchrl_ppo_mujoco_recipe_steps_every_network(variant):
+    pytest.importorskip("gymnasium.envs.mujoco")
+    spec = importlib.util.spec_from_file_location("ppo_mujoco", ROOT / "examples" / "ppo_mujoco.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    loss, optim = example.train(
+        variant,
+        total_frames=400,
+        frames_per_batch=200,
+        mini_batch_size=50,
+        ppo_epochs=2,
+        log=lambda *_: None,
+    )
+    stepped = {id(p) for group in optim.param_groups for p in group["params"] if optim.state.get(p)}
+    networks = {"actor": loss.actor_network, "critic": loss.critic_network}
+    if variant == "evad":
+        networks["variance"] = loss.variance_network
+    for name, net in networks.items():
+        params = list(net.parameters())
+        assert params and all(id(p) in stepped for p in params), name
+        assert all(optim.state[p]["step"] == 2 * 2 * 4 for p in params), name

@@ -59,3 +59,13 @@ def test_samples_have_the_beta_moments_and_a_reparameterised_gradient():
 def test_sample_shape(shape):
     alpha, beta = params(batch=(4,))
     assert ScaledBeta(alpha, beta, low=LOW, high=HIGH).sample(shape).shape == (*shape, 4, 3)
+
+
+def test_mode_is_the_density_peak():
+    alpha, beta = params(batch=(16,))
+    d = ScaledBeta(alpha, beta, low=LOW, high=HIGH)
+    # The log-density is largest at the mode: compare with a dense grid per dimension.
+    grid = torch.linspace(0, 1, 20001, dtype=torch.float64)[1:-1]
+    unit = D.Beta(alpha[..., None], beta[..., None]).log_prob(grid)  # [16, 3, G]
+    peak = grid[unit.argmax(-1)]
+    torch.testing.assert_close((d.mode - LOW) / (HIGH - LOW), peak, rtol=0, atol=1e-4)

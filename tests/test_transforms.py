@@ -91,3 +91,35 @@ def test_discounted_return_scaling_resumes_from_its_state_dict():
     for key, value in state.items():
         assert torch.equal(copy.state_dict()[key], value), key
     assert copy.returns.shape == (2, 1) and copy.moments.count.item() == 60
+
+
+def test_per_step_observation_norm_matches_a_naive_loop_and_leaves_resets_raw():
+    # AngoraPy's normaliser: each step's new inputs are merged, then normalised with the
+    # moments so far; an episode's first input is passed on raw.
+    from torchrl.envs import TransformedEnv
+
+    from torchrl_varcur.envs import make_env
+
+    base = make_env("PandaReachDense", num_envs=3, seed=0)
+    norm = RunningObservationNorm(
+        (6,),
+        in_keys=["observation"],
+        out_keys=["normed"],
+        eps=1e-8,
+        update_every_step=True,
+        raw_reset=True,
+    )
+    env = TransformedEnv(base, norm)
+    td = env.rollout(120, break_when_any_done=False)  # crosses two auto-resets per copy
+    raw = td["next", "observation"].double().numpy()  # [3, 120, 6]
+    seen, expected = [], np.empty_like(raw)
+    for t in range(raw.shape[1]):
+        seen.extend(raw[:, t])
+        data = np.asarray(seen)
+        std = np.sqrt(data.var(0) + 1e-8) if len(data) >= 2 else np.ones(6)
+        expected[:, t] = (raw[:, t] - data.mean(0)) / std
+    np.testing.assert_allclose(td["next", "normed"].numpy(), expected, rtol=1e-4, atol=1e-4)
+    # The first input of every episode (t = 0, 50, 100) is the raw reset observation.
+    for t in (0, 50, 100):
+        torch.testing.assert_close(td["normed"][:, t], td["observation"][:, t])
+    assert not torch.equal(td["normed"][:, 1], td["observation"][:, 1])

@@ -5,7 +5,9 @@
 # * minibatch 256 and 4 epochs: 32 larger updates per cycle instead of 288 small ones,
 #   the optimiser's cost per frame drops ~4x;
 # * 60 cycles (~123k frames): PandaReachDense is learned in that budget by `original`.
-# Everything else (Beta policy, normalisation, clipping, lr) is as in angorapy.
+# Everything else (Beta policy, normalisation, clipping, lr) is as in angorapy, except where
+# angorapy follows the thesis code and we keep our choice (advantage z-scoring per rollout,
+# observation statistics merged once per rollout, policy head gain 0.01, mean action).
 cycles: 60
 num_envs: 16
 ppo:
@@ -23,8 +25,13 @@ ppo:
   clip_value: 0.2
   max_grad_norm: null
   normalize_advantage: true
+  advantage_norm_scope: rollout
   reset_per_cycle: true
   obs_norm: true
+  obs_norm_every_step: false
+  obs_norm_raw_reset: false
   reward_scaling: true
   policy: beta
+  policy_out_gain: 0.01
   num_cells: [64, 64]
+  eval_action: mean

@@ -67,11 +67,14 @@ class RunningMoments(nn.Module):
 
 
 class RunningObservationNorm(ObservationNorm):
-    """``(x - mean) / sqrt(var + eps)`` with the running moments of every rollout seen so far.
+    """``(x - mean) / sqrt(var + eps)`` with the running moments of the inputs seen so far.
 
-    Call :meth:`update` with a rollout's raw inputs after collecting it: the map changes
-    between rollouts, never within one, so a rollout's stored inputs are the ones its
-    policy saw. Starts as the identity.
+    ``update_every_step=False`` (ours): call :meth:`update` with a rollout's raw inputs after
+    collecting it, so the map changes between rollouts, never within one. ``True`` (the
+    thesis' AngoraPy): every step's new inputs are merged before they are normalised, and
+    with ``raw_reset`` an episode's first input is passed on unnormalised, as AngoraPy's
+    normaliser (applied to steps only) left it. ``frozen`` stops every update (evaluation).
+    Starts as the identity.
 
     Args:
         shape: feature shape of ``in_keys[0]``.
@@ -79,9 +82,20 @@ class RunningObservationNorm(ObservationNorm):
     Keyword Args:
         in_keys / out_keys: as for ``ObservationNorm``.
         eps: added to the variance. Defaults to ``1e-8``.
+        update_every_step (bool): merge at every step. Defaults to ``False``.
+        raw_reset (bool): leave reset inputs unnormalised. Defaults to ``False``.
     """
 
-    def __init__(self, shape, *, in_keys, out_keys=None, eps: float = 1e-8):
+    def __init__(
+        self,
+        shape,
+        *,
+        in_keys,
+        out_keys=None,
+        eps: float = 1e-8,
+        update_every_step: bool = False,
+        raw_reset: bool = False,
+    ):
         super().__init__(
             loc=torch.zeros(shape),
             scale=torch.ones(shape),
@@ -90,6 +104,9 @@ class RunningObservationNorm(ObservationNorm):
             standard_normal=True,
         )
         self.eps = eps
+        self.update_every_step = update_every_step
+        self.raw_reset = raw_reset
+        self.frozen = False
         self.moments = RunningMoments(shape)
 
     def update(self, raw: torch.Tensor) -> None:
@@ -97,6 +114,24 @@ class RunningObservationNorm(ObservationNorm):
         self.moments.update(raw)
         self.loc.copy_(self.moments.mean.to(self.loc.dtype))
         self.scale.copy_(self.moments.std(self.eps).to(self.scale.dtype))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.update_every_step and not self.frozen:
+            self.update(next_tensordict.get(self.in_keys[0]))
+        return super()._step(tensordict, next_tensordict)
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        tensordict_reset = super()._reset(tensordict, tensordict_reset)
+        if self.raw_reset:
+            raw = tensordict_reset.get(self.in_keys[0])
+            out = tensordict_reset.get(self.out_keys[0])
+            reset = _get_reset("_reset", tensordict)  # all copies at a full reset
+            reset = reset.expand(raw.shape[:-1]) if reset.numel() == 1 else reset
+            reset = reset.reshape(*raw.shape[:-1], 1)
+            tensordict_reset.set(self.out_keys[0], torch.where(reset, raw.to(out.dtype), out))
+        return tensordict_reset
 
     def copy_stats_from(self, other: RunningObservationNorm) -> None:
         """Adopt another normaliser's moments and map (the evaluation env follows training's)."""

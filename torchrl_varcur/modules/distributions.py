@@ -13,7 +13,7 @@ class ScaledBeta(D.Distribution):
     """``low + (high - low) * Beta(alpha, beta)``, independent over the last dimension.
 
     ``log_prob`` and ``entropy`` include the ``-log(high - low)`` Jacobian and sum over the
-    action dimensions; the deterministic action is the mean. Values on the bounds are
+    action dimensions; the deterministic action is the mean, ``mode`` the density's peak. Values on the bounds are
     moved ``1e-6`` inside before ``log_prob`` so that a sampled boundary action stays finite.
 
     Examples:
@@ -83,7 +83,12 @@ class ScaledBeta(D.Distribution):
 
     @property
     def mode(self) -> torch.Tensor:
-        return self.mean
+        """``(a - 1) / (a + b - 2)`` rescaled: the density's peak (``a, b > 1``, as
+        ``1 + softplus`` gives; the mean where that does not hold)."""
+        a, b = self.alpha, self.beta
+        unimodal = (a > 1) & (b > 1)
+        peak = (a - 1) / torch.where(unimodal, a + b - 2, torch.ones_like(a))
+        return self._scale(torch.where(unimodal, peak, a / (a + b)))
 
     @property
     def deterministic_sample(self) -> torch.Tensor:

@@ -39,8 +39,13 @@ def make_actor(
     *,
     policy: str = "beta",
     num_cells=(64, 64),
+    out_gain: float = 0.01,
 ) -> ProbabilisticActor:
-    """The policy: an MLP to a Beta (or TanhNormal) rescaled to the action bounds."""
+    """The policy: an MLP to a Beta (or TanhNormal) rescaled to the action bounds.
+
+    ``out_gain`` is the orthogonal gain of the last layer: 0.01 (ours: a near-uniform
+    initial policy, as in most PPO code) or 1 (the thesis' AngoraPy).
+    """
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
     act_dim = action_spec.shape[-1]
@@ -51,7 +56,7 @@ def make_actor(
             num_cells=list(num_cells),
             activation_class=nn.Tanh,
         ),
-        out_gain=0.01,
+        out_gain=out_gain,
     )
     low = action_spec.space.low.reshape(-1, act_dim)[0]
     high = action_spec.space.high.reshape(-1, act_dim)[0]

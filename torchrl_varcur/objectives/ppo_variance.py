@@ -258,6 +258,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
                 trace_decay=kappa * lmbda,
                 tv_trace=spec.tv_trace,
                 count_target=spec.count_target.value,
+                network_loss=spec.network_loss.value,
                 seed=seed,
                 variance_network=variance_network,
             )
@@ -274,12 +275,15 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         return cls(actor_network, critic_network, **{**defaults, **kwargs})
 
     # ---- the value estimator: GAE with the variance step -------------------------------
-    def make_value_estimator(self, value_type=None, **hyperparams):
+    def make_value_estimator(
+        self, value_type=None, *, standardize_exclude_dims=None, **hyperparams
+    ):
         """``ClipPPOLoss.make_value_estimator`` (GAE by default), wrapped in the variance step.
 
         ``loss.value_estimator(rollout)`` then writes ``advantage``, ``value_target`` and
         ``variance_bonus`` in the order every form needs
-        (:class:`~torchrl_varcur.objectives.value.VarianceValueEstimator`).
+        (:class:`~torchrl_varcur.objectives.value.VarianceValueEstimator`, which also takes
+        ``standardize_exclude_dims``: the advantage z-scored per worker or per seed).
         """
         if isinstance(value_type, VarianceValueEstimator):
             value_type = value_type.advantage_estimator
@@ -290,6 +294,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             placement=self.placement,
             variance_coeff=self.variance_coeff,
             truncation_as_termination=self.truncation_as_termination,
+            standardize_exclude_dims=standardize_exclude_dims,
         )
         self._forward_value_estimator_keys()
         return self
@@ -440,6 +445,7 @@ def make_estimator(
     trace_decay: float = 0.99 * 0.95,
     tv_trace: bool = False,
     count_target: str = "remaining",
+    network_loss: str = "mse",
     seed: int = 0,
     variance_network: TensorDictModuleBase | None = None,
 ) -> VarianceBonusBase | None:
@@ -456,5 +462,8 @@ def make_estimator(
     if variance_network is None:
         raise ValueError("Estimated Variance needs a variance_network")
     return PooledVarianceEstimator(
-        variance_network, trace_decay=trace_decay, count_target=count_target
+        variance_network,
+        trace_decay=trace_decay,
+        count_target=count_target,
+        network_loss=network_loss,
     )

@@ -17,6 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from torchrl_varcur.objectives.variants import Placement
+from torchrl_varcur.variance.functional import standardize
 
 
 class VarianceValueEstimator(TensorDictModuleBase):
@@ -27,7 +28,9 @@ class VarianceValueEstimator(TensorDictModuleBase):
        episode, as the thesis code did;
     2. ``placement="reward"``: ``sigma_hat`` from the extrinsic reward (kept under
        ``("next", "reward_extrinsic")``), then ``r' = r + c3 * sigma_hat``;
-    3. the advantage estimator (``advantage``, ``value_target``);
+    3. the advantage estimator (``advantage``, ``value_target``), then, with
+       ``standardize_exclude_dims``, the advantage z-scored over the batch dimensions not
+       listed (``(0,)`` on a ``[N, T]`` rollout: per worker, as AngoraPy did);
     4. other placements: ``sigma_hat`` on the reward the loss sees.
 
     Args:
@@ -38,6 +41,9 @@ class VarianceValueEstimator(TensorDictModuleBase):
         placement (str): ``"advantage"``, ``"reward"`` or ``"objective"``.
         variance_coeff (float): c3, for ``placement="reward"``.
         truncation_as_termination (bool): as-run time limits. Defaults to ``False``.
+        standardize_exclude_dims (tuple of int, optional): z-score the advantage over every
+            dimension but these (TorchRL's ``normalize_advantage_exclude_dims`` sense).
+            Defaults to ``None`` (the advantage estimator's result as it is).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -75,8 +81,19 @@ class VarianceValueEstimator(TensorDictModuleBase):
         placement: str = "advantage",
         variance_coeff: float = 0.0,
         truncation_as_termination: bool = False,
+        standardize_exclude_dims: tuple[int, ...] | None = None,
     ):
         super().__init__()
+        if standardize_exclude_dims is not None and getattr(
+            advantage_estimator, "average_gae", False
+        ):
+            raise ValueError(
+                "standardize_exclude_dims z-scores the advantage itself: build the advantage "
+                "estimator with average_gae=False"
+            )
+        self.standardize_exclude_dims = (
+            None if standardize_exclude_dims is None else tuple(standardize_exclude_dims)
+        )
         if isinstance(advantage_estimator, VarianceValueEstimator):
             raise TypeError("advantage_estimator is already a VarianceValueEstimator")
         self.advantage_estimator = advantage_estimator
@@ -166,6 +183,11 @@ class VarianceValueEstimator(TensorDictModuleBase):
             bonus = tensordict.get(self._own_keys.variance_bonus).to(extrinsic.dtype)
             tensordict.set(("next", keys.reward), extrinsic + self.variance_coeff * bonus)
         self.advantage_estimator(tensordict, params=params, target_params=target_params)
+        if self.standardize_exclude_dims is not None:
+            advantage = tensordict.get(keys.advantage)
+            tensordict.set(
+                keys.advantage, standardize(advantage, exclude_dims=self.standardize_exclude_dims)
+            )
         if signal is not None and self.placement != "reward":
             signal(tensordict)  # sigma_hat on the reward the loss sees
         return tensordict

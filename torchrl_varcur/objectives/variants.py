@@ -12,8 +12,8 @@ Forms:
 * ``effective`` (default): the term reaches the policy gradient through the advantage;
 * ``paper``: the equations as printed (eq. 6: the term added to the objective);
 * ``thesis_as_run``: what the thesis code computed (objective placement with its sign,
-  minibatch-mean division, discounted True Variance, the diverging EV targets and the
-  network loss scaled by c3, TimeLimit truncation treated as termination).
+  minibatch-mean division, discounted True Variance, the diverging EV targets, the
+  network's clipped loss scaled by c3, TimeLimit truncation treated as termination).
 """
 
 from __future__ import annotations
@@ -88,6 +88,14 @@ class CountTarget(Choice):
     as_run = "as_run"
 
 
+class NetworkLoss(Choice):
+    """EV network regression: squared errors (``mse``: variance, log count) or the thesis
+    code's ``0.5 x`` squared error clipped +-0.2 around the rollout's predictions."""
+
+    mse = "mse"
+    clipped_half_mse = "clipped_half_mse"
+
+
 class NetworkLossScale(Choice):
     """EV network loss: as is (``none``) or times c3, over the mean advantage with a division (as-run)."""
 
@@ -135,6 +143,7 @@ class Form:
     division_override: Division | None = None  # as-run replaces signed/abs divisions
     count_target: CountTarget = CountTarget.remaining
     network_loss_scale: NetworkLossScale = NetworkLossScale.none
+    network_loss: NetworkLoss = NetworkLoss.mse
     truncation_as_termination: bool = False
     # placement=objective: loss_variance = sign * c3 * mean(sigma * factor); -1: eq. 6
     # maximises the term; +1: the thesis code added c3 * term to the loss it minimised.
@@ -154,6 +163,7 @@ class Form:
         self.network_loss_scale = NetworkLossScale.parse(
             self.network_loss_scale, "form.network_loss_scale"
         )
+        self.network_loss = NetworkLoss.parse(self.network_loss, "form.network_loss")
         if not isinstance(self.truncation_as_termination, bool):
             raise ValueError(
                 "form.truncation_as_termination must be true or false, got "
@@ -178,6 +188,7 @@ class VarianceSpec:
     tv_trace: bool
     count_target: CountTarget
     network_loss_scale: NetworkLossScale
+    network_loss: NetworkLoss
     truncation_as_termination: bool
     objective_sign: float
 
@@ -218,6 +229,7 @@ FORMS: dict[str, Form] = {
             division_override=Division.signed_batch_mean,
             count_target=CountTarget.as_run,
             network_loss_scale=NetworkLossScale.c3,
+            network_loss=NetworkLoss.clipped_half_mse,
             truncation_as_termination=True,
             objective_sign=1.0,
         ),
@@ -286,6 +298,7 @@ def realise(variant: Variant, form: Form) -> VarianceSpec:
         tv_trace=form.tv_trace_decay == TraceDecay.kappa_lmbda,
         count_target=form.count_target,
         network_loss_scale=form.network_loss_scale,
+        network_loss=form.network_loss,
         truncation_as_termination=form.truncation_as_termination,
         objective_sign=form.objective_sign,
     )

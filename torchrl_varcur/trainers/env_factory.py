@@ -22,13 +22,16 @@ def make_transformed_env(
     reward_scaling: bool = True,
     gamma: float = 0.99,
     num_threads: int = 1,
+    obs_norm_every_step: bool = False,
+    obs_norm_raw_reset: bool = False,
 ) -> TransformedEnv:
     """``make_env`` + StepCounter, RewardSum (raw episode return), the policy input
     ``observation ++ desired_goal`` with running normalisation clipped to +-10, and reward
     scaling by the discounted-return std (after RewardSum, so episode returns stay raw).
 
     With ``obs_norm``, the raw input stays under ``"policy_input_raw"``: the trainer updates
-    the :class:`RunningObservationNorm` from it after each rollout.
+    the :class:`RunningObservationNorm` from it after each rollout (or the normaliser itself
+    at every step, ``obs_norm_every_step``; ``obs_norm_raw_reset`` leaves reset inputs raw).
     """
     base = make_env(name, num_envs=num_envs, seed=seed, num_threads=num_threads)
     size = (
@@ -43,7 +46,13 @@ def make_transformed_env(
     ]
     if obs_norm:
         transforms.append(
-            RunningObservationNorm((size,), in_keys=[RAW_POLICY_INPUT], out_keys=[POLICY_INPUT])
+            RunningObservationNorm(
+                (size,),
+                in_keys=[RAW_POLICY_INPUT],
+                out_keys=[POLICY_INPUT],
+                update_every_step=obs_norm_every_step,
+                raw_reset=obs_norm_raw_reset,
+            )
         )
         transforms.append(ClipTransform(in_keys=[POLICY_INPUT], low=-OBS_CLIP, high=OBS_CLIP))
     if reward_scaling:

@@ -106,6 +106,8 @@ class PPOTrainer:
             reward_scaling=ppo.reward_scaling,
             gamma=ppo.gamma,
             num_threads=cfg.env.num_threads,
+            obs_norm_every_step=ppo.obs_norm_every_step,
+            obs_norm_raw_reset=ppo.obs_norm_raw_reset,
         )
         self.eval_env = self.make_eval_env(cfg.eval_episodes, cfg.seed + _EVAL_SEED_OFFSET)
         in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
@@ -115,6 +117,7 @@ class PPOTrainer:
             self.env.action_spec,
             policy=ppo.policy.value,
             num_cells=ppo.num_cells,
+            out_gain=ppo.policy_out_gain,
         )
         self.critic = make_critic([POLICY_INPUT], in_features, num_cells=ppo.num_cells)
         self.loss = self._make_loss(in_features)
@@ -155,7 +158,12 @@ class PPOTrainer:
             reward_scaling=False,
             gamma=cfg.ppo.gamma,
             num_threads=cfg.env.num_threads,
+            obs_norm_every_step=cfg.ppo.obs_norm_every_step,
+            obs_norm_raw_reset=cfg.ppo.obs_norm_raw_reset,
         )
+        norm = find_transform(env, RunningObservationNorm)
+        if norm is not None:
+            norm.frozen = True  # it follows training's statistics, never its own episodes
         env.reset()  # initialises its normaliser, loaded from training's at each evaluation
         return env
 
@@ -182,12 +190,14 @@ class PPOTrainer:
             functional=False,
         )
         # GAE with the variance step around it; advantages z-scored per rollout
-        # (average_gae), not per minibatch (spec section 7).
+        # (average_gae), not per minibatch (spec section 7), or per worker as AngoraPy did.
+        per_worker = ppo.normalize_advantage and ppo.advantage_norm_scope == "worker"
         return loss.make_value_estimator(
             ValueEstimators.GAE,
             gamma=ppo.gamma,
             lmbda=ppo.lmbda,
-            average_gae=ppo.normalize_advantage,
+            average_gae=ppo.normalize_advantage and not per_worker,
+            standardize_exclude_dims=(0,) if per_worker else None,  # [workers, time]
         )
 
     # ---- the loop -----------------------------------------------------------------------
@@ -257,7 +267,7 @@ class PPOTrainer:
     def update_normaliser(self, rollout: TensorDictBase) -> None:
         """Merge the rollout's raw policy inputs into the running normaliser (for the next cycle)."""
         norm = find_transform(self.env, RunningObservationNorm)
-        if norm is not None:
+        if norm is not None and not norm.update_every_step:
             norm.update(rollout.get(RAW_POLICY_INPUT))
 
     def estimate(self, rollout: TensorDictBase) -> None:
@@ -315,7 +325,9 @@ class PPOTrainer:
         train_norm = find_transform(self.env, RunningObservationNorm)
         if train_norm is not None:
             find_transform(env, RunningObservationNorm).copy_stats_from(train_norm)
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        action = self.cfg.ppo.eval_action  # the policy's mean (DETERMINISTIC) or mode
+        exploration = ExplorationType.MODE if action == "mode" else ExplorationType.DETERMINISTIC
+        with torch.no_grad(), set_exploration_type(exploration):
             return env.rollout(
                 EPISODE_STEPS, self.actor, break_when_any_done=False, callback=callback
             )

@@ -27,6 +27,21 @@ PandaTask = Choice("PandaTask", [(name, name) for name in TASKS])
 Policy = Choice("Policy", [(name, name) for name in POLICIES])
 
 
+class AdvantageScope(Choice):
+    """Over what advantages are z-scored: the whole rollout (ours) or each worker's own
+    steps (the thesis' AngoraPy)."""
+
+    rollout = "rollout"
+    worker = "worker"
+
+
+class EvalAction(Choice):
+    """The deterministic action of evaluations: the policy's mean (ours) or mode (AngoraPy)."""
+
+    mean = "mean"
+    mode = "mode"
+
+
 class LoggerBackend(Choice):
     """TorchRL's loggers (``none``: only ``metrics.csv`` and ``summary.json``)."""
 
@@ -80,11 +95,16 @@ class PPOConfig:
     clip_value: float | None = 0.2
     max_grad_norm: float | None = None
     normalize_advantage: bool = True
+    advantage_norm_scope: AdvantageScope = AdvantageScope.rollout
     reset_per_cycle: bool = True
     obs_norm: bool = True
+    obs_norm_every_step: bool = False  # AngoraPy: merge every step's inputs as they come
+    obs_norm_raw_reset: bool = False  # AngoraPy: an episode's first input unnormalised
     reward_scaling: bool = True
     policy: Policy = MISSING
+    policy_out_gain: float = 0.01  # orthogonal gain of the policy's last layer (AngoraPy: 1)
     num_cells: list[int] = field(default_factory=lambda: [64, 64])
+    eval_action: EvalAction = EvalAction.mean
 
     def __post_init__(self):
         for key in ("frames_per_cycle", "epochs", "minibatch_size"):
@@ -99,6 +119,13 @@ class PPOConfig:
             if getattr(self, key) is not None:
                 _number(getattr(self, key), f"ppo.{key}", low=0, strict_low=True)
         self.policy = Policy.parse(self.policy, "ppo.policy")
+        self.advantage_norm_scope = AdvantageScope.parse(
+            self.advantage_norm_scope, "ppo.advantage_norm_scope"
+        )
+        self.eval_action = EvalAction.parse(self.eval_action, "ppo.eval_action")
+        _number(self.policy_out_gain, "ppo.policy_out_gain", low=0, strict_low=True)
+        if (self.obs_norm_every_step or self.obs_norm_raw_reset) and not self.obs_norm:
+            raise ValueError("ppo.obs_norm_every_step / obs_norm_raw_reset need ppo.obs_norm=true")
         cells = list(self.num_cells)
         if not cells or any(isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in cells):
             raise ValueError(

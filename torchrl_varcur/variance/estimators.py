@@ -39,6 +39,7 @@ __all__ = [
 ]
 
 COUNT_TARGETS = ("remaining", "as_run")
+NETWORK_LOSSES = ("mse", "clipped_half_mse")
 
 
 class VarianceBonusBase(TensorDictModuleBase):
@@ -230,6 +231,11 @@ class PooledVarianceEstimator(VarianceBonusBase):
     horizon cuts; ``count_target="as_run"`` gives the thesis code's ``n + N_t + N_t1``).
     :meth:`network_loss` regresses the network on the two targets.
 
+    With ``network_loss="clipped_half_mse"`` (the thesis code), the rollout's predictions
+    are kept (``"var_pred_rollout"``, ``"count_pred_rollout"``) and the loss is
+    ``0.5 max((p - y)^2, (p_old + clip(p - p_old, +-0.2) - y)^2)`` on the raw variance and
+    count, as PPO's clipped value loss.
+
     Args:
         variance_network: a TensorDict module writing ``"var_pred" >= 0`` and
             ``"count_pred" >= 1`` (see :func:`~torchrl_varcur.variance.network.make_variance_network`).
@@ -237,6 +243,8 @@ class PooledVarianceEstimator(VarianceBonusBase):
     Keyword Args:
         trace_decay (float): ``kappa * lmbda``; defaults to ``0.99 * 0.95``.
         count_target (str): ``"remaining"`` (default) or ``"as_run"``.
+        network_loss (str): ``"mse"`` (default) or ``"clipped_half_mse"``.
+        network_clip (float): the clip of ``clipped_half_mse``. Defaults to ``0.2``.
     """
 
     @dataclass
@@ -247,6 +255,8 @@ class PooledVarianceEstimator(VarianceBonusBase):
         count_pred: NestedKey = "count_pred"
         variance_target: NestedKey = "variance_target"
         count_target: NestedKey = "count_target"
+        var_pred_rollout: NestedKey = "var_pred_rollout"
+        count_pred_rollout: NestedKey = "count_pred_rollout"
 
     default_keys = _AcceptedKeys
 
@@ -256,16 +266,24 @@ class PooledVarianceEstimator(VarianceBonusBase):
         *,
         trace_decay: float = 0.99 * 0.95,
         count_target: str = "remaining",
+        network_loss: str = "mse",
+        network_clip: float = 0.2,
         **kwargs,
     ):
         if not 0.0 <= trace_decay <= 1.0:
             raise ValueError(f"trace_decay must be in [0, 1], got {trace_decay}")
         if count_target not in COUNT_TARGETS:
             raise ValueError(f"count_target must be one of {COUNT_TARGETS}, got {count_target!r}")
+        if network_loss not in NETWORK_LOSSES:
+            raise ValueError(f"network_loss must be one of {NETWORK_LOSSES}, got {network_loss!r}")
+        if not network_clip > 0:
+            raise ValueError(f"network_clip must be > 0, got {network_clip!r}")
         super().__init__(**kwargs)
         self.variance_network = variance_network
         self.trace_decay = float(trace_decay)
         self.count_target = str(count_target)
+        self.network_loss_type = str(network_loss)
+        self.network_clip = float(network_clip)
 
     @property
     def network(self) -> TensorDictModuleBase:
@@ -279,7 +297,10 @@ class PooledVarianceEstimator(VarianceBonusBase):
     @property
     def out_keys(self) -> list:
         k = self._tensor_keys
-        return [*super().out_keys, k.variance_target, k.count_target]
+        keys = [*super().out_keys, k.variance_target, k.count_target]
+        if self.network_loss_type == "clipped_half_mse":
+            keys += [k.var_pred_rollout, k.count_pred_rollout]
+        return keys
 
     def predict(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The network's ``(var_pred, count_pred)`` on ``tensordict`` (with gradient if enabled)."""
@@ -299,14 +320,30 @@ class PooledVarianceEstimator(VarianceBonusBase):
             count = n + count_t + count_t1
         else:
             count = remaining_count_target(n, count_t1, done, terminated, time_dim=time_dim)
-        return {k.variance_bonus: sigma, k.variance_target: sigma, k.count_target: count}
+        out = {k.variance_bonus: sigma, k.variance_target: sigma, k.count_target: count}
+        if self.network_loss_type == "clipped_half_mse":
+            out.update({k.var_pred_rollout: var_t, k.count_pred_rollout: count_t})
+        return out
 
     def network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """``(var_pred - var_target)^2 + (log count_pred - log count_target)^2`` per sample."""
+        """``(var_pred - var_target)^2 + (log count_pred - log count_target)^2`` per sample
+        (or the clipped form above)."""
         k = self._tensor_keys
         var_pred, count_pred = self.predict(tensordict)
         var_target = tensordict.get(k.variance_target).detach()
         count_target = tensordict.get(k.count_target).detach()
+        if self.network_loss_type == "clipped_half_mse":
+            return _clipped_half_se(
+                var_pred, tensordict.get(k.var_pred_rollout), var_target, self.network_clip
+            ) + _clipped_half_se(
+                count_pred, tensordict.get(k.count_pred_rollout), count_target, self.network_clip
+            )
         return (var_pred - var_target).pow(2) + (
             count_pred.log() - count_target.clamp_min(1).log()
         ).pow(2)
+
+
+def _clipped_half_se(pred, old, target, clip: float) -> torch.Tensor:
+    """PPO's clipped value loss: ``0.5 max((p - y)^2, (old + clip(p - old) - y)^2)``."""
+    clipped = old + (pred - old).clamp(-clip, clip)
+    return 0.5 * torch.maximum((pred - target).pow(2), (clipped - target).pow(2))

@@ -23,6 +23,7 @@ __all__ = [
     "segment_end_index",
     "segment_sum",
     "segment_variance",
+    "standardize",
     "variance_term",
 ]
 
@@ -209,3 +210,17 @@ def variance_term(
         away_from_zero(advantage, eps) if division == "signed" else advantage.abs().clamp_min(eps)
     )
     return bonus / denom, clamped
+
+
+def standardize(
+    x: torch.Tensor, *, exclude_dims: tuple[int, ...] = (), eps: float = 1e-5
+) -> torch.Tensor:
+    """``(x - mean) / max(std, eps)`` over every dimension but ``exclude_dims`` (unbiased std,
+    as ``torch.std``); e.g. per worker on ``[N, T, 1]`` advantages with ``exclude_dims=(0,)``."""
+    excluded = {d % x.ndim for d in exclude_dims}
+    dims = tuple(d for d in range(x.ndim) if d not in excluded)
+    if not dims:
+        raise ValueError(f"exclude_dims {exclude_dims} leaves no dimension to standardise over")
+    mean = x.mean(dim=dims, keepdim=True)
+    std = x.std(dim=dims, keepdim=True)
+    return (x - mean) / std.clamp_min(eps)

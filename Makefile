@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: install train test lint bench clean
+.PHONY: install train test lint bench clean rliable-env
 
 $(BIN)/activate:
 	$(PY) -m venv $(VENV)
@@ -18,11 +18,20 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 
 install: $(VENV)/.installed
 
+# rliable, only to check our robust aggregates against it (tests/test_rliable_reference.py):
+# its release pins arch 7.2, which needs pandas < 3, so it lives in an environment of its own.
+.venv-rliable/.installed:
+	$(PY) -m venv .venv-rliable
+	.venv-rliable/bin/pip install -q "rliable==1.2.0" "arch==7.2" "pandas<3"
+	touch $@
+
+rliable-env: .venv-rliable/.installed
+
 train: install
 	$(BIN)/python examples/train.py variant=evad
 
 
-test: install
+test: install rliable-env
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q -m "not slow"
@@ -31,4 +40,4 @@ bench: install
 	$(BIN)/python examples/benchmark_env.py
 
 clean:
-	rm -rf $(VENV) outputs multirun
+	rm -rf $(VENV) .venv-rliable outputs multirun

@@ -1,5 +1,8 @@
 import os
 
+# Runs in rliable's own environment (tests/test_rliable_reference.py calls it), not here.
+collect_ignore = ["rliable_reference.py"]
+
 # Headless rendering; tests never need a display.
 os.environ.setdefault("MUJOCO_GL", "egl")
 

@@ -81,6 +81,9 @@ def test_welch_and_games_howell_reduce_to_welch_t_test_for_two_groups():
     gh = games_howell(data, "best_reward")
     assert gh.p_adj.iloc[0] == pytest.approx(t.pvalue, rel=1e-4)
     assert gh.meandiff.iloc[0] == pytest.approx(y.mean() - x.mean())
+    # With two groups the Games-Howell interval is Welch's t interval.
+    ci = t.confidence_interval(0.95)
+    assert (gh.lower.iloc[0], gh.upper.iloc[0]) == pytest.approx((ci.low, ci.high), rel=1e-6)
 
 
 def test_robust_aggregates_hand_computed():
@@ -141,9 +144,25 @@ def test_sweep_through_a_launcher_produces_a_complete_report(launcher, tmp_path)
         "table1.csv",
         "report.md",
         "report.html",
+        "summary.csv",
+        "profiles.csv",
         "boxes_PandaReachDense.png",
+        "curves_PandaReachDense.png",
+        "iqm.png",
+        "profiles.png",
     ):
         assert (tmp_path / "analysis" / name).is_file(), name
+    # The answer first: headline figures and the summary table before the folded full tables.
+    page = (tmp_path / "analysis" / "report.html").read_text()
+    assert page.index("curves_PandaReachDense.png") < page.index("<details>")
+    assert page.index("IQM [95% CI]") < page.index("<details>")
+    assert "`" not in page and "<code>" in page
+    summary = tables["summary"]
+    assert set(summary.metric) == {"best_reward", "best_iteration", "final_eval_success"}
+    tv = summary[(summary.variant == "tv") & (summary.metric == "best_reward")].iloc[0]
+    done = tables["runs"]
+    means = done.groupby("variant").best_reward.mean()
+    assert tv["diff_vs_original"] == pytest.approx(means["tv"] - means["original"])
 
 
 def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_path):

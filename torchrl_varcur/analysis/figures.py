@@ -1,4 +1,5 @@
-"""Figures of a sweep (matplotlib, PNG + SVG): learning curves, box plots (thesis Figure 6), IQM."""
+"""Figures of a sweep (matplotlib, PNG + SVG): learning curves, IQM, performance profiles,
+box plots (the thesis' Figure 6)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from scipy import stats as sps  # noqa: E402
 
 
 def _save(fig, out_dir: pathlib.Path, name: str) -> str:
@@ -20,21 +22,25 @@ def _save(fig, out_dir: pathlib.Path, name: str) -> str:
 
 
 def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") -> list[str]:
-    """Per env: median and interquartile band over seeds of ``value`` against frames, per variant."""
+    """Per env: mean of ``value`` over seeds against frames, per variant, with its 95% t interval."""
     out_dir = pathlib.Path(out_dir)
     names = []
     for env, d in curves.groupby("env", sort=True):
         fig, ax = plt.subplots(figsize=(8, 4.5))
         for variant, dv in d.groupby("variant", sort=True):
-            q = dv.groupby("frames")[value].quantile([0.25, 0.5, 0.75]).unstack()
-            line = ax.plot(q.index, q[0.5], label=variant, lw=1.4)[0]
-            ax.fill_between(q.index, q[0.25], q[0.75], color=line.get_color(), alpha=0.15, lw=0)
+            g = dv.groupby("frames")[value]
+            mean, sem, n = g.mean(), g.sem(), g.count()
+            half = sps.t.ppf(0.975, (n - 1).clip(lower=1)) * sem.fillna(0)
+            line = ax.plot(mean.index, mean, label=f"{variant} ({int(n.max())})", lw=1.4)[0]
+            ax.fill_between(
+                mean.index, mean - half, mean + half, color=line.get_color(), alpha=0.15, lw=0
+            )
         ax.set(
             xlabel="frames",
-            ylabel=f"{value} (median, IQR over seeds)",
+            ylabel=f"{value} (mean, 95% CI over seeds)",
             title=f"{env}: learning curves",
         )
-        ax.legend(fontsize=7, ncol=2)
+        ax.legend(fontsize=7, ncol=2, title="variant (runs)", title_fontsize=7)
         names.append(_save(fig, out_dir, f"curves_{env}"))
     return names
 
@@ -83,3 +89,26 @@ def iqm_plot(iqm: pd.DataFrame, out_dir) -> list[str]:
         ax.set_yticks(y, d.variant)
         ax.set(title=f"IQM of {metric} (95% CI)", xlabel=metric)
     return [_save(fig, out_dir, "iqm")]
+
+
+def performance_profile_plot(profiles: pd.DataFrame, out_dir) -> list[str]:
+    """rliable's performance profiles: fraction of runs above each threshold, 95% CI bands."""
+    if not len(profiles):
+        return []
+    out_dir = pathlib.Path(out_dir)
+    metric = profiles.metric.iloc[0]
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for variant, d in profiles.groupby("variant", sort=True):
+        d = d.sort_values("tau")
+        line = ax.plot(d.tau, d.fraction, label=variant, lw=1.4, drawstyle="steps-post")[0]
+        ax.fill_between(
+            d.tau, d.ci_low, d.ci_high, color=line.get_color(), alpha=0.15, lw=0, step="post"
+        )
+    ax.set(
+        xlabel=f"{metric} threshold tau",
+        ylabel=f"fraction of runs with {metric} > tau",
+        title="Performance profiles (95% CI)",
+        ylim=(-0.02, 1.02),
+    )
+    ax.legend(fontsize=7, ncol=2)
+    return [_save(fig, out_dir, "profiles")]

@@ -1,7 +1,10 @@
 """``analyze(sweep_dir)``: tables, figures and ``report.md`` / ``report.html`` for a sweep.
 
-The report's reading of the results is generated from the numbers (no hand-written
-conclusions): which tests reject at alpha = 0.05, and which variants differ from original.
+The report puts the answer first: the headline figures (learning curves with 95% CIs, IQM,
+performance profiles), one summary table (per variant and metric: IQM [95% CI], mean, its
+difference from original and Tukey's adjusted p), and the reading in short sentences,
+generated from the numbers (no hand-written conclusions). The full tables follow, folded,
+each also a CSV file beside the report.
 """
 
 from __future__ import annotations
@@ -9,14 +12,20 @@ from __future__ import annotations
 import html
 import math
 import pathlib
+import re
 import warnings
 
 import pandas as pd
 from omegaconf import OmegaConf
 
 from torchrl_varcur.analysis.collect import METRICS, collect_runs
-from torchrl_varcur.analysis.figures import box_plots, iqm_plot, learning_curves
-from torchrl_varcur.analysis.robust import improvement_table, iqm_table
+from torchrl_varcur.analysis.figures import (
+    box_plots,
+    iqm_plot,
+    learning_curves,
+    performance_profile_plot,
+)
+from torchrl_varcur.analysis.robust import improvement_table, iqm_table, performance_profile
 from torchrl_varcur.analysis.stats import (
     ALPHA,
     games_howell,
@@ -29,6 +38,7 @@ from torchrl_varcur.analysis.stats import (
 from torchrl_varcur.trainers.checkpoint import atomic_write_text
 
 REFERENCE = "original"
+PROFILE_TAUS = tuple(i / 20 for i in range(21))  # final evaluation success thresholds
 
 
 def analyze(sweep_dir, out_dir=None, *, bootstrap_reps: int = 2000) -> dict[str, pd.DataFrame]:
@@ -88,9 +98,11 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
             gh,
             ["env", "metric", "group1", "group2", "meandiff", "p_adj", "lower", "upper", "reject"],
         ),
-        "iqm": pd.concat(
-            [iqm_table(done, m, bootstrap_reps) for m in ("best_reward", "final_eval_success")],
-            ignore_index=True,
+        "iqm": pd.concat([iqm_table(done, m, bootstrap_reps) for m in METRICS], ignore_index=True)
+        if len(done)
+        else pd.DataFrame(),
+        "profiles": performance_profile(
+            done, "final_eval_success", PROFILE_TAUS, reps=bootstrap_reps
         )
         if len(done)
         else pd.DataFrame(),
@@ -104,15 +116,51 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
         if len(done)
         else pd.DataFrame(),
     }
+    tables["summary"] = summary_table(done, tables["iqm"], tables["tukey"])
     for name, table in tables.items():
         atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
     figures = []
     if len(curves):
         figures += learning_curves(curves[curves.status == "complete"], out_dir)
     if len(done):
-        figures += box_plots(done, out_dir)
         figures += iqm_plot(tables["iqm"], out_dir)
+        figures += performance_profile_plot(tables["profiles"], out_dir)
+        figures += box_plots(done, out_dir)
     return tables, figures
+
+
+def summary_table(done: pd.DataFrame, iqm: pd.DataFrame, tukey: pd.DataFrame) -> pd.DataFrame:
+    """Per env, variant and metric: IQM [95% CI], mean, mean - original's, Tukey's adjusted p."""
+    rows = []
+    for (env, variant), d in done.groupby(["env", "variant"], sort=True):
+        for metric in METRICS:
+            ref = done[(done.env == env) & (done.variant == REFERENCE)][metric]
+            row = iqm[(iqm.variant == variant) & (iqm.metric == metric)]
+            pair = tukey[
+                (tukey.env == env)
+                & (tukey.metric == metric)
+                & (
+                    ((tukey.group1 == REFERENCE) & (tukey.group2 == variant))
+                    | ((tukey.group1 == variant) & (tukey.group2 == REFERENCE))
+                )
+            ]
+            rows.append(
+                {
+                    "env": env,
+                    "variant": variant,
+                    "metric": metric,
+                    "iqm": float(row.iqm.iloc[0]) if len(row) else math.nan,
+                    "ci_low": float(row.ci_low.iloc[0]) if len(row) else math.nan,
+                    "ci_high": float(row.ci_high.iloc[0]) if len(row) else math.nan,
+                    "mean": float(d[metric].mean()),
+                    "diff_vs_original": float(d[metric].mean() - ref.mean())
+                    if variant != REFERENCE and len(ref)
+                    else math.nan,
+                    "p_adj_vs_original": float(pair.p_adj.iloc[0]) if len(pair) else math.nan,
+                    "runs": int(d[metric].notna().sum()),
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 def _frame(rows, columns) -> pd.DataFrame:
@@ -147,73 +195,86 @@ def _p(p: float) -> str:
     return "p < 0.001" if p < 1e-3 else f"p = {p:.3f}"
 
 
-def plain_reading(tables: dict[str, pd.DataFrame]) -> str:
-    """One paragraph, generated from the tables: tests, their verdicts, differences from original."""
+def reading(tables: dict[str, pd.DataFrame]) -> list[str]:
+    """Short sentences generated from the tables: tests, their verdicts, differences from original."""
     runs = tables["runs"]
     counts = runs.status.value_counts().to_dict()
     parts = [
         f"The sweep has {len(runs)} runs: "
         + ", ".join(
-            f"{counts.get(s, 0)} {s}" for s in ("complete", "failed", "incomplete", "missing")
+            f"{counts.get(s, 0)} {s}"
+            for s in ("complete", "failed", "corrupt", "incomplete", "missing")
+            if counts.get(s, 0) or s in ("complete", "failed")
         )
         + "."
     ]
     for row in tables["anova"].itertuples():
+        where = f"On {row.env}, {row.metric}"
+        if row.df_between < 1:
+            parts.append(f"{where}: one variant only, so there is nothing to compare it with.")
+            continue
         if not math.isfinite(row.F):
             parts.append(
-                f"On {row.env}, {row.metric} has no variation within variants (or too few runs): "
-                "the F test is undefined."
+                f"{where}: the F test is undefined (no variation within variants, or one run "
+                "per variant)."
             )
             continue
-
         verdict = (
-            "differs significantly between variants"
-            if row.p < ALPHA
-            else "shows no significant difference between variants"
+            "differs between variants" if row.p < ALPHA else "shows no difference between variants"
         )
         parts.append(
-            f"On {row.env}, {row.metric} {verdict} (one-way ANOVA, F({row.df_between}, {row.df_within}) = {row.F:.2f}, {_p(row.p)})"
-            + (
-                f"; group variances differ (Brown-Forsythe {_p(row.levene_p)}), so Welch's ANOVA and Games-Howell are reported too."
-                if row.levene_p < ALPHA
-                else "."
-            )
+            f"{where} {verdict} (one-way ANOVA, F({row.df_between}, {row.df_within}) = "
+            f"{row.F:.2f}, {_p(row.p)})."
         )
-    t1 = tables["table1"]
-    for env, d in t1.groupby("env"):
-        sig = d[d.significant]
+        if isinstance(row.levene_p, float) and row.levene_p < ALPHA:
+            parts.append(
+                f"Its group variances differ (Brown-Forsythe {_p(row.levene_p)}): Welch's "
+                "ANOVA and Games-Howell are below."
+            )
+    summary = tables.get("summary", pd.DataFrame())
+    for (env, metric), d in summary.groupby(["env", "metric"], sort=True) if len(summary) else []:
+        sig = d[d.p_adj_vs_original < ALPHA]
+        unit = " cycles" if metric == "best_iteration" else ""
         if len(sig):
-            desc = ", ".join(f"{r.variant} ({r.meandiff:+.1f} cycles)" for r in sig.itertuples())
-            parts.append(
-                f"Against original on {env}, Tukey HSD finds best_iteration significantly different for {desc}."
-            )
-        else:
-            parts.append(
-                f"Against original on {env}, Tukey HSD finds no variant whose best_iteration differs significantly."
-            )
-    tukey = tables["tukey"]
-    for (env, metric), d in tukey.groupby(["env", "metric"]):
-        if metric == "best_iteration":
-            continue
-        vs = d[d.reject.astype(bool) & ((d.group1 == "original") | (d.group2 == "original"))]
-        if len(vs):
-            # meandiff = mean(group2) - mean(group1): orient it as variant - original.
             desc = ", ".join(
-                f"{r.group2 if r.group1 == 'original' else r.group1} "
-                f"({(r.meandiff if r.group1 == 'original' else -r.meandiff):+.3g})"
-                for r in vs.itertuples()
+                f"{r.variant} ({r.diff_vs_original:+.3g}{unit}, {_p(r.p_adj_vs_original)})"
+                for r in sig.itertuples()
             )
-            parts.append(
-                f"Tukey HSD: {metric} on {env} differs significantly from original for {desc}."
-            )
+            parts.append(f"Against original on {env}, {metric} differs for {desc} (Tukey HSD).")
+        elif (d.variant != REFERENCE).any() and (d.variant == REFERENCE).any():
+            parts.append(f"Against original on {env}, no variant's {metric} differs (Tukey HSD).")
     df = tables["anova"].df_within
     if len(df):
         parts.append(
-            f"Each test uses one observation per run (residual df = runs - groups, here {int(df.max())}); "
-            "the thesis' tables had about 9,600 residual degrees of freedom for a few hundred runs, i.e. "
-            "pseudo-replicated observations, which overstates significance."
+            f"Each test uses one observation per run (residual df = runs - groups, here "
+            f"{int(df.max())}); the thesis' tables had about 9,600 residual degrees of freedom "
+            "for a few hundred runs: pseudo-replication, which overstates significance."
         )
-    return " ".join(parts)
+    return parts
+
+
+def plain_reading(tables: dict[str, pd.DataFrame]) -> str:
+    """:func:`reading` as one paragraph (what ``examples/analyze.py`` prints)."""
+    return " ".join(reading(tables))
+
+
+def _summary_display(summary: pd.DataFrame) -> pd.DataFrame:
+    """The summary as a reader wants it: one row per variant, a column block per metric."""
+    if not len(summary):
+        return summary
+    rows = []
+    for (env, variant), d in summary.groupby(["env", "variant"], sort=True):
+        row = {"env": env, "variant": variant, "runs": int(d.runs.max())}
+        for r in d.itertuples():
+            row[f"{r.metric} IQM [95% CI]"] = f"{r.iqm:.3g} [{r.ci_low:.3g}, {r.ci_high:.3g}]"
+            row[f"{r.metric} mean"] = f"{r.mean:.3g}"
+            row[f"{r.metric} vs original"] = (
+                ""
+                if variant == REFERENCE
+                else f"{r.diff_vs_original:+.3g} ({_p(r.p_adj_vs_original)})"
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
@@ -221,40 +282,39 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
     cells = runs.pivot_table(
         index=["env", "variant"], columns="status", values="run_dir", aggfunc="count", fill_value=0
     )
+    cells.columns.name = None
     bad = runs[runs.status != "complete"][["run_dir", "env", "variant", "seed", "status", "error"]]
+    headline = [f for f in figures if not f.startswith("boxes_")]
+    details = [
+        ("One-way ANOVA (one observation per run)", "anova", tables["anova"]),
+        (
+            "Table 1 of the thesis: best_iteration against original (Tukey HSD)",
+            "table1",
+            tables["table1"],
+        ),
+        ("Tukey HSD, significant pairs", "tukey", _significant(tables["tukey"])),
+        ("Welch's ANOVA (unequal variances)", "welch", tables["welch"]),
+        ("Games-Howell, significant pairs", "games_howell", _significant(tables["games_howell"])),
+        ("IQM with 95% stratified bootstrap CIs", "iqm", tables["iqm"]),
+        ("Probability of improvement over original", "improvement", tables["improvement"]),
+        ("Performance profiles (final evaluation success)", "profiles", tables["profiles"]),
+    ]
     blocks = [
         ("h1", f"Sweep report: {sweep_dir.name}"),
-        ("h2", "Configuration"),
         ("list", _sweep_config(sweep_dir)),
-        ("h2", "Reading"),
-        ("p", plain_reading(tables)),
-        ("h2", "Runs per cell"),
+        ("h2", "Answer"),
+        *[("img", f) for f in headline],
+        ("table", _summary_display(tables["summary"])),
+        ("list", reading(tables)),
+        ("h2", "Runs"),
         ("table", cells.reset_index()),
     ]
     if len(bad):
-        blocks += [("h2", "Failed, incomplete and missing runs"), ("table", bad)]
-    blocks += [
-        ("h2", "One-way ANOVA (one observation per run)"),
-        ("table", tables["anova"]),
-        ("h2", "Table 1: best_iteration, mean difference from original (Tukey HSD)"),
-        ("table", tables["table1"]),
-        ("h2", "Tukey HSD, all pairs"),
-        ("p", "Full table: `tukey.csv`. Significant pairs:"),
-        ("table", _significant(tables["tukey"])),
-        ("h2", "Welch's ANOVA and Games-Howell (unequal variances)"),
-        ("table", tables["welch"]),
-        ("p", "Games-Howell significant pairs (full table: `games_howell.csv`):"),
-        ("table", _significant(tables["games_howell"])),
-        ("h2", "Robust aggregates (rliable style)"),
-        (
-            "p",
-            "Interquartile mean with 95% stratified bootstrap CIs, and probability of improvement over original.",
-        ),
-        ("table", tables["iqm"]),
-        ("table", tables["improvement"]),
-        ("h2", "Figures"),
-    ]
-    blocks += [("img", f) for f in figures]
+        blocks += [("h3", "Failed, corrupt, incomplete and missing runs"), ("table", bad)]
+    blocks += [("h2", "Full tables")]
+    blocks += [("details", (title, f"{name}.csv", table)) for title, name, table in details]
+    blocks += [("h2", "Runs per variant (the thesis' Figure 6)")]
+    blocks += [("img", f) for f in figures if f.startswith("boxes_")]
     return blocks
 
 
@@ -270,37 +330,67 @@ def _fmt_table(df: pd.DataFrame) -> pd.DataFrame:
 def _markdown(blocks) -> str:
     out = []
     for kind, content in blocks:
-        if kind == "h1":
-            out.append(f"# {content}\n")
-        elif kind == "h2":
-            out.append(f"## {content}\n")
+        if kind in ("h1", "h2", "h3"):
+            out.append(f"{'#' * int(kind[1])} {content}\n")
         elif kind == "p":
             out.append(f"{content}\n")
         elif kind == "list":
             out.append("\n".join(f"* {c}" for c in content) + "\n")
         elif kind == "table":
+            out.append(_md_table(content) + "\n")
+        elif kind == "details":
+            title, csv, table = content
             out.append(
-                (_fmt_table(content).to_markdown(index=False) if len(content) else "(none)") + "\n"
+                f"<details><summary>{title} ({csv})</summary>\n\n{_md_table(table)}\n\n</details>\n"
             )
         elif kind == "img":
             out.append(f"![{content}]({content})\n")
     return "\n".join(out)
 
 
+def _md_table(table: pd.DataFrame) -> str:
+    return _fmt_table(table).to_markdown(index=False) if len(table) else "(none)"
+
+
+def _inline(text: str) -> str:
+    """HTML-escaped text with Markdown's `code` spans as <code>."""
+    return re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text))
+
+
+def _html_table(table: pd.DataFrame) -> str:
+    return _fmt_table(table).to_html(index=False, border=0) if len(table) else "<p>(none)</p>"
+
+
 def _html(blocks) -> str:
     body = []
     for kind, content in blocks:
-        if kind in ("h1", "h2"):
+        if kind in ("h1", "h2", "h3"):
             body.append(f"<{kind}>{html.escape(content)}</{kind}>")
         elif kind == "p":
-            body.append(f"<p>{html.escape(content)}</p>")
+            body.append(f"<p>{_inline(content)}</p>")
         elif kind == "list":
-            body.append("<ul>" + "".join(f"<li>{html.escape(c)}</li>" for c in content) + "</ul>")
+            body.append("<ul>" + "".join(f"<li>{_inline(c)}</li>" for c in content) + "</ul>")
         elif kind == "table":
+            body.append(_html_table(content))
+        elif kind == "details":
+            title, csv, table = content
             body.append(
-                _fmt_table(content).to_html(index=False) if len(content) else "<p>(none)</p>"
+                f"<details><summary>{html.escape(title)} "
+                f'(<a href="{html.escape(csv)}">{html.escape(csv)}</a>)</summary>'
+                f"{_html_table(table)}</details>"
             )
         elif kind == "img":
-            body.append(f'<img src="{html.escape(content)}" style="max-width:100%">')
-    style = "body{font-family:sans-serif;max-width:1100px;margin:auto} table{border-collapse:collapse} td,th{padding:2px 6px;border:1px solid #ccc}"
-    return f"<!doctype html><html><head><meta charset='utf-8'><style>{style}</style></head><body>{''.join(body)}</body></html>\n"
+            body.append(f'<img src="{html.escape(content)}" alt="{html.escape(content)}">')
+    style = (
+        "body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4;color:#222}"
+        "table{border-collapse:collapse;font-size:13px;margin:0.5em 0}"
+        "td,th{padding:3px 8px;border:1px solid #ccc;text-align:right}"
+        "th{background:#f3f3f3} td:first-child,td:nth-child(2){text-align:left}"
+        "img{max-width:100%;display:block;margin:0.5em 0}"
+        "details{margin:0.4em 0} summary{cursor:pointer;font-weight:600}"
+        "code{background:#f3f3f3;padding:0 3px}"
+    )
+    return (
+        "<!doctype html><html><head><meta charset='utf-8'><title>Sweep report</title>"
+        f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"
+    )

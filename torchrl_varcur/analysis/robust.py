@@ -1,8 +1,13 @@
-"""Robust aggregates in the style of rliable (Agarwal et al., 2021).
+"""Robust aggregates of rliable (Agarwal et al., 2021), computed here.
 
 Interquartile mean (IQM) with 95% stratified bootstrap confidence intervals (runs are
-resampled with replacement within each environment), and the probability of improvement
-``P(X > Y) + P(X = Y) / 2`` of a variant over a reference, averaged over environments.
+resampled with replacement within each environment), the probability of improvement
+``P(X > Y) + P(X = Y) / 2`` of a variant over a reference, averaged over environments, and
+performance profiles (the fraction of runs scoring above each threshold).
+
+rliable itself is not a dependency: its release pins ``arch==7.2``, which needs
+``pandas < 3``. ``tests/test_rliable_reference.py`` checks these functions against
+rliable's own, run in a side environment that has it (``make rliable-env``).
 """
 
 from __future__ import annotations
@@ -101,4 +106,42 @@ def improvement_table(
                 "ci_high": float(np.percentile(boot, 97.5)),
             }
         )
+    return pd.DataFrame(rows)
+
+
+def performance_profile(
+    data: pd.DataFrame, value: str, taus, reps: int = 2000, seed: int = 0
+) -> pd.DataFrame:
+    """Per variant and threshold ``tau``: the fraction of runs with ``value > tau`` (averaged
+    over environments, as rliable's run-score distribution), with a stratified bootstrap 95% CI."""
+    rng = np.random.default_rng(seed)
+    taus = np.asarray(taus, float)
+
+    def fraction_above(strata):
+        return np.mean([(s[:, None] > taus[None, :]).mean(0) for s in strata], axis=0)
+
+    rows = []
+    for variant in sorted(data.variant.unique()):
+        strata = _strata(data, value, variant)
+        if not strata:
+            continue
+        point = fraction_above(strata)
+        boot = np.stack(
+            [
+                fraction_above([s[rng.integers(0, len(s), len(s))] for s in strata])
+                for _ in range(reps)
+            ]
+        )
+        low, high = np.percentile(boot, [2.5, 97.5], axis=0)
+        rows += [
+            {
+                "variant": variant,
+                "metric": value,
+                "tau": float(t),
+                "fraction": float(f),
+                "ci_low": float(lo),
+                "ci_high": float(hi),
+            }
+            for t, f, lo, hi in zip(taus, point, low, high, strict=True)
+        ]
     return pd.DataFrame(rows)

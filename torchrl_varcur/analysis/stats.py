@@ -1,14 +1,12 @@
 """The thesis' statistics, one observation per run: one-way ANOVA, Tukey HSD, Table 1,
 and — where group variances differ — Welch's ANOVA and Games-Howell.
 
-ANOVA, Tukey HSD, Welch's ANOVA and Levene's test are statsmodels' / scipy's own.
-Games-Howell is not in statsmodels; :func:`games_howell` implements it on scipy's
-studentized-range distribution.
+ANOVA and Tukey HSD are statsmodels', the Brown-Forsythe test scipy's, Welch's ANOVA and
+Games-Howell pingouin's (statsmodels has no Games-Howell).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -17,7 +15,13 @@ import statsmodels.formula.api as smf
 from scipy import stats as sps
 from statsmodels.stats.anova import anova_lm
 from statsmodels.stats.multicomp import pairwise_tukeyhsd
-from statsmodels.stats.oneway import anova_oneway
+
+try:
+    import pingouin as pg
+except ImportError as err:  # pragma: no cover - the analysis extra is not installed
+    raise ImportError(
+        "the sweep analysis needs pingouin: pip install 'torchrl_varcur[analysis]'"
+    ) from err
 
 ALPHA = 0.05
 TUKEY_COLUMNS = ["group1", "group2", "meandiff", "p_adj", "lower", "upper", "reject"]
@@ -69,52 +73,57 @@ def tukey_hsd(
 
 
 def levene(data: pd.DataFrame, value: str, group: str = "variant") -> float:
-    """p-value of the Brown-Forsythe (median-centred Levene) test of equal variances."""
-    groups = [g for g in _groups(data.dropna(subset=[value]), value, group).values() if len(g) > 1]
-    if len(groups) < 2 or all(np.ptp(g) == 0 for g in groups):
+    """p-value of the Brown-Forsythe (median-centred Levene) test of equal variances; NaN
+    with fewer than 3 runs in a group (with 2, both deviations from the median are equal,
+    the test's within-group spread is 0 and it would call any difference significant)."""
+    groups = list(_groups(data.dropna(subset=[value]), value, group).values())
+    if len(groups) < 2 or any(len(g) < 3 for g in groups) or all(np.ptp(g) == 0 for g in groups):
         return math.nan
     return float(sps.levene(*groups, center="median").pvalue)
 
 
 def welch_anova(data: pd.DataFrame, value: str, group: str = "variant") -> dict:
-    """Welch's heteroscedastic one-way ANOVA (statsmodels ``anova_oneway(use_var="unequal")``)."""
+    """Welch's heteroscedastic one-way ANOVA (pingouin's ``welch_anova``); NaN where its
+    weights are undefined (fewer than 2 groups, a group of one run or of equal values)."""
     data = data[[value, group]].dropna()
-    if data[group].nunique() < 2:
+    spread = data.groupby(group)[value].agg(["count", "var"])
+    if len(spread) < 2 or (spread["count"] < 2).any() or (spread["var"] == 0).any():
         return {"F": math.nan, "p": math.nan, "df_between": math.nan, "df_within": math.nan}
-    res = anova_oneway(data[value].to_numpy(float), data[group].to_numpy(str), use_var="unequal")
-    df_num, df_denom = res.df
+    res = pg.welch_anova(data=data, dv=value, between=group).iloc[0]
     return {
-        "F": float(res.statistic),
-        "p": float(res.pvalue),
-        "df_between": float(df_num),
-        "df_within": float(df_denom),
+        "F": float(res["F"]),
+        "p": float(res["p_unc"]),
+        "df_between": float(res["ddof1"]),
+        "df_within": float(res["ddof2"]),
     }
 
 
 def games_howell(
     data: pd.DataFrame, value: str, group: str = "variant", alpha: float = ALPHA
 ) -> pd.DataFrame:
-    """Games-Howell pairwise comparisons (unequal variances and sizes).
-
-    For groups i, j: ``se = sqrt(s_i^2/n_i + s_j^2/n_j)``, Welch-Satterthwaite ``df``,
-    ``q = sqrt(2) |mean_j - mean_i| / se`` against the studentized range of ``k`` groups.
-    Columns as :func:`tukey_hsd` (``meandiff = mean(group2) - mean(group1)``).
-    """
-    groups = _groups(data.dropna(subset=[value]), value, group)
-    k = len(groups)
-    rows = []
-    for (g1, x1), (g2, x2) in itertools.combinations(groups.items(), 2):
-        v1, v2 = x1.var(ddof=1) / len(x1), x2.var(ddof=1) / len(x2)
-        diff = x2.mean() - x1.mean()
-        se = math.sqrt(v1 + v2)
-        if se == 0:
-            p, half = (1.0 if diff == 0 else 0.0), 0.0
-        else:
-            df = (v1 + v2) ** 2 / (v1**2 / (len(x1) - 1) + v2**2 / (len(x2) - 1))
-            p = float(sps.studentized_range.sf(math.sqrt(2) * abs(diff) / se, k, df))
-            half = float(sps.studentized_range.ppf(1 - alpha, k, df)) * se / math.sqrt(2)
-        rows.append([g1, g2, diff, min(p, 1.0), diff - half, diff + half, p < alpha])
-    return pd.DataFrame(rows, columns=TUKEY_COLUMNS)
+    """Games-Howell pairwise comparisons (pingouin's ``pairwise_gameshowell``), in the columns
+    of :func:`tukey_hsd` (``meandiff = mean(group2) - mean(group1)``, a ``1 - alpha`` interval
+    from the studentized range at the pair's Welch-Satterthwaite df)."""
+    data = data[[value, group]].dropna()
+    k = data[group].nunique()
+    if k < 2 or (data.groupby(group)[value].count() < 2).any():
+        return pd.DataFrame(columns=TUKEY_COLUMNS)
+    res = pg.pairwise_gameshowell(data=data, dv=value, between=group)
+    diff = res["mean_B"] - res["mean_A"]
+    # pingouin's se is sqrt(s1^2/n1 + s2^2/n2); the range statistic is sqrt(2) diff / se.
+    half = sps.studentized_range.ppf(1 - alpha, k, res["df"]) * res["se"] / math.sqrt(2)
+    out = pd.DataFrame(
+        {
+            "group1": res["A"],
+            "group2": res["B"],
+            "meandiff": diff,
+            "p_adj": res["pval"],
+            "lower": diff - half,
+            "upper": diff + half,
+            "reject": res["pval"] < alpha,
+        }
+    )
+    return out.reset_index(drop=True)[TUKEY_COLUMNS]
 
 
 def table1(

@@ -537,3 +537,15 @@ def test_torchrl_ppo_mujoco_recipe_steps_every_network(variant):
         params = list(net.parameters())
         assert params and all(id(p) in stepped for p in params), name
         assert all(optim.state[p]["step"] == 2 * 2 * 4 for p in params), name
+
+
+def test_the_readme_snippet_is_the_example_s_code():
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## The variance components in your own TorchRL pipeline")[1]
+    snippet = section.split("```python")[1].split("```")[0]
+    example = {
+        line.strip() for line in (ROOT / "examples" / "ppo_mujoco.py").read_text().splitlines()
+    }
+    lines = [line.strip() for line in snippet.splitlines() if line.strip()]
+    missing = [line for line in lines if not line.startswith("#") and line not in example]
+    assert not missing, missing

@@ -22,7 +22,8 @@ progress: true             # tqdm progress bar
 
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}
+    # resume=<run dir> continues that run there (Hydra's .hydra/ included); else a new one.
+    dir: ${resume_dir:${resume},outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     # One directory per job, named by its overrides (variant=tv,seed=3): re-running the

@@ -18,9 +18,17 @@ def main() -> None:
     args = OmegaConf.from_cli()
     if "sweep_dir" not in args:
         sys.exit(__doc__)
-    tables = analyze(
-        args.sweep_dir, args.get("out_dir"), bootstrap_reps=int(args.get("bootstrap_reps", 2000))
-    )
+    unknown = set(args) - {"sweep_dir", "out_dir", "bootstrap_reps"}
+    if unknown:
+        sys.exit(f"error: unknown option(s) {sorted(unknown)}\n\n{__doc__}")
+    try:
+        tables = analyze(
+            args.sweep_dir,
+            args.get("out_dir"),
+            bootstrap_reps=int(args.get("bootstrap_reps", 2000)),
+        )
+    except FileNotFoundError as err:
+        sys.exit(f"error: {err}")
     print(plain_reading(tables))
     print(tables["anova"].to_string(index=False))
 

@@ -1,7 +1,9 @@
 """Evaluate a trained policy: ``python examples/evaluate.py checkpoint=RUN/checkpoints/last.pt``.
 
 Options (key=value): ``episodes=100``, ``seed=12345``, ``video=episode.gif`` (or ``.mp4``,
-needs imageio-ffmpeg), ``out=result.json``. Prints return and success with 95% intervals.
+needs imageio-ffmpeg), ``out=result.json``; any other option is refused (the env, variant
+and PPO settings are the checkpoint's). Prints return and success with 95% intervals and
+records the run's env, variant and form with them.
 """
 
 from __future__ import annotations
@@ -14,20 +16,31 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from omegaconf import OmegaConf  # noqa: E402
 
-from torchrl_varcur.trainers.checkpoint import atomic_write_json  # noqa: E402
+from torchrl_varcur.trainers.checkpoint import CheckpointError, atomic_write_json  # noqa: E402
 from torchrl_varcur.trainers.evaluation import evaluate_checkpoint  # noqa: E402
+
+OPTIONS = ("checkpoint", "episodes", "seed", "video", "out")
 
 
 def main() -> None:
     args = OmegaConf.from_cli()
+    unknown = sorted(set(args) - set(OPTIONS))
+    if unknown:
+        sys.exit(
+            f"error: unknown option(s) {unknown} (the env, variant and PPO settings are the "
+            f"checkpoint's own); options: {list(OPTIONS)}"
+        )
     if "checkpoint" not in args:
         sys.exit(__doc__)
-    result = evaluate_checkpoint(
-        args.checkpoint,
-        episodes=int(args.get("episodes", 100)),
-        seed=int(args.get("seed", 12345)),
-        video=args.get("video"),
-    )
+    try:
+        result = evaluate_checkpoint(
+            args.checkpoint,
+            episodes=int(args.get("episodes", 100)),
+            seed=int(args.get("seed", 12345)),
+            video=args.get("video"),
+        )
+    except (CheckpointError, ValueError) as err:
+        sys.exit(f"error: {err}")
     print(
         f"{result['episodes']} episodes: return {result['return_mean']:.3f} "
         f"[{result['return_ci'][0]:.3f}, {result['return_ci'][1]:.3f}], success {result['success_rate']:.3f} "

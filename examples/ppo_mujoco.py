@@ -100,6 +100,7 @@ def train(
         variant,
         actor_network=actor,
         critic_network=critic,
+        seed=seed,
         clip_epsilon=0.2,
         loss_critic_type="l2",
         entropy_coeff=0.0,

@@ -1,11 +1,14 @@
 """Train PPO with a reward-variance variant: ``python examples/train.py variant=evad``.
 
-Hydra composes ``conf/config.yaml``; the run directory (``hydra.run.dir``, or a sweep's job
-directory) receives the config, ``metrics.csv``, ``summary.json``, checkpoints, logs and
-``learning_curve.png``. In a sweep (``-m``), a job whose ``summary.json`` is complete is
+Hydra composes ``conf/config.yaml``; the run directory (``hydra.run.dir``, ``resume=<run
+dir>``, or a sweep's job directory) receives the config, ``metrics.csv``, ``summary.json``,
+checkpoints, logs and ``learning_curve.png``. Before any env is built the attempt is checked
+against the directory's record: a fresh run needs an empty directory; ``resume=true`` needs a
+checkpoint trained with the same number-changing config (the differing keys are named).
+A refused attempt leaves the record as it was. In a sweep (``-m``), a complete job is
 skipped and a job with a checkpoint resumes, so re-running an interrupted sweep with the
-same ``hydra.sweep.dir`` finishes it; a failing job writes ``error.txt`` to its directory
-and the other jobs go on.
+same ``hydra.sweep.dir`` finishes it; a failing job writes ``error.txt`` to its directory and
+the other jobs go on.
 """
 
 from __future__ import annotations
@@ -19,37 +22,47 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from torchrl_varcur.trainers import (
-    ConfigError,
-    NonFiniteError,
-    PPOTrainer,
-    is_complete,
-    register_configs,
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, register_configs
+from torchrl_varcur.trainers.checkpoint import RunDirError
+from torchrl_varcur.trainers.run_dir import (
+    clear_error,
+    has_checkpoint,
+    has_record,
+    restore_hydra_record,
+    write_error,
 )
-from torchrl_varcur.trainers.run_dir import clear_error, has_checkpoint, write_error
 
 log = logging.getLogger("train")
-register_configs()  # the schema and the variant / form tables, before Hydra composes
+register_configs()  # the schema, the variant / form tables and the resume_dir resolver
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float | None:
-    multirun = HydraConfig.get().mode == RunMode.MULTIRUN
-    run_dir = cfg.resume if isinstance(cfg.resume, str) else HydraConfig.get().runtime.output_dir
-    if (cfg.resume or multirun) and is_complete(run_dir):
-        log.info("%s is complete: skipped", run_dir)
-        return None
+    hydra_cfg = HydraConfig.get()
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    run_dir = hydra_cfg.runtime.output_dir  # the resume path itself with resume=<run dir>
+    had_record = has_record(run_dir)
     if multirun and has_checkpoint(run_dir):
         with open_dict(cfg):
-            cfg.resume = True
+            cfg.resume = True  # a re-run sweep resumes (or skips) its jobs
+    try:
+        trainer = PPOTrainer(cfg, run_dir, overrides=list(hydra_cfg.overrides.task))
+    except (ConfigError, RunDirError) as err:  # refused before any work
+        if had_record:
+            restore_hydra_record(run_dir)  # Hydra wrote this attempt's .hydra/ over the run's
+        else:
+            write_error(run_dir, err)  # a fresh job's own failure: the sweep lists it
+        return _fail(err, multirun, code=2)
+    if trainer.run_state.status == "complete":
+        log.info("%s is complete: skipped", run_dir)
+        return None
     try:
         clear_error(run_dir)
-        summary = PPOTrainer(cfg, run_dir).fit()
+        summary = trainer.fit()
     except BaseException as err:
         write_error(run_dir, err)
-        if isinstance(err, (ConfigError, NonFiniteError)) and not multirun:
-            log.error("%s", err)
-            sys.exit(2 if isinstance(err, ConfigError) else 1)
+        if isinstance(err, (NonFiniteError, RunDirError)):
+            return _fail(err, multirun, code=1)
         raise
     log.info(
         "done: best reward %.3f at cycle %d, eval success %.2f, %.0f frames/s -> %s",
@@ -60,6 +73,13 @@ def main(cfg: DictConfig) -> float | None:
         os.path.relpath(run_dir),
     )
     return summary["best_reward"]
+
+
+def _fail(err: BaseException, multirun: bool, code: int):
+    if multirun:
+        raise err  # Hydra reports the failed job; the other jobs go on
+    log.error("%s", err)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.objectives.value import GAE
 
 from torchrl_varcur.objectives import ClipPPOVarianceLoss
 from torchrl_varcur.variance import PooledVarianceEstimator, make_variance_network
@@ -65,8 +66,8 @@ def naive_pooled(td, net, decay, count_target):
             St, Nt = float(s_t[b, t]), float(n_t[b, t])
             den = n + Nt + N1 - 3
             pool[t] = ((n - 1) * v + (Nt - 1) * St + (N1 - 1) * S1) / den if den > 0 else v
-            if count_target == "as_run":
-                counts[b, t] = n + Nt + float(n_1[b, t])
+            if count_target == "as_run":  # spec section 3: N_t1 = 1 at every done
+                counts[b, t] = n + Nt + (1.0 if done[b, t] else float(n_1[b, t]))
             else:
                 tail = 0.0 if term[b, e] else float(n_1[b, e])
                 counts[b, t] = n + tail
@@ -103,14 +104,25 @@ def test_the_variant_table_wires_trace_decay_targets_truncation_and_network_loss
     assert loss.division == ("signed_batch_mean" if as_run else "signed")
     tv = ClipPPOVarianceLoss.from_variant("tv", actor, critic, form=form, lmbda=0.9, kappa=0.8)
     assert tv.variance_estimator.trace_decay == pytest.approx(0.72 if as_run else 0.0)
+    # The trace follows the lambda the value estimator is built with.
+    tv.make_value_estimator(gamma=0.99, lmbda=0.5)
+    assert tv.variance_estimator.trace_decay == pytest.approx(0.4 if as_run else 0.0)
 
     loss.make_value_estimator(gamma=0.99, lmbda=0.9)
     td = make_rollout(actor)
     truncated_only = td["next", "done"] & ~td["next", "terminated"]
     assert truncated_only.any()
+    flags = td["next", "terminated"].clone()
     loss.value_estimator(td)
-    # As-run, time limits became terminations; otherwise the rollout's flags stand.
-    assert torch.equal(td["next", "terminated"], td["next", "done"]) is as_run
+    assert torch.equal(td["next", "terminated"], flags)  # the caller's flags are left alone
+    # As-run, GAE saw time limits as terminations: the same advantage as GAE on such a copy.
+    reference = td.clone().exclude(
+        "advantage", "value_target", "state_value", ("next", "state_value")
+    )
+    if as_run:
+        reference["next", "terminated"] = reference["next", "done"].clone()
+    GAE(gamma=0.99, lmbda=0.9, value_network=critic)(reference)
+    torch.testing.assert_close(td["advantage"], reference["advantage"], rtol=0, atol=0)
     flat = td.reshape(-1)
     out = loss(flat)
     base = estimator.network_loss(flat).mean()

@@ -543,9 +543,18 @@ def test_the_readme_snippet_is_the_example_s_code():
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## The variance components in your own TorchRL pipeline")[1]
     snippet = section.split("```python")[1].split("```")[0]
-    example = {
+    example = [
         line.strip() for line in (ROOT / "examples" / "ppo_mujoco.py").read_text().splitlines()
-    }
-    lines = [line.strip() for line in snippet.splitlines() if line.strip()]
-    missing = [line for line in lines if not line.startswith("#") and line not in example]
-    assert not missing, missing
+    ]
+    lines = [
+        line.strip()
+        for line in snippet.splitlines()
+        if line.strip() and not line.strip().startswith("#")
+    ]
+    # In the example's order: each line found after the previous one.
+    position = 0
+    for line in lines:
+        assert line in example[position:], (
+            f"{line!r} is not in ppo_mujoco.py (after line {position})"
+        )
+        position = example.index(line, position) + 1

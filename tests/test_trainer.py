@@ -319,3 +319,16 @@ def test_wandb_offline_logger_stays_in_the_run_dir(tmp_path, monkeypatch):
     assert any((tmp_path / "run" / "logs").rglob("*.wandb"))
     home = tmp_path / "home"
     assert not any("wandb" in str(p.relative_to(home)) for p in home.rglob("*"))
+
+
+def test_the_record_says_what_the_run_computed(tmp_path):
+    # as-run evad computes signed_batch_mean: the record says so, not just "signed".
+    from omegaconf import OmegaConf
+
+    PPOTrainer(make_cfg("variant=evad", "form=thesis_as_run"), tmp_path).fit()
+    record = OmegaConf.load(tmp_path / "config.yaml")
+    assert record.variant.division == "signed"  # what was asked
+    assert record.realised.division == "signed_batch_mean"  # what ran
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["realised"]["division"] == "signed_batch_mean"
+    assert summary["realised"]["placement"] == "objective" and summary["form"] == "thesis_as_run"

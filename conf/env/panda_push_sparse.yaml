@@ -1,3 +1,4 @@
 # @package env
-# panda-gym v3 semantics on MuJoCo (torchrl_varcur.envs): 50-step episodes, 25 Hz control.
+# panda-gym semantics on MuJoCo (torchrl_varcur.envs): 50-step episodes (no success
+# termination, as panda-gym 2.0.4), 25 Hz control.
 name: PandaPush

@@ -1,21 +1,28 @@
 """Collect a Hydra sweep into tidy tables: one row per run, and per-cycle learning curves.
 
 Every job the sweep asked for appears, with a status: ``complete`` (a complete
-``summary.json``), ``failed`` (``error.txt``), ``incomplete`` (started, neither), or
-``missing`` (asked for in ``multirun.yaml``, never started). Nothing is dropped silently.
+``summary.json``), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``summary.json``),
+``incomplete`` (started, none of these), or ``missing`` (asked for in ``multirun.yaml``,
+never started). Nothing is dropped silently. A run is described by its own record
+(``config.yaml`` with what it realised, and ``summary.json``); Hydra's ``.hydra/`` is read
+only for a job that failed before writing one.
 """
 
 from __future__ import annotations
 
-import json
-import math
 import pathlib
 
 import pandas as pd
 from omegaconf import OmegaConf
 
 from torchrl_varcur.trainers.metrics import read_metrics
-from torchrl_varcur.trainers.run_dir import is_complete, read_error
+from torchrl_varcur.trainers.run_dir import (
+    CONFIG,
+    SummaryError,
+    read_error,
+    read_record_config,
+    read_summary,
+)
 
 RUN_COLUMNS = [
     "run_dir",
@@ -49,7 +56,9 @@ def expected_jobs(sweep_dir) -> list[tuple[str, ...]] | None:
     return [tuple(sorted(job)) for batch in batches for job in batch]
 
 
-def _job_overrides(run_dir: pathlib.Path) -> tuple[str, ...] | None:
+def _job_overrides(run_dir: pathlib.Path, record: dict | None) -> tuple[str, ...] | None:
+    if record is not None and record.get("overrides") is not None:
+        return tuple(sorted(record["overrides"]))
     path = run_dir / ".hydra" / "overrides.yaml"
     return tuple(sorted(OmegaConf.load(path))) if path.is_file() else None
 
@@ -62,38 +71,55 @@ def _override_value(job: tuple[str, ...], key: str):
     return None
 
 
+def _run_dirs(sweep_dir: pathlib.Path) -> list[pathlib.Path]:
+    """Directories holding a run's record, or Hydra's files of a job that wrote none."""
+    found = {p.parent for p in sweep_dir.rglob(CONFIG) if p.parent.name != ".hydra"}
+    found |= {p.parent for p in sweep_dir.rglob(".hydra") if (p / "config.yaml").is_file()}
+    return sorted(d for d in found if "analysis" not in d.relative_to(sweep_dir).parts)
+
+
+def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
+    if record is not None and "realised" in record:  # the run's own record
+        realised = record["realised"]
+        return {
+            "env": record["env"]["name"],
+            "variant": realised["variant"],
+            "form": realised["form"],
+            "seed": record["seed"],
+        }
+    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")  # failed before any record
+    return {
+        "env": OmegaConf.select(cfg, "env.name"),
+        "variant": OmegaConf.select(cfg, "variant.name"),
+        "form": OmegaConf.select(cfg, "form.name"),
+        "seed": OmegaConf.select(cfg, "seed"),
+    }
+
+
 def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(runs, curves)``: one row per job, and ``metrics.csv`` rows of the runs that have one."""
     sweep_dir = pathlib.Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"no sweep directory at {sweep_dir}")
     rows, curves, seen = [], [], set()
-    for hydra_dir in sorted(sweep_dir.rglob(".hydra")):
-        run_dir = hydra_dir.parent
-        if not (hydra_dir / "config.yaml").is_file():
-            continue
-        cfg = OmegaConf.load(hydra_dir / "config.yaml")
-        job = _job_overrides(run_dir)
+    for run_dir in _run_dirs(sweep_dir):
+        record = read_record_config(run_dir)
+        job = _job_overrides(run_dir, record)
         if job is not None:
             seen.add(job)
-        row = {
-            "run_dir": str(run_dir.relative_to(sweep_dir)),
-            "env": cfg.env.name,
-            "variant": cfg.variant.name,
-            "form": cfg.form.name,
-            "seed": cfg.seed,
-        }
-        error = read_error(run_dir)
-        if is_complete(run_dir):
-            summary = json.loads((run_dir / "summary.json").read_text())
-            row.update(
-                status="complete",
-                **{k: summary.get(k, math.nan) for k in RUN_COLUMNS if k in summary},
-            )
-        elif error is not None:
-            row.update(status="failed", error=error)
+        row = {"run_dir": str(run_dir.relative_to(sweep_dir)), **_describe(run_dir, record)}
+        try:
+            summary = read_summary(run_dir)
+        except SummaryError as err:
+            row.update(status="corrupt", error=str(err))
         else:
-            row.update(status="incomplete")
+            error = read_error(run_dir)
+            if summary is not None and summary.get("complete"):
+                row.update({k: summary[k] for k in RUN_COLUMNS if k in summary}, status="complete")
+            elif error is not None:
+                row.update(status="failed", error=error)
+            else:
+                row.update(status="incomplete")
         rows.append(row)
         if (run_dir / "metrics.csv").is_file():
             for m in read_metrics(run_dir / "metrics.csv"):

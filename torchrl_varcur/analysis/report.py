@@ -45,8 +45,8 @@ def analyze(sweep_dir, out_dir=None, *, bootstrap_reps: int = 2000) -> dict[str,
     """Collect ``sweep_dir`` and write the analysis (default ``<sweep_dir>/analysis``); returns the tables."""
     sweep_dir = pathlib.Path(sweep_dir)
     out_dir = pathlib.Path(out_dir) if out_dir is not None else sweep_dir / "analysis"
+    runs, curves = collect_runs(sweep_dir)  # raises for a missing sweep_dir, before any write
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs, curves = collect_runs(sweep_dir)
     with warnings.catch_warnings():
         # statsmodels divides by zero within-group variances (tiny or saturated sweeps);
         # those cases come out as inf/NaN and the reading says so.

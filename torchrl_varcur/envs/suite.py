@@ -1,7 +1,7 @@
 """The Panda suite as ``dm_control.rl.control.Environment`` factories.
 
 Control at 25 Hz (20 substeps of 2 ms) and 50-step episodes that end by truncation, as in
-panda-gym v3. ``TASKS`` maps the public names to (task class, reward type).
+panda-gym (no success termination: 2.0.4's episodes, not v3's). ``TASKS`` maps the public names to (task class, reward type).
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""PandaReach and PandaPush as ``dm_control.suite.base.Task`` subclasses (panda-gym v3 semantics).
+"""PandaReach and PandaPush as ``dm_control.suite.base.Task`` subclasses (panda-gym semantics).
+
+As in panda-gym 2.0.4, which the thesis used, an episode never ends on success (v3 ends it):
+it is truncated after ``EPISODE_STEPS``.
 
 Every quantity is computed by a vectorised method over ``[N, ...]`` arrays gathered from
 ``N`` MuJoCo datas; the dm_control ``Task`` interface calls them with ``N = 1`` and the
@@ -26,7 +29,7 @@ from torchrl_varcur.envs.panda_model import (
     Layout,
 )
 
-# The tasks' numbers (panda-gym v3), in one place.
+# The tasks' numbers (panda-gym's), in one place.
 EPISODE_STEPS = 50  # episodes end by truncation after 50 control steps
 N_SUB_STEPS = 20  # 25 Hz control: 20 substeps of 2 ms
 CONTROL_TIMESTEP = N_SUB_STEPS * PHYSICS_TIMESTEP

@@ -16,7 +16,6 @@ loss, entropy, keys, reductions, call styles — is ``ClipPPOLoss``'s own. Per `
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -33,7 +32,9 @@ from torchrl_varcur.objectives.variants import (
     Placement,
     Signal,
     VarianceSpec,
+    check_coefficient,
     check_placement,
+    check_sign,
     get_form,
     get_variant,
     realise,
@@ -49,7 +50,6 @@ from torchrl_varcur.variance.functional import away_from_zero, variance_term
 from torchrl_varcur.variance.network import make_variance_network
 
 PLACEMENTS = tuple(p.value for p in Placement)
-NETWORK_LOSS_SCALES = tuple(s.value for s in NetworkLossScale)
 DIAGNOSTICS = (
     "variance_bonus_mean",
     "variance_bonus_std",
@@ -138,22 +138,13 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         truncation_as_termination: bool = False,
         **kwargs,
     ):
-        if not (
-            isinstance(variance_coeff, (int, float))
-            and not isinstance(variance_coeff, bool)
-            and math.isfinite(variance_coeff)
-            and variance_coeff >= 0
-        ):
-            raise ValueError(
-                f"variance_coeff (c3) must be a finite number >= 0, got {variance_coeff!r}"
-            )
+        check_coefficient(variance_coeff, "variance_coeff (c3)")
         placement = Placement.parse(placement, "placement")
         division = Division.parse(division, "division")
         check_placement(placement, division)
         if not eps > 0:
             raise ValueError(f"eps must be > 0, got {eps!r}")
-        if objective_sign not in (-1, 1):
-            raise ValueError(f"objective_sign must be -1 or +1, got {objective_sign!r}")
+        check_sign(objective_sign, "objective_sign")
         network_loss_scale = NetworkLossScale.parse(network_loss_scale, "network_loss_scale")
         if variance_estimator is not None and not isinstance(variance_estimator, nn.Module):
             raise TypeError("variance_estimator must be a TensorDict module (nn.Module)")
@@ -255,7 +246,8 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
                 )
             estimator = make_estimator(
                 spec.signal,
-                trace_decay=kappa * lmbda,
+                kappa=kappa,
+                lmbda=lmbda,
                 tv_trace=spec.tv_trace,
                 count_target=spec.count_target.value,
                 network_loss=spec.network_loss.value,
@@ -288,6 +280,10 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         if isinstance(value_type, VarianceValueEstimator):
             value_type = value_type.advantage_estimator
         super().make_value_estimator(value_type, **hyperparams)
+        lmbda = getattr(self._value_estimator, "lmbda", None)
+        if lmbda is not None and self.variance_estimator is not None:
+            # The signals' trace decay is kappa * lambda: it follows the estimator's lambda.
+            self.variance_estimator.follow_lmbda(float(lmbda))
         self._value_estimator = VarianceValueEstimator(
             self._value_estimator,
             self.variance_estimator,
@@ -442,14 +438,19 @@ def input_features(module: nn.Module) -> int:
 def make_estimator(
     signal: str | None,
     *,
-    trace_decay: float = 0.99 * 0.95,
+    kappa: float = 0.99,
+    lmbda: float = 0.95,
     tv_trace: bool = False,
     count_target: str = "remaining",
     network_loss: str = "mse",
     seed: int = 0,
     variance_network: TensorDictModuleBase | None = None,
 ) -> VarianceBonusBase | None:
-    """The signal module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, or None)."""
+    """The signal module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, or None).
+
+    The traced signals (EV, as-run TV) decay by ``kappa * lmbda``, and follow the lambda of
+    the value estimator they are installed with (``follow_lmbda``).
+    """
     if signal is None:
         return None
     signal = Signal.parse(signal, "signal")
@@ -458,12 +459,13 @@ def make_estimator(
     if signal == Signal.noise:
         return UniformNoiseBonus(seed=seed)
     if signal == Signal.tv:
-        return TrueVarianceEstimator(trace_decay=trace_decay if tv_trace else 0.0)
+        return TrueVarianceEstimator(kappa=kappa if tv_trace else None, lmbda=lmbda)
     if variance_network is None:
         raise ValueError("Estimated Variance needs a variance_network")
     return PooledVarianceEstimator(
         variance_network,
-        trace_decay=trace_decay,
+        kappa=kappa,
+        lmbda=lmbda,
         count_target=count_target,
         network_loss=network_loss,
     )

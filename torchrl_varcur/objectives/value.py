@@ -23,9 +23,9 @@ from torchrl_varcur.variance.functional import standardize
 class VarianceValueEstimator(TensorDictModuleBase):
     """TorchRL's advantage estimator with the variance step, in the one order every form needs.
 
-    1. ``truncation_as_termination`` (as-run): ``("next", "terminated")`` is set to
-       ``("next", "done")``, so that GAE and the signal treat a time limit as the end of the
-       episode, as the thesis code did;
+    1. ``truncation_as_termination`` (as-run): GAE and the signal see ``("next",
+       "terminated")`` equal to ``("next", "done")``, so that they treat a time limit as the
+       end of the episode, as the thesis code did (the rollout's own flags are left alone);
     2. ``placement="reward"``: ``sigma_hat`` from the extrinsic reward (kept under
        ``("next", "reward_extrinsic")``), then ``r' = r + c3 * sigma_hat``;
     3. the advantage estimator (``advantage``, ``value_target``), then, with
@@ -158,6 +158,16 @@ class VarianceValueEstimator(TensorDictModuleBase):
                 keys.append(("next", self._own_keys.reward_extrinsic))
         return keys
 
+    def __getattr__(self, name: str):
+        # Hyperparameters and helpers of the wrapped estimator (gamma, lmbda, average_gae, ...).
+        try:
+            return super().__getattr__(name)
+        except AttributeError:
+            modules = self.__dict__.get("_modules", {})
+            if "advantage_estimator" in modules:
+                return getattr(modules["advantage_estimator"], name)
+            raise
+
     @torch.no_grad()
     def forward(
         self,
@@ -165,13 +175,29 @@ class VarianceValueEstimator(TensorDictModuleBase):
         *,
         params: TensorDictBase | None = None,
         target_params: TensorDictBase | None = None,
+        time_dim: int | None = None,
     ) -> TensorDictBase:
         """Writes ``advantage``, ``value_target`` and ``variance_bonus`` (and the signal's
-        targets) into ``tensordict``, in the order above."""
+        targets) into ``tensordict``, in the order above; ``time_dim`` as for GAE."""
         keys = self.tensor_keys
+        if ("next", keys.terminated) not in tensordict.keys(True) and not (
+            self.truncation_as_termination
+        ):
+            # TorchRL's estimators would read ``done`` instead: a time limit would then end
+            # the value bootstrap like a termination, silently.
+            raise KeyError(
+                f"the rollout has no {('next', keys.terminated)!r}: give the env's "
+                "terminated flags (or set_keys(terminated=...))"
+            )
+        rollout = tensordict
         if self.truncation_as_termination:
-            # As-run: the thesis code let TimeLimit truncation end episodes as terminal.
+            # As-run: the thesis code let TimeLimit truncation end episodes as terminal. A
+            # shallow copy sees that; the caller's rollout keeps its flags.
+            tensordict = rollout.clone(False)
             tensordict.set(("next", keys.terminated), tensordict.get(("next", keys.done)).clone())
+        inner_kwargs = {"params": params, "target_params": target_params}
+        if time_dim is not None:
+            inner_kwargs["time_dim"] = time_dim
         signal = self.variance_estimator
         if signal is not None and self.placement == "reward":
             extrinsic_key = ("next", self._own_keys.reward_extrinsic)
@@ -179,18 +205,20 @@ class VarianceValueEstimator(TensorDictModuleBase):
             if extrinsic is None:  # first call on this rollout; later calls reshape from it
                 extrinsic = tensordict.get(("next", keys.reward))
                 tensordict.set(extrinsic_key, extrinsic)
-            signal(tensordict)  # sigma_hat from the extrinsic reward
+            signal(tensordict, time_dim=time_dim)  # sigma_hat from the extrinsic reward
             bonus = tensordict.get(self._own_keys.variance_bonus).to(extrinsic.dtype)
             tensordict.set(("next", keys.reward), extrinsic + self.variance_coeff * bonus)
-        self.advantage_estimator(tensordict, params=params, target_params=target_params)
+        self.advantage_estimator(tensordict, **inner_kwargs)
         if self.standardize_exclude_dims is not None:
             advantage = tensordict.get(keys.advantage)
             tensordict.set(
                 keys.advantage, standardize(advantage, exclude_dims=self.standardize_exclude_dims)
             )
         if signal is not None and self.placement != "reward":
-            signal(tensordict)  # sigma_hat on the reward the loss sees
-        return tensordict
+            signal(tensordict, time_dim=time_dim)  # sigma_hat on the reward the loss sees
+        if tensordict is not rollout:
+            rollout.update(tensordict.exclude(("next", keys.terminated)))
+        return rollout
 
     def value_estimate(self, tensordict, *args, **kwargs):
         """The advantage estimator's ``value_estimate`` (no variance step)."""

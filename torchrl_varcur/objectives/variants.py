@@ -25,8 +25,6 @@ from enum import Enum
 
 from omegaconf import MISSING
 
-KAPPA = 0.99
-
 
 class Choice(str, Enum):
     """A config choice: compares equal to its string value and prints as it."""
@@ -103,6 +101,23 @@ class NetworkLossScale(Choice):
     c3 = "c3"
 
 
+def check_coefficient(value, what: str) -> None:
+    """A loss coefficient (c2, c3) is a finite number >= 0."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < 0
+    ):
+        raise ValueError(f"{what} must be a finite number >= 0, got {value!r}")
+
+
+def check_sign(value, what: str) -> None:
+    """The objective placement's sign is -1 (eq. 6) or +1 (the thesis code)."""
+    if value not in (-1, 1):
+        raise ValueError(f"{what} must be -1 or +1, got {value!r}")
+
+
 @dataclass
 class Variant:
     """One row of the variant table: entropy c2, variance c3, signal and division."""
@@ -115,14 +130,7 @@ class Variant:
 
     def __post_init__(self):
         for key in ("entropy_coeff", "variance_coeff"):
-            value = getattr(self, key)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not math.isfinite(value)
-                or value < 0
-            ):
-                raise ValueError(f"variant.{key} must be a finite number >= 0, got {value!r}")
+            check_coefficient(getattr(self, key), f"variant.{key}")
         if self.signal is not None:
             self.signal = Signal.parse(self.signal, "variant.signal")
         self.division = Division.parse(self.division, "variant.division")
@@ -150,8 +158,7 @@ class Form:
     objective_sign: float = -1.0
 
     def __post_init__(self):
-        if self.objective_sign not in (-1, 1):
-            raise ValueError(f"form.objective_sign must be -1 or 1, got {self.objective_sign!r}")
+        check_sign(self.objective_sign, "form.objective_sign")
         self.objective_sign = float(self.objective_sign)
         self.placement = Placement.parse(self.placement, "form.placement")
         self.tv_trace_decay = TraceDecay.parse(self.tv_trace_decay, "form.tv_trace_decay")

@@ -12,21 +12,51 @@ import tempfile
 
 import torch
 
+# mkstemp creates files readable by their owner only; a run's files get the usual mode.
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+_FILE_MODE = 0o666 & ~_UMASK
+
+
+class RunDirError(OSError):
+    """A run's file could not be written (read-only directory, full disk, ...): the message
+    names the file and the operating system's reason."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded (missing, truncated, corrupt)."""
+
 
 def _atomic_write(path: pathlib.Path, write) -> None:
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as err:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        cause = _os_error(err)
+        if cause is not None and not isinstance(err, RunDirError):
+            raise RunDirError(
+                cause.errno, f"cannot write {path}: {cause.strerror or cause}"
+            ) from err
         raise
+
+
+def _os_error(err: BaseException) -> OSError | None:
+    """The OSError behind ``err`` (torch wraps them in RuntimeError), if any."""
+    while err is not None:
+        if isinstance(err, OSError):
+            return err
+        err = err.__cause__ or err.__context__
+    return None
 
 
 def atomic_torch_save(obj, path) -> None:
@@ -45,8 +75,19 @@ def atomic_write_json(path, obj) -> None:
 
 
 def load_checkpoint(path) -> dict:
-    """Load a checkpoint written by the trainer (CPU tensors, full pickle: trusted files only)."""
+    """Load a checkpoint written by the trainer (CPU tensors, full pickle: trusted files only).
+
+    Raises :class:`CheckpointError` naming the file when it is missing, truncated or corrupt.
+    """
     path = pathlib.Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    return torch.load(path, map_location="cpu", weights_only=False)
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # EOFError, UnpicklingError, RuntimeError (zip), ...
+        raise CheckpointError(
+            f"corrupt or truncated checkpoint {path}: {type(err).__name__}: {err}"
+        ) from None
+    if not isinstance(state, dict) or not {"cycle", "config", "loss"} <= state.keys():
+        raise CheckpointError(f"{path} is not a torchrl_varcur checkpoint")
+    return state

@@ -11,6 +11,8 @@ from statsmodels.stats.weightstats import DescrStatsW
 from torchrl_varcur.trainers.env_factory import EPISODE_REWARD
 from torchrl_varcur.trainers.ppo import PPOTrainer
 
+VIDEO_FORMATS = (".gif", ".mp4")
+
 
 def evaluate_checkpoint(
     checkpoint, episodes: int = 100, seed: int = 12345, video=None, alpha: float = 0.05
@@ -23,6 +25,8 @@ def evaluate_checkpoint(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if video is not None and pathlib.Path(video).suffix not in VIDEO_FORMATS:
+        raise ValueError(f"video must end in {' or '.join(VIDEO_FORMATS)}, got {video}")
     trainer = PPOTrainer.from_checkpoint(checkpoint)
     env = trainer.make_eval_env(episodes, seed)
     frames = []
@@ -41,6 +45,11 @@ def evaluate_checkpoint(
     s_low, s_high = proportion_confint(int(success.sum()), episodes, alpha=alpha, method="wilson")
     result = {
         "checkpoint": str(checkpoint),
+        "env": trainer.cfg.env.name.value,
+        "variant": trainer.spec.variant,
+        "form": trainer.spec.form,
+        "seed": seed,
+        "run_seed": trainer.cfg.seed,
         "episodes": episodes,
         "return_mean": float(stats.mean),
         "return_ci": [float(low), float(high)],

@@ -34,7 +34,7 @@ from torchrl_varcur.trainers.checkpoint import (
     atomic_write_text,
     load_checkpoint,
 )
-from torchrl_varcur.trainers.config import ConfigError, validate_config
+from torchrl_varcur.trainers.config import validate_config
 from torchrl_varcur.trainers.env_factory import (
     EPISODE_REWARD,
     POLICY_INPUT,
@@ -43,7 +43,12 @@ from torchrl_varcur.trainers.env_factory import (
     make_transformed_env,
 )
 from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
-from torchrl_varcur.trainers.run_dir import is_complete
+from torchrl_varcur.trainers.run_dir import (
+    RunDirState,
+    check_run_dir,
+    is_complete,
+    read_summary,
+)
 from torchrl_varcur.trainers.schema import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -82,18 +87,29 @@ class PPOTrainer:
             keys, or a :class:`~torchrl_varcur.trainers.schema.TrainConfig`; validated first.
         run_dir: where the config, ``metrics.csv``, ``summary.json``, checkpoints, logs and
             the learning-curve PNG go. Nothing is written elsewhere.
+        overrides: the job's command-line overrides, kept in the run's ``config.yaml``.
+
+    Before any env is built, the config is validated and the run directory checked
+    (:func:`~torchrl_varcur.trainers.run_dir.check_run_dir`): a resume must have the
+    checkpoint's config, a fresh run an empty directory.
     """
 
-    def __init__(self, cfg: DictConfig | TrainConfig, run_dir):
+    def __init__(
+        self,
+        cfg: DictConfig | TrainConfig,
+        run_dir,
+        overrides=None,
+        run_state: RunDirState | None = None,
+    ):
         self.cfg = cfg = validate_config(cfg)
         self.spec = realise(cfg.variant, cfg.form)
         self.run_dir = pathlib.Path(run_dir)
         self.ckpt_path = self.run_dir / "checkpoints" / "last.pt"
         self.summary_path = self.run_dir / "summary.json"
-        if not cfg.resume and self.ckpt_path.exists():
-            raise ConfigError(
-                f"{self.run_dir} already holds a checkpoint: pass resume=true or another hydra.run.dir"
-            )
+        self.overrides = list(overrides) if overrides is not None else None
+        self.run_state: RunDirState = run_state or check_run_dir(
+            self.run_dir, self.config_dict(), bool(cfg.resume)
+        )
         ppo = cfg.ppo
         self.frames_per_cycle = ppo.frames_per_cycle
         torch.set_num_threads(cfg.torch_threads)
@@ -141,9 +157,9 @@ class PPOTrainer:
     def from_checkpoint(cls, path) -> PPOTrainer:
         """A trainer restored from ``checkpoints/last.pt`` (its run directory is the parent's parent)."""
         path = pathlib.Path(path)
-        state = load_checkpoint(path)
+        state = load_checkpoint(path)  # a clear error for a missing or corrupt file
         cfg = dict(state["config"], resume=True)
-        trainer = cls(cfg, path.parent.parent)
+        trainer = cls(cfg, path.parent.parent, run_state=RunDirState("resume", state))
         trainer._restore(state)
         return trainer
 
@@ -204,9 +220,12 @@ class PPOTrainer:
     def fit(self) -> dict:
         """Train ``cfg.cycles`` cycles (from the last checkpoint when resuming); returns the summary."""
         cfg = self.cfg
+        if self.run_state.status == "complete":
+            log.info("%s is complete: nothing to train", self.run_dir)
+            return read_summary(self.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.run_dir / "config.yaml", self.config_yaml())
-        state = load_checkpoint(self.ckpt_path) if cfg.resume and self.ckpt_path.exists() else None
+        state = self.run_state.checkpoint
         if state is None:
             # Sampling draws from torch's global stream: seed it here, so that a trainer's
             # run does not depend on what ran in this process since its construction.
@@ -380,6 +399,8 @@ class PPOTrainer:
         """``config.yaml``: the config, then what it realised (``realised``: the variant and
         form as computed, e.g. the as-run division, and the labels the run is filed under)."""
         record = {**self.config_dict(), "realised": self.spec.to_dict()}
+        if self.overrides is not None:
+            record["overrides"] = self.overrides
         return OmegaConf.to_yaml(OmegaConf.create(record))
 
     def save_checkpoint(self) -> None:
@@ -419,9 +440,12 @@ class PPOTrainer:
             }
         logger_state = state.get("logger") if state is not None else None
         name = f"{self.spec.variant}_{self.cfg.env.name}_s{self.cfg.seed}"
-        return get_logger(
+        logger = get_logger(
             backend, str(self.run_dir / "logs"), name, state_dict=logger_state, **kwargs
         )
+        if backend == "csv" and logger_state is not None:
+            _rewrite_csv_scalars(logger)
+        return logger
 
     def _log_row(self, row: dict) -> None:
         if self.logger is None:
@@ -469,6 +493,16 @@ class PPOTrainer:
         for key, value in rollout.items(True, True):
             if value.is_floating_point() and not torch.isfinite(value).all():
                 raise NonFiniteError(self._nonfinite_message(f"rollout entry {key!r}"))
+
+
+def _rewrite_csv_scalars(logger) -> None:
+    """After a resume, TorchRL's CSV files (append-only) may hold rows logged after the
+    checkpoint, by the attempt that was killed: rewrite each from the logger's restored
+    rows, so that every step appears once."""
+    experiment = logger.experiment
+    for name, rows in experiment.scalars.items():
+        path = pathlib.Path(experiment.log_dir) / "scalars" / f"{name}.csv"
+        atomic_write_text(path, "".join(f"{step},{value}\n" for step, value in rows))
 
 
 def _fmt(x: float) -> str:

@@ -182,10 +182,19 @@ class TrainConfig:
             raise ValueError(f"progress must be true or false, got {self.progress!r}")
 
 
+def resume_dir(resume, default: str) -> str:
+    """``hydra.run.dir``: the run directory given as ``resume=<run dir>``, else ``default``."""
+    return resume if isinstance(resume, str) and resume else default
+
+
 def register_configs(store=None) -> None:
-    """Register ``train_config`` (the schema) and the ``variant`` / ``form`` tables with Hydra."""
+    """Register ``train_config`` (the schema) and the ``variant`` / ``form`` tables with Hydra,
+    and the ``resume_dir`` resolver of ``conf/config.yaml``."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
     store = store or ConfigStore.instance()
     store.store(name="train_config", node=TrainConfig)
     _register_tables(store)
+    if not OmegaConf.has_resolver("resume_dir"):
+        OmegaConf.register_new_resolver("resume_dir", resume_dir)

@@ -92,11 +92,14 @@ class VarianceBonusBase(TensorDictModuleBase):
     def out_keys(self) -> list:
         return [self._tensor_keys.variance_bonus]
 
-    def _feature_time_dim(self, tensordict: TensorDictBase, tensor: torch.Tensor) -> int:
+    def _feature_time_dim(
+        self, tensordict: TensorDictBase, tensor: torch.Tensor, time_dim: int | None = None
+    ) -> int:
         # Time dim counted from the end of a [*B, T, *F] tensor.
         names = tensordict.names if tensordict.batch_dims else []
-        if self.time_dim is not None:
-            t = self.time_dim % tensordict.batch_dims
+        time_dim = self.time_dim if time_dim is None else time_dim
+        if time_dim is not None:
+            t = time_dim % tensordict.batch_dims
         elif "time" in names:
             t = list(names).index("time")
         elif tensordict.batch_dims >= 2:
@@ -126,16 +129,20 @@ class VarianceBonusBase(TensorDictModuleBase):
         return tuple(values)
 
     @torch.no_grad()
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Writes ``sigma_hat`` (shape of the reward) to ``"variance_bonus"``."""
+    def forward(self, tensordict: TensorDictBase, *, time_dim: int | None = None) -> TensorDictBase:
+        """Writes ``sigma_hat`` (shape of the reward) to ``"variance_bonus"``; ``time_dim``
+        (a batch dimension) overrides the module's for this call."""
         reward, done, terminated = self._read(tensordict)
-        time_dim = self._feature_time_dim(tensordict, reward) if self.needs_time else None
+        time_dim = self._feature_time_dim(tensordict, reward, time_dim) if self.needs_time else None
         for key, value in self.signal(tensordict, reward, done, terminated, time_dim).items():
             tensordict.set(key, value)
         return tensordict
 
     def signal(self, tensordict, reward, done, terminated, time_dim) -> dict:
         raise NotImplementedError
+
+    def follow_lmbda(self, lmbda: float) -> None:
+        """Adopt the value estimator's lambda (a no-op for signals without a trace)."""
 
     def network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Per-sample regression loss of :attr:`network` on its targets in ``tensordict``."""
@@ -192,9 +199,34 @@ class UniformNoiseBonus(VarianceBonusBase):
         self.generator.set_state(state["generator"])
 
 
-class TrueVarianceEstimator(VarianceBonusBase):
-    """True Variance: eq. 9 ``sigma_hat_t = v_t`` (``trace_decay=0``), or as-run
-    ``sum_l (kappa lambda)^l v_{t+l}`` over the segment (``trace_decay=kappa*lmbda``).
+class _Traced:
+    """A ``(kappa lambda)`` trace decay: fixed (``trace_decay``), or ``kappa * lmbda`` with
+    ``lmbda`` following the value estimator the signal is installed with."""
+
+    def _init_trace(self, trace_decay, kappa, lmbda) -> None:
+        for name, value in (("trace_decay", trace_decay), ("kappa", kappa), ("lmbda", lmbda)):
+            if value is not None and not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
+        if trace_decay is not None and kappa is not None:
+            raise ValueError("give trace_decay or kappa (with lmbda), not both")
+        self._fixed_decay = None if trace_decay is None else float(trace_decay)
+        self.kappa = None if kappa is None else float(kappa)
+        self.lmbda = float(lmbda)
+
+    @property
+    def trace_decay(self) -> float:
+        if self._fixed_decay is not None:
+            return self._fixed_decay
+        return 0.0 if self.kappa is None else self.kappa * self.lmbda
+
+    def follow_lmbda(self, lmbda: float) -> None:
+        """``trace_decay = kappa * lmbda`` from now on (unless a fixed decay was given)."""
+        self.lmbda = float(lmbda)
+
+
+class TrueVarianceEstimator(_Traced, VarianceBonusBase):
+    """True Variance: eq. 9 ``sigma_hat_t = v_t`` (no trace), or as-run
+    ``sum_l (kappa lambda)^l v_{t+l}`` over the segment (``kappa`` given, or ``trace_decay``).
 
     ``v_t`` is the population variance of the rewards still to come in the segment.
 
@@ -207,11 +239,16 @@ class TrueVarianceEstimator(VarianceBonusBase):
         tensor([2.6667, 1.0000, 0.0000])
     """
 
-    def __init__(self, trace_decay: float = 0.0, **kwargs):
-        if not 0.0 <= trace_decay <= 1.0:
-            raise ValueError(f"trace_decay must be in [0, 1], got {trace_decay}")
+    def __init__(
+        self,
+        trace_decay: float | None = None,
+        *,
+        kappa: float | None = None,
+        lmbda: float = 0.95,
+        **kwargs,
+    ):
         super().__init__(**kwargs)
-        self.trace_decay = float(trace_decay)
+        self._init_trace(trace_decay, kappa, lmbda)
 
     def signal(self, tensordict, reward, done, terminated, time_dim):
         v = segment_variance(reward, done, time_dim=time_dim)
@@ -220,7 +257,7 @@ class TrueVarianceEstimator(VarianceBonusBase):
         return {self._tensor_keys.variance_bonus: v}
 
 
-class PooledVarianceEstimator(VarianceBonusBase):
+class PooledVarianceEstimator(_Traced, VarianceBonusBase):
     """Estimated Variance: eq. 10-11, a value-estimator-style module holding the variance network.
 
     ``sigma_hat_t = sum_l (kappa lambda)^l pool_{t+l}`` over the segment, with ``pool`` the
@@ -228,7 +265,8 @@ class PooledVarianceEstimator(VarianceBonusBase):
     ``(var_pred, count_pred)`` at ``s_t`` and ``s_{t+1}`` (``(0, 1)`` after termination).
     Writes ``"variance_bonus"``, ``"variance_target"`` (= ``sigma_hat``) and
     ``"count_target"`` (the remaining episode length, bootstrapped at truncation and
-    horizon cuts; ``count_target="as_run"`` gives the thesis code's ``n + N_t + N_t1``).
+    horizon cuts; ``count_target="as_run"`` gives the thesis code's ``n + N_t + N_t1``, with
+    ``N_t1 = 1`` at every ``done``).
     :meth:`network_loss` regresses the network on the two targets.
 
     With ``network_loss="clipped_half_mse"`` (the thesis code), the rollout's predictions
@@ -241,7 +279,9 @@ class PooledVarianceEstimator(VarianceBonusBase):
             ``"count_pred" >= 1`` (see :func:`~torchrl_varcur.variance.network.make_variance_network`).
 
     Keyword Args:
-        trace_decay (float): ``kappa * lmbda``; defaults to ``0.99 * 0.95``.
+        kappa, lmbda (float): the trace decay is ``kappa * lmbda`` (0.99 x 0.95 by default),
+            ``lmbda`` following the value estimator the loss installs.
+        trace_decay (float, optional): a fixed trace decay instead.
         count_target (str): ``"remaining"`` (default) or ``"as_run"``.
         network_loss (str): ``"mse"`` (default) or ``"clipped_half_mse"``.
         network_clip (float): the clip of ``clipped_half_mse``. Defaults to ``0.2``.
@@ -264,14 +304,14 @@ class PooledVarianceEstimator(VarianceBonusBase):
         self,
         variance_network: TensorDictModuleBase,
         *,
-        trace_decay: float = 0.99 * 0.95,
+        trace_decay: float | None = None,
+        kappa: float = 0.99,
+        lmbda: float = 0.95,
         count_target: str = "remaining",
         network_loss: str = "mse",
         network_clip: float = 0.2,
         **kwargs,
     ):
-        if not 0.0 <= trace_decay <= 1.0:
-            raise ValueError(f"trace_decay must be in [0, 1], got {trace_decay}")
         if count_target not in COUNT_TARGETS:
             raise ValueError(f"count_target must be one of {COUNT_TARGETS}, got {count_target!r}")
         if network_loss not in NETWORK_LOSSES:
@@ -279,8 +319,8 @@ class PooledVarianceEstimator(VarianceBonusBase):
         if not network_clip > 0:
             raise ValueError(f"network_clip must be > 0, got {network_clip!r}")
         super().__init__(**kwargs)
+        self._init_trace(trace_decay, None if trace_decay is not None else kappa, lmbda)
         self.variance_network = variance_network
-        self.trace_decay = float(trace_decay)
         self.count_target = str(count_target)
         self.network_loss_type = str(network_loss)
         self.network_clip = float(network_clip)
@@ -317,11 +357,16 @@ class PooledVarianceEstimator(VarianceBonusBase):
         pool = pooled_variance(v, n, var_t, count_t, var_t1, count_t1, terminated)
         sigma = discounted_segment_sum(pool, done, self.trace_decay, time_dim=time_dim)
         if self.count_target == "as_run":
-            count = n + count_t + count_t1
+            # The thesis code appended (0, 1) at every done: N_t1 = 1 there.
+            count = n + count_t + torch.where(done.bool(), torch.ones_like(count_t1), count_t1)
         else:
             count = remaining_count_target(n, count_t1, done, terminated, time_dim=time_dim)
         out = {k.variance_bonus: sigma, k.variance_target: sigma, k.count_target: count}
-        if self.network_loss_type == "clipped_half_mse":
+        if self.network_loss_type == "clipped_half_mse" and k.var_pred_rollout not in (
+            tensordict.keys()
+        ):
+            # The clip is anchored at the rollout's predictions: kept when the estimator
+            # runs again on the same rollout (TorchRL's scripts recompute every epoch).
             out.update({k.var_pred_rollout: var_t, k.count_pred_rollout: count_t})
         return out
 

@@ -47,20 +47,29 @@ def expected_jobs(sweep_dir) -> list[tuple[str, ...]] | None:
     path = pathlib.Path(sweep_dir) / "multirun.yaml"
     if not path.is_file():
         return None
+    return _expand(list(OmegaConf.load(path).hydra.overrides.task))
+
+
+def _expand(overrides: list[str]) -> list[tuple[str, ...]]:
+    """Hydra's own sweep expansion of override strings, each job as a sorted tuple (one
+    spelling for every value: ``progress=false`` and the sweeper's ``progress=False`` agree)."""
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    task = list(OmegaConf.load(path).hydra.overrides.task)
-    overrides = OverridesParser.create().parse_overrides(task)
-    batches = BasicSweeper.split_arguments(overrides, None)
+    parsed = OverridesParser.create().parse_overrides(list(overrides))
+    batches = BasicSweeper.split_arguments(parsed, None)
     return [tuple(sorted(job)) for batch in batches for job in batch]
 
 
 def _job_overrides(run_dir: pathlib.Path, record: dict | None) -> tuple[str, ...] | None:
     if record is not None and record.get("overrides") is not None:
-        return tuple(sorted(record["overrides"]))
-    path = run_dir / ".hydra" / "overrides.yaml"
-    return tuple(sorted(OmegaConf.load(path))) if path.is_file() else None
+        overrides = list(record["overrides"])
+    elif (run_dir / ".hydra" / "overrides.yaml").is_file():
+        overrides = list(OmegaConf.load(run_dir / ".hydra" / "overrides.yaml"))
+    else:
+        return None
+    jobs = _expand(overrides)
+    return jobs[0] if len(jobs) == 1 else tuple(sorted(overrides))
 
 
 def _override_value(job: tuple[str, ...], key: str):

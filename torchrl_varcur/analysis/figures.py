@@ -76,18 +76,22 @@ def iqm_plot(iqm: pd.DataFrame, out_dir) -> list[str]:
     metrics = list(iqm.metric.unique())
     if not metrics:
         return []
+    variants = sorted(iqm.variant.unique())
     fig, axes = plt.subplots(
         1,
         len(metrics),
-        figsize=(5 * len(metrics), 0.45 * iqm.variant.nunique() + 1.5),
+        figsize=(4 * len(metrics) + 1.5, 0.4 * len(variants) + 1.5),
         squeeze=False,
+        sharey=True,
     )
     for ax, metric in zip(axes[0], metrics, strict=True):
-        d = iqm[iqm.metric == metric].sort_values("variant")
+        d = iqm[iqm.metric == metric].set_index("variant").reindex(variants)
         y = np.arange(len(d))
         ax.errorbar(d.iqm, y, xerr=[d.iqm - d.ci_low, d.ci_high - d.iqm], fmt="o", capsize=3)
-        ax.set_yticks(y, d.variant)
         ax.set(title=f"IQM of {metric} (95% CI)", xlabel=metric)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0][0].set_yticks(np.arange(len(variants)), variants)
+    fig.tight_layout()
     return [_save(fig, out_dir, "iqm")]
 
 

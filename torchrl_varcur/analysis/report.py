@@ -263,8 +263,10 @@ def _summary_display(summary: pd.DataFrame) -> pd.DataFrame:
     if not len(summary):
         return summary
     rows = []
+    one_env = summary.env.nunique() == 1
     for (env, variant), d in summary.groupby(["env", "variant"], sort=True):
-        row = {"env": env, "variant": variant, "runs": int(d.runs.max())}
+        row = {"variant": variant} if one_env else {"env": env, "variant": variant}
+        row["runs"] = int(d.runs.max())
         for r in d.itertuples():
             row[f"{r.metric} IQM [95% CI]"] = f"{r.iqm:.3g} [{r.ci_low:.3g}, {r.ci_high:.3g}]"
             row[f"{r.metric} mean"] = f"{r.mean:.3g}"

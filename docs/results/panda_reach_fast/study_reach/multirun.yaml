@@ -2,7 +2,7 @@ hydra:
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}
   sweep:
-    dir: multirun/study_reach
+    dir: /tmp/study/study_reach
     subdir: ${hydra.job.override_dirname}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
@@ -123,7 +123,7 @@ hydra:
     hydra:
     - hydra/launcher=joblib
     - hydra.launcher.n_jobs=2
-    - hydra.sweep.dir=multirun/study_reach
+    - hydra.sweep.dir=/tmp/study/study_reach
     - hydra.mode=MULTIRUN
     task:
     - variant=original,original_entropy,absolute,noise,tv,tvad,tvad_abs,ev,evad,evad_abs
@@ -147,6 +147,7 @@ hydra:
         - progress
         - resume
         - hydra.launcher.n_jobs
+        - env.num_threads
   runtime:
     version: 1.3.8
     version_base: '1.3'
@@ -191,12 +192,12 @@ form:
   division_override: null
   count_target: remaining
   network_loss_scale: none
+  network_loss: mse
   truncation_as_termination: false
+  objective_sign: -1.0
 env:
   name: PandaReachDense
   num_threads: 1
-cycles: 60
-num_envs: 16
 ppo:
   name: fast
   frames_per_cycle: 2048
@@ -212,20 +213,28 @@ ppo:
   clip_value: 0.2
   max_grad_norm: null
   normalize_advantage: true
+  advantage_norm_scope: rollout
   reset_per_cycle: true
   obs_norm: true
+  obs_norm_every_step: false
+  obs_norm_raw_reset: false
   reward_scaling: true
   policy: beta
+  policy_out_gain: 0.01
   num_cells:
   - 64
   - 64
+  eval_action: mean
 logger:
   backend: csv
+  project: torchrl_varcur
+  offline: true
 seed: 0
+cycles: 60
+num_envs: 16
 eval_every: 5
 eval_episodes: 32
 checkpoint_every: 5
 resume: false
 torch_threads: 1
-device: cpu
 progress: false

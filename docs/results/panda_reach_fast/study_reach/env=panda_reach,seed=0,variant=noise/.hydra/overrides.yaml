@@ -1,0 +1,4 @@
+- variant=noise
+- env=panda_reach
+- seed=0
+- progress=False

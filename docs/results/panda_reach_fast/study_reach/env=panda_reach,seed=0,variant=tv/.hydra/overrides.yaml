@@ -1,0 +1,4 @@
+- variant=tv
+- env=panda_reach
+- seed=0
+- progress=False

@@ -1,0 +1,4 @@
+- variant=absolute
+- env=panda_reach
+- seed=2
+- progress=False

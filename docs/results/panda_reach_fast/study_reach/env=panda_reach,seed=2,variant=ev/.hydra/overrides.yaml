@@ -1,0 +1,4 @@
+- variant=ev
+- env=panda_reach
+- seed=2
+- progress=False

@@ -1,0 +1,4 @@
+- variant=noise
+- env=panda_reach
+- seed=3
+- progress=False

@@ -1,0 +1,4 @@
+- variant=tvad_abs
+- env=panda_reach
+- seed=3
+- progress=False

@@ -1,0 +1,4 @@
+- variant=evad_abs
+- env=panda_reach
+- seed=4
+- progress=False

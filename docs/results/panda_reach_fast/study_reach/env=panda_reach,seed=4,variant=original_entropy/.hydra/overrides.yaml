@@ -1,0 +1,4 @@
+- variant=original_entropy
+- env=panda_reach
+- seed=4
+- progress=False

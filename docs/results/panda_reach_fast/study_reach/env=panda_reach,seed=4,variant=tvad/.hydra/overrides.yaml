@@ -1,0 +1,4 @@
+- variant=tvad
+- env=panda_reach
+- seed=4
+- progress=False

@@ -1,0 +1,110 @@
+"""The README's Slurm sweep against a real scheduler: a run cut by Slurm's time limit is
+requeued by submitit and resumes to the numbers of an uninterrupted run.
+
+Needs a running Slurm cluster (``.ci/slurm-up`` starts a single-node one). Without one the
+test says why and skips. Not yet in CI (``slow``): it passed here, but Slurm sometimes
+sends the time-limit signal within a second of a job's start, before submitit has installed
+its handler; the job then dies instead of being requeued, and with no accounting database
+(no ``sacct``) submitit's launcher waits for its result indefinitely.
+"""
+
+import shutil
+import subprocess
+import sys
+import threading
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from torchrl_varcur.trainers import PPOTrainer
+from torchrl_varcur.trainers.metrics import read_metrics
+
+from .test_trainer import ROOT, comparable, same_numbers
+
+RUN = [
+    "variant=tv",
+    "seed=0",
+    "cycles=200",
+    "num_envs=4",
+    "ppo.frames_per_cycle=256",
+    "ppo.minibatch_size=64",
+    "ppo.epochs=1",
+    "eval_every=50",
+    "eval_episodes=4",
+    "checkpoint_every=1",
+    "progress=false",
+    "logger=none",
+]
+
+
+def _slurm_up() -> str | None:
+    """None if a Slurm node is idle, else why not."""
+    if shutil.which("sinfo") is None:
+        return "no Slurm here (sinfo not found): run .ci/slurm-up"
+    out = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True)
+    state = out.stdout.split()[0] if out.returncode == 0 and out.stdout.split() else None
+    if state not in ("idle", "mix"):
+        return f"no idle Slurm node (sinfo: {out.stdout.strip() or out.stderr.strip()})"
+    return None
+
+
+def _release_requeued(stop: threading.Event) -> None:
+    # Slurm holds a requeued job for about two minutes (reason BeginTime); start it now.
+    while not stop.wait(1.0):
+        out = subprocess.run(
+            ["squeue", "-h", "-t", "PD", "-o", "%i %r"], capture_output=True, text=True
+        )
+        for line in out.stdout.splitlines():
+            job, _, reason = line.partition(" ")
+            if reason.strip() == "BeginTime":
+                subprocess.run(["scontrol", "update", f"jobid={job}", "StartTime=now"])
+
+
+@pytest.mark.slow
+def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
+    why = _slurm_up()
+    if why is not None:
+        pytest.skip(why)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=RUN)
+    reference = PPOTrainer(cfg, tmp_path / "reference")
+    reference.fit()
+
+    sweep = tmp_path / "sweep"
+    stop = threading.Event()
+    releaser = threading.Thread(target=_release_requeued, args=(stop,), daemon=True)
+    releaser.start()
+    try:
+        out = subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "examples" / "train.py"),
+                "-m",
+                "hydra/launcher=slurm",
+                "hydra.launcher.partition=debug",
+                "hydra.launcher.cpus_per_task=1",
+                "hydra.launcher.mem_gb=2",
+                "hydra.launcher.timeout_min=1",
+                # USR2 40 s before the 1-minute limit: every attempt is cut after ~20 s of
+                # its ~45 s of training, or sooner (Slurm sends signals early, not late).
+                "hydra.launcher.signal_delay_s=40",
+                *RUN,
+                f"hydra.sweep.dir={sweep}",
+            ],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=900,
+        )
+    finally:
+        stop.set()
+        releaser.join()
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    (run_dir,) = [p.parent for p in sweep.glob("*/summary.json")]
+    job_log = (run_dir / "train.log").read_text()  # submitit's own messages, through Hydra
+    assert job_log.count("Requeued job") >= 2, job_log[-3000:]
+    rows = read_metrics(run_dir / "metrics.csv")
+    assert len(rows) == 200
+    for a, b in zip(comparable(rows), comparable(reference.metrics.rows), strict=True):
+        same_numbers(a, b)
+    assert job_log.count("resumed") >= 2

@@ -16,7 +16,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from omegaconf import OmegaConf  # noqa: E402
 
-from torchrl_varcur.trainers.checkpoint import CheckpointError, atomic_write_json  # noqa: E402
+from torchrl_varcur.trainers.checkpoint import (  # noqa: E402
+    CheckpointError,
+    RunDirError,
+    atomic_write_json,
+)
 from torchrl_varcur.trainers.evaluation import evaluate_checkpoint  # noqa: E402
 
 OPTIONS = ("checkpoint", "episodes", "seed", "video", "out")
@@ -49,7 +53,10 @@ def main() -> None:
     if "video" in result:
         print(f"video: {result['video']}")
     if "out" in args:
-        atomic_write_json(args.out, result)
+        try:
+            atomic_write_json(args.out, result)
+        except RunDirError as err:
+            sys.exit(f"error: {err}")
     else:
         print(json.dumps(result, indent=2))
 

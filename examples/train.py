@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import os
+import pathlib
 import sys
 
 import hydra
@@ -26,7 +27,7 @@ from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, reg
 from torchrl_varcur.trainers.checkpoint import RunDirError
 from torchrl_varcur.trainers.run_dir import (
     clear_error,
-    has_checkpoint,
+    discard_attempt,
     has_record,
     restore_hydra_record,
     write_error,
@@ -42,17 +43,27 @@ def main(cfg: DictConfig) -> float | None:
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     run_dir = hydra_cfg.runtime.output_dir  # the resume path itself with resume=<run dir>
     had_record = has_record(run_dir)
-    if multirun and has_checkpoint(run_dir):
+    if multirun and had_record:
         with open_dict(cfg):
-            cfg.resume = True  # a re-run sweep resumes (or skips) its jobs
+            cfg.resume = True  # a re-run sweep resumes, restarts or skips its jobs
     try:
+        if isinstance(cfg.resume, str) and (
+            pathlib.Path(cfg.resume).resolve() != pathlib.Path(run_dir).resolve()
+        ):
+            raise ConfigError(f"resume={cfg.resume} but hydra.run.dir={run_dir}: give one of them")
         trainer = PPOTrainer(cfg, run_dir, overrides=list(hydra_cfg.overrides.task))
     except (ConfigError, RunDirError) as err:  # refused before any work
         if had_record:
             restore_hydra_record(run_dir)  # Hydra wrote this attempt's .hydra/ over the run's
+        elif multirun:
+            write_error(run_dir, err)  # a sweep job's own failure: the analysis lists it
         else:
-            write_error(run_dir, err)  # a fresh job's own failure: the sweep lists it
+            discard_attempt(run_dir)  # nothing of a refused single run is left behind
         return _fail(err, multirun, code=2)
+    except BaseException as err:  # building the envs or networks failed
+        if not had_record:
+            write_error(run_dir, err)
+        raise
     if trainer.run_state.status == "complete":
         log.info("%s is complete: skipped", run_dir)
         return None

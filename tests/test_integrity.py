@@ -1,6 +1,7 @@
 """A run is what it says it is: resume checks, a record no refused attempt touches, clear errors."""
 
 import errno
+import json
 import os
 import subprocess
 import sys
@@ -56,7 +57,7 @@ def test_resume_refuses_a_config_that_changes_the_numbers(
     run = copy_run(finished, tmp_path / "run")
     (run / "summary.json").unlink()  # half-finished: it has a checkpoint and can resume
     before = (run / "config.yaml").read_text()
-    with pytest.raises(ConfigError, match="cannot resume") as info:
+    with pytest.raises(ConfigError, match="holds a run of another config") as info:
         PPOTrainer(make_cfg("variant=tv", "seed=2", *overrides, "resume=true"), run)
     assert named in str(info.value)
     assert (run / "config.yaml").read_text() == before  # the record is untouched
@@ -85,9 +86,53 @@ def test_a_complete_run_cannot_be_extended_and_is_not_rerun(finished, tmp_path, 
         PPOTrainer(make_cfg("variant=tv", "seed=2", "cycles=4", "resume=true"), run)
 
 
-def test_resume_without_a_checkpoint_is_an_error(tmp_path, no_envs):
-    with pytest.raises(ConfigError, match="holds no checkpoint"):
+def test_resume_without_a_run_is_an_error(tmp_path, no_envs):
+    with pytest.raises(ConfigError, match="holds no run"):
         PPOTrainer(make_cfg("resume=true"), tmp_path / "mistyped")
+
+
+def test_a_run_that_died_before_its_first_checkpoint_starts_again(finished, tmp_path):
+    run = copy_run(finished, tmp_path / "run")
+    for name in ("summary.json", "checkpoints/last.pt"):
+        (run / name).unlink()  # config.yaml and metrics.csv remain, no checkpoint yet
+    for resume in ("false", "true"):  # a plain re-run, or a sweep's (resume set)
+        state = PPOTrainer(make_cfg("variant=tv", "seed=2", f"resume={resume}"), run).run_state
+        assert state.status == "fresh"
+    with pytest.raises(ConfigError, match="seed: 2 -> 3"):
+        PPOTrainer(make_cfg("variant=tv", "seed=3"), run)  # another run's record
+    summary = PPOTrainer(make_cfg("variant=tv", "seed=2"), run).fit()
+    assert summary == json.loads((finished / "summary.json").read_text()) | {
+        k: summary[k] for k in ("wall_time", "fps")
+    }
+
+
+def test_a_complete_run_without_its_checkpoint_is_still_complete(finished, tmp_path):
+    # (docs/results keeps records without checkpoints: a re-run sweep skips them.)
+    run = copy_run(finished, tmp_path / "run")
+    (run / "checkpoints" / "last.pt").unlink()
+    state = PPOTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run).run_state
+    assert state.status == "complete"
+
+
+def test_cycles_may_change_only_before_either_end(finished, tmp_path, no_envs):
+    run = copy_run(finished, tmp_path / "run")
+    (run / "summary.json").unlink()  # checkpointed at its last cycle, summary lost
+    with pytest.raises(ConfigError, match="cycles=3 cannot change it there"):
+        PPOTrainer(make_cfg("variant=tv", "seed=2", "cycles=3", "resume=true"), run)
+
+
+def test_a_moved_run_logs_into_its_own_directory(finished, tmp_path):
+    run = copy_run(finished, tmp_path / "run")
+    (run / "summary.json").unlink()
+    source_logs = sorted((finished / "logs").rglob("*.csv"))
+    before = {p: p.read_text() for p in source_logs}
+    state = PPOTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run)
+    state.run_state.checkpoint["cycle"] = 1  # as if killed after cycle 1: one to redo
+    state._restore(state.run_state.checkpoint)
+    state.logger = state._make_logger(state.run_state.checkpoint)
+    state._log_row({"cycle": 1, "frames": 512, "cycle_reward": -1.0})
+    assert {p: p.read_text() for p in source_logs} == before
+    assert any((run / "logs").rglob("cycle_reward.csv"))
 
 
 def test_a_fresh_run_into_another_runs_record_is_refused(finished, tmp_path, no_envs):
@@ -137,6 +182,7 @@ def test_resume_at_a_path_trains_there_and_keeps_hydra_files_there(tmp_path):
     run = tmp_path / "run"
     first = _train("variant=noise", "cycles=3", f"hydra.run.dir={run}", cwd=tmp_path)
     assert first.returncode == 0, first.stderr[-2000:]
+    overrides = list(OmegaConf.load(run / "config.yaml").overrides)
     rows = (run / "metrics.csv").read_text().splitlines()
     (run / "summary.json").unlink()  # as if killed after its last checkpoint
     resumed = _train("variant=noise", "cycles=3", f"resume={run}", cwd=tmp_path)
@@ -145,6 +191,8 @@ def test_resume_at_a_path_trains_there_and_keeps_hydra_files_there(tmp_path):
     assert (run / "metrics.csv").read_text().splitlines() == rows
     assert not (tmp_path / "outputs").exists()  # Hydra's own files went to the run too
     assert f"resume={run}" in OmegaConf.load(run / ".hydra" / "overrides.yaml")
+    # The record keeps the run's own job overrides, not the resuming attempt's.
+    assert list(OmegaConf.load(run / "config.yaml").overrides) == overrides
 
 
 def test_a_killed_run_s_logger_files_hold_each_step_once(tmp_path):

@@ -112,7 +112,17 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
         raise FileNotFoundError(f"no sweep directory at {sweep_dir}")
     rows, curves, seen = [], [], set()
     for run_dir in _run_dirs(sweep_dir):
-        record = read_record_config(run_dir)
+        try:
+            record = read_record_config(run_dir)
+        except Exception as err:  # an unreadable config.yaml: listed, not a crash
+            rows.append(
+                {
+                    "run_dir": str(run_dir.relative_to(sweep_dir)),
+                    "status": "corrupt",
+                    "error": f"corrupt: {run_dir / CONFIG} ({type(err).__name__})",
+                }
+            )
+            continue
         job = _job_overrides(run_dir, record)
         if job is not None:
             seen.add(job)

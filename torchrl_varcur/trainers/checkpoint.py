@@ -64,6 +64,11 @@ def atomic_torch_save(obj, path) -> None:
     _atomic_write(path, lambda f: torch.save(obj, f))
 
 
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    _atomic_write(path, lambda f: f.write(data))
+
+
 def atomic_write_text(path, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     _atomic_write(path, lambda f: f.write(text.encode()))

@@ -5,9 +5,8 @@ from __future__ import annotations
 import csv
 import io
 import math
-import pathlib
 
-from torchrl_varcur.trainers.checkpoint import atomic_write_text
+from torchrl_varcur.trainers.checkpoint import atomic_write_bytes, atomic_write_text
 
 # Columns that measure the machine rather than the run: excluded from determinism checks.
 TIMING_COLUMNS = ("wall_time", "fps")
@@ -122,7 +121,4 @@ def plot_learning_curve(rows: list[dict], path, title: str) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
-    path = pathlib.Path(path)
-    tmp = path.with_suffix(".png.tmp")
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(path)
+    atomic_write_bytes(path, buf.getvalue())

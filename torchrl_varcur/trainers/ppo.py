@@ -47,6 +47,7 @@ from torchrl_varcur.trainers.run_dir import (
     RunDirState,
     check_run_dir,
     is_complete,
+    read_record_config,
     read_summary,
 )
 from torchrl_varcur.trainers.schema import TrainConfig
@@ -223,9 +224,13 @@ class PPOTrainer:
         if self.run_state.status == "complete":
             log.info("%s is complete: nothing to train", self.run_dir)
             return read_summary(self.run_dir)
+        state = self.run_state.checkpoint
+        if state is not None:
+            # The run's identity (its job's overrides) is the record's, not this attempt's.
+            record = read_record_config(self.run_dir) or {}
+            self.overrides = record.get("overrides", self.overrides)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.run_dir / "config.yaml", self.config_yaml())
-        state = self.run_state.checkpoint
         if state is None:
             # Sampling draws from torch's global stream: seed it here, so that a trainer's
             # run does not depend on what ran in this process since its construction.
@@ -439,6 +444,9 @@ class PPOTrainer:
                 "dir": str(self.run_dir / "logs"),
             }
         logger_state = state.get("logger") if state is not None else None
+        if logger_state is not None and "log_dir" in logger_state:
+            # TorchRL keeps the absolute log_dir: a moved or copied run logs in its own.
+            logger_state = {**logger_state, "log_dir": str(self.run_dir / "logs")}
         name = f"{self.spec.variant}_{self.cfg.env.name}_s{self.cfg.seed}"
         logger = get_logger(
             backend, str(self.run_dir / "logs"), name, state_dict=logger_state, **kwargs

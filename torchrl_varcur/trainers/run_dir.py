@@ -118,59 +118,92 @@ class RunDirState:
 def check_run_dir(run_dir, config: dict, resume: bool) -> RunDirState:
     """Decide what an attempt with ``config`` (plain values) may do in ``run_dir``.
 
-    Raises ``ConfigError`` before any work: a fresh run into another run's record; a resume
-    without a checkpoint; a corrupt checkpoint or summary; a resume whose number-changing
-    keys differ from the checkpoint's config (all of them named); ``cycles`` below the
-    checkpoint's cycle, or different from a complete run's.
+    * a complete run (readable ``summary.json``) is ``complete`` for a resume with its
+      config (a sweep's re-run skips it), refused for a fresh run or another config;
+    * a checkpoint is resumed (``resume``) if the number-changing keys match;
+    * a record with no checkpoint (a run that died before its first one) starts again
+      (``fresh``) if its config matches;
+    * ``resume`` with no record at all is refused (nothing to resume: a mistyped path).
+
+    Refusals are ``ConfigError`` before any work: a differing config (every key named), a
+    corrupt checkpoint or summary, ``cycles`` changed once the run reached either end.
     """
     from torchrl_varcur.trainers.config import ConfigError
 
     run_dir = pathlib.Path(run_dir)
     ckpt = run_dir / CHECKPOINT
-    if not resume:
-        if has_record(run_dir):
-            raise ConfigError(
-                f"{run_dir} already holds a run ({', '.join(_record_files(run_dir))}): pass "
-                "resume=true to continue it, or choose another hydra.run.dir"
-            )
-        return RunDirState("fresh")
-    if not ckpt.is_file():
+    try:
+        summary = read_summary(run_dir)
+    except SummaryError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        record = read_record_config(run_dir)
+    except Exception as err:  # YAML or OmegaConf errors: the record cannot be read
+        raise ConfigError(f"corrupt: {run_dir / CONFIG} ({err})") from None
+    complete = bool(summary and summary.get("complete"))
+    if not resume and (complete or ckpt.is_file()):
         raise ConfigError(
-            f"resume=true, but {run_dir} holds no checkpoint ({CHECKPOINT}): nothing to "
+            f"{run_dir} already holds a run ({', '.join(_record_files(run_dir))}): pass "
+            "resume=true (with the run's own config) to continue it, or choose another "
+            "hydra.run.dir"
+        )
+    state = None
+    if ckpt.is_file():
+        try:
+            state = load_checkpoint(ckpt)
+        except CheckpointError as err:
+            raise ConfigError(str(err)) from None
+        saved = state.get("config") or {}
+    elif record is not None:
+        saved = {k: v for k, v in record.items() if k not in ("realised", "overrides")}
+    elif resume:
+        raise ConfigError(
+            f"resume=true, but {run_dir} holds no run ({CHECKPOINT}, {CONFIG}): nothing to "
             "resume; check the path, or drop resume to start a run there"
         )
-    try:
-        state = load_checkpoint(ckpt)
-        summary = read_summary(run_dir)
-    except (CheckpointError, SummaryError) as err:
-        raise ConfigError(str(err)) from None
-    saved = state.get("config") or {}
+    else:
+        return RunDirState("fresh")
     differences = config_differences(saved, config)
     if differences:
         raise ConfigError(
-            f"cannot resume {run_dir}: its checkpoint was trained with another config "
-            f"({'; '.join(differences)}). Resume with the run's own config, or start a new run"
+            f"cannot use {run_dir}: it holds a run of another config ({'; '.join(differences)}). "
+            "Resume with the run's own config, or start a new run elsewhere"
         )
-    done, cycles = int(state["cycle"]), int(config["cycles"])
-    complete = bool(summary and summary.get("complete"))
-    if complete:
-        if cycles != int(saved.get("cycles", done)):
-            raise ConfigError(
-                f"{run_dir} is a complete run of {saved.get('cycles', done)} cycles: it cannot "
-                f"be extended to cycles={cycles} (its last evaluation and summary are final); "
-                "start a new run"
-            )
-        return RunDirState("complete", state)
-    if cycles < done:
+    done = int(state["cycle"]) if state is not None else 0
+    old, new = int(saved.get("cycles", config["cycles"])), int(config["cycles"])
+    if new != old and done >= min(old, new):
+        # A run that reached its last cycle has had its final evaluation; one cut short of
+        # its new end would miss it: neither equals an uninterrupted run of `new` cycles.
         raise ConfigError(
-            f"{run_dir} is checkpointed at cycle {done}, past cycles={cycles}: it cannot be cut "
-            "shorter"
+            f"{run_dir} is a run of {old} cycles checkpointed at cycle {done}: cycles={new} "
+            "cannot change it there; start a new run"
+            if not complete
+            else f"{run_dir} is a complete run of {old} cycles: it cannot be extended to "
+            f"cycles={new} (its last evaluation and summary are final); start a new run"
         )
-    return RunDirState("resume", state)
+    if complete:
+        return RunDirState("complete", state)
+    return RunDirState("resume", state) if state is not None else RunDirState("fresh")
 
 
 def _record_files(run_dir: pathlib.Path) -> list[str]:
     return [name for name in (CONFIG, SUMMARY, CHECKPOINT) if (run_dir / name).is_file()]
+
+
+def discard_attempt(run_dir) -> None:
+    """Remove what Hydra wrote for a refused attempt into a directory that held no run
+    (``.hydra/``, ``train.log``), and the directory if nothing else is there."""
+    run_dir = pathlib.Path(run_dir)
+    if not run_dir.is_dir() or has_record(run_dir):
+        return
+    hydra_dir = run_dir / ".hydra"
+    if hydra_dir.is_dir():
+        for path in hydra_dir.iterdir():
+            path.unlink()
+        hydra_dir.rmdir()
+    (run_dir / "train.log").unlink(missing_ok=True)
+    if not any(run_dir.iterdir()):
+        run_dir.rmdir()
 
 
 def write_error(run_dir, err: BaseException) -> None:

@@ -2,10 +2,13 @@
 requeued by submitit and resumes to the numbers of an uninterrupted run.
 
 Needs a running Slurm cluster (``.ci/slurm-up`` starts a single-node one). Without one the
-test says why and skips. Not yet in CI (``slow``): it passed here, but Slurm sometimes
-sends the time-limit signal within a second of a job's start, before submitit has installed
-its handler; the job then dies instead of being requeued, and with no accounting database
-(no ``sacct``) submitit's launcher waits for its result indefinitely.
+test says why and skips. Not yet in CI (``slow``): it passed here, but not reliably. Slurm's
+controller sends the ``--signal`` warning at its first periodic check (every 30 s) once the
+time left is within the signal delay plus that period, so with ``timeout_min=1`` and
+``signal_delay_s=40`` it can come in a job's first second, before submitit has installed its
+handler; the job then dies instead of being requeued, and with no accounting database (no
+``sacct``) submitit's launcher waits for its result indefinitely. A delay of at most
+``60 - 30 - startup`` seconds avoids that, at the price of longer runs.
 """
 
 import shutil

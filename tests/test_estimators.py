@@ -109,6 +109,8 @@ def test_the_variant_table_wires_trace_decay_targets_truncation_and_network_loss
     assert tv.variance_estimator.trace_decay == pytest.approx(0.4 if as_run else 0.0)
 
     loss.make_value_estimator(gamma=0.99, lmbda=0.9)
+    # Exactly the floats' product (GAE keeps lambda as float32: its bits must not leak in).
+    assert estimator.trace_decay == 0.8 * 0.9
     td = make_rollout(actor)
     truncated_only = td["next", "done"] & ~td["next", "terminated"]
     assert truncated_only.any()

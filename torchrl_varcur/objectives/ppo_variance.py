@@ -280,7 +280,9 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         if isinstance(value_type, VarianceValueEstimator):
             value_type = value_type.advantage_estimator
         super().make_value_estimator(value_type, **hyperparams)
-        lmbda = getattr(self._value_estimator, "lmbda", None)
+        # The caller's float if given: the estimator keeps lambda as a float32 buffer, whose
+        # last bits would move kappa * lambda (and every traced signal) off the float's.
+        lmbda = hyperparams.get("lmbda", getattr(self._value_estimator, "lmbda", None))
         if lmbda is not None and self.variance_estimator is not None:
             # The signals' trace decay is kappa * lambda: it follows the estimator's lambda.
             self.variance_estimator.follow_lmbda(float(lmbda))

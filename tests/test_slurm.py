@@ -1,14 +1,15 @@
 """The README's Slurm sweep against a real scheduler: a run cut by Slurm's time limit is
 requeued by submitit and resumes to the numbers of an uninterrupted run.
 
-Needs a running Slurm cluster (``.ci/slurm-up`` starts a single-node one). Without one the
-test says why and skips. Not yet in CI (``slow``): it passed here, but not reliably. Slurm's
-controller sends the ``--signal`` warning at its first periodic check (every 30 s) once the
-time left is within the signal delay plus that period, so with ``timeout_min=1`` and
-``signal_delay_s=40`` it can come in a job's first second, before submitit has installed its
-handler; the job then dies instead of being requeued, and with no accounting database (no
-``sacct``) submitit's launcher waits for its result indefinitely. A delay of at most
-``60 - 30 - startup`` seconds avoids that, at the price of longer runs.
+Needs a running Slurm cluster: ``.ci/slurm-up`` starts a single-node one, and ``.ci/run``
+runs it before the tests. Without one the test says why and skips.
+
+Timing: Slurm's controller sends the ``--signal`` warning at its first periodic check (every
+30 s) once the time left is within the signal delay plus that period. With
+``timeout_min=1`` a delay of 40 s could therefore signal a job in its first second, before
+submitit has installed its handler; the job then died instead of being requeued, and with
+no accounting database (no ``sacct``) submitit's launcher waited for it indefinitely. With
+15 s the warning comes 15-45 s into an attempt.
 """
 
 import shutil
@@ -27,7 +28,7 @@ from .test_trainer import ROOT, comparable, same_numbers
 RUN = [
     "variant=tv",
     "seed=0",
-    "cycles=200",
+    "cycles=800",
     "num_envs=4",
     "ppo.frames_per_cycle=256",
     "ppo.minibatch_size=64",
@@ -63,7 +64,6 @@ def _release_requeued(stop: threading.Event) -> None:
                 subprocess.run(["scontrol", "update", f"jobid={job}", "StartTime=now"])
 
 
-@pytest.mark.slow
 def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     why = _slurm_up()
     if why is not None:
@@ -88,9 +88,12 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                 "hydra.launcher.cpus_per_task=1",
                 "hydra.launcher.mem_gb=2",
                 "hydra.launcher.timeout_min=1",
-                # USR2 40 s before the 1-minute limit: every attempt is cut after ~20 s of
-                # its ~45 s of training, or sooner (Slurm sends signals early, not late).
-                "hydra.launcher.signal_delay_s=40",
+                # Slurm sends the warning at its first 30 s check once the time left is
+                # within delay + 30 s: with 15 s, between 15 and 45 s into an attempt, never
+                # before submitit's handler exists. ~100 s of training is then cut at least
+                # twice and at most about ten times.
+                "hydra.launcher.signal_delay_s=15",
+                "hydra.launcher.max_num_timeout=15",
                 *RUN,
                 f"hydra.sweep.dir={sweep}",
             ],
@@ -107,7 +110,7 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     job_log = (run_dir / "train.log").read_text()  # submitit's own messages, through Hydra
     assert job_log.count("Requeued job") >= 2, job_log[-3000:]
     rows = read_metrics(run_dir / "metrics.csv")
-    assert len(rows) == 200
+    assert len(rows) == 800
     for a, b in zip(comparable(rows), comparable(reference.metrics.rows), strict=True):
         same_numbers(a, b)
     assert job_log.count("resumed") >= 2

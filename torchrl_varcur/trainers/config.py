@@ -17,11 +17,8 @@ from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS
 from torchrl_varcur.objectives.variants import realise
+from torchrl_varcur.trainers.run_dir import DERIVED_KEYS
 from torchrl_varcur.trainers.schema import TrainConfig
-
-# A run's config.yaml also records what the run computed (``realised``): written by the
-# trainer, derived from the rest, ignored when the file is read back as a config.
-DERIVED_KEYS = ("realised",)
 
 
 class ConfigError(ValueError):

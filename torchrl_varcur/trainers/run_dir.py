@@ -25,6 +25,10 @@ CONFIG = "config.yaml"
 CHECKPOINT = "checkpoints/last.pt"
 ERROR = "error.txt"
 
+# What a run's config.yaml holds beside its config: what it computed (``realised``) and its
+# job's overrides. Derived, written by the trainer, ignored when the file is read as a config.
+DERIVED_KEYS = ("realised", "overrides")
+
 # Keys that do not change a run's numbers: they may differ between a run and its resumption.
 # (``cycles`` may grow while the run is unfinished; see check_run_dir.) Every other key must match.
 NUMBER_NEUTRAL_KEYS = (
@@ -155,7 +159,7 @@ def check_run_dir(run_dir, config: dict, resume: bool) -> RunDirState:
             raise ConfigError(str(err)) from None
         saved = state.get("config") or {}
     elif record is not None:
-        saved = {k: v for k, v in record.items() if k not in ("realised", "overrides")}
+        saved = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
     elif resume:
         raise ConfigError(
             f"resume=true, but {run_dir} holds no run ({CHECKPOINT}, {CONFIG}): nothing to "
@@ -233,8 +237,8 @@ def restore_hydra_record(run_dir) -> None:
     record = read_record_config(run_dir)
     if record is None:
         return
-    overrides = record.pop("overrides", None)
-    record.pop("realised", None)
+    overrides = record.get("overrides")
+    record = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
     hydra_dir = run_dir / ".hydra"
     atomic_write_text(hydra_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(record)))
     if overrides is not None:

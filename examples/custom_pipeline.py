@@ -3,7 +3,8 @@
 Written the way TorchRL's own PPO example is: GymEnv + transforms, a ``Collector``, the
 loss's value estimator (GAE), a replay buffer for minibatches, Adam. The only changes for the
 variance term are the loss constructor; ``loss.value_estimator`` is GAE with the variance
-step around it.
+step around it. For ``--variant rnd``, TorchRL's ``RNDTransform`` goes into the env and its
+``RNDLoss`` into the loss (``make_rnd`` builds the pair, sharing networks and statistics).
 
 Usage: ``python examples/custom_pipeline.py [--variant evad] [--iterations 20]``.
 """
@@ -20,7 +21,8 @@ from torchrl.envs import Compose, DoubleToFloat, GymEnv, StepCounter, Transforme
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ValueEstimators
 
-from torchrl_varcur.objectives import ClipPPOVarianceLoss
+from torchrl_varcur.objectives import VARIANTS, ClipPPOVarianceLoss
+from torchrl_varcur.variance.rnd import make_rnd
 
 
 def make_actor_critic(obs_dim: int, act_dim: int, low, high):
@@ -52,9 +54,13 @@ def run(
     env = TransformedEnv(GymEnv("Pendulum-v1"), Compose(DoubleToFloat(), StepCounter()))
     env.set_seed(seed)
     spec = env.action_spec
-    actor, critic = make_actor_critic(
-        env.observation_spec["observation"].shape[-1], spec.shape[-1], spec.low, spec.high
-    )
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    actor, critic = make_actor_critic(obs_dim, spec.shape[-1], spec.low, spec.high)
+    extra = {}
+    if VARIANTS[variant].signal == "rnd":
+        # RND: the transform writes ("next", "intrinsic_reward"); its loss trains the predictor.
+        rnd_transform, extra["rnd_loss"] = make_rnd("observation", obs_dim, seed=seed)
+        env.append_transform(rnd_transform)
     # The one-line swap: ClipPPOLoss(actor, critic, ...) -> ClipPPOVarianceLoss.from_variant(...)
     loss = ClipPPOVarianceLoss.from_variant(
         variant,
@@ -65,6 +71,7 @@ def run(
         clip_epsilon=0.2,
         critic_coeff=0.5,
         normalize_advantage=True,
+        **extra,
     )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
     optim = torch.optim.Adam(loss.parameters(), lr=3e-4)

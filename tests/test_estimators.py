@@ -34,8 +34,8 @@ def _rollout(seed=0, B=3, T=24, p_done=0.15, p_term=0.5):
     )
 
 
-def naive_pooled(td, net, decay, count_target):
-    """Eq. 10-11 and the count targets, one step at a time (float64)."""
+def naive_pooled(td, net, decay, targets):
+    """Eq. 10-11 and the network's targets (spec section 3), one step at a time (float64)."""
     with torch.no_grad():
         s_t, n_t = (
             x.double()
@@ -48,10 +48,11 @@ def naive_pooled(td, net, decay, count_target):
             .values()
         )
     r = td["next", "reward"].double()
-    done, term = td["next", "done"], td["next", "terminated"]
+    done = td["next", "done"]
     B, T = td.shape
     sigma = torch.zeros(B, T, dtype=torch.float64)
     counts = torch.zeros(B, T, dtype=torch.float64)
+    variances = torch.zeros(B, T, dtype=torch.float64)
     for b in range(B):
         pool = torch.zeros(T, dtype=torch.float64)
         ends = []
@@ -62,30 +63,40 @@ def naive_pooled(td, net, decay, count_target):
             ends.append(e)
             seg = r[b, t : e + 1, 0].numpy()
             v, n = float(np.var(seg)), e - t + 1
-            S1, N1 = (0.0, 1.0) if term[b, t] else (float(s_1[b, t]), float(n_1[b, t]))
+            # The episode ended here (terminated or truncated): nothing left to pool.
+            S1, N1 = (0.0, 1.0) if done[b, t] else (float(s_1[b, t]), float(n_1[b, t]))
             St, Nt = float(s_t[b, t]), float(n_t[b, t])
             den = n + Nt + N1 - 3
             pool[t] = ((n - 1) * v + (Nt - 1) * St + (N1 - 1) * S1) / den if den > 0 else v
-            if count_target == "as_run":  # spec section 3: N_t1 = 1 at every done
+            if targets == "as_run":  # the thesis code: N_t1 = 1 at every done
                 counts[b, t] = n + Nt + (1.0 if done[b, t] else float(n_1[b, t]))
-            else:
-                tail = 0.0 if term[b, e] else float(n_1[b, e])
-                counts[b, t] = n + tail
+            elif done[b, e]:  # revision 2: the episode ended at e, nothing to bootstrap
+                counts[b, t], variances[b, t] = n, v
+            else:  # the horizon cut it: pool with the predictions after e
+                Se, Ne = float(s_1[b, e]), float(n_1[b, e])
+                counts[b, t] = n + Ne
+                den = n + Ne - 2
+                variances[b, t] = ((n - 1) * v + (Ne - 1) * Se) / den if den > 0 else v
         for t in range(T):
             sigma[b, t] = sum(decay**l * pool[t + l] for l in range(ends[t] - t + 1))
-    return sigma, counts
+    if targets == "as_run":
+        variances = sigma
+    return sigma, variances, counts
 
 
-@pytest.mark.parametrize("count_target", ["remaining", "as_run"])
+@pytest.mark.parametrize("targets", ["remaining", "as_run"])
 @pytest.mark.parametrize("decay", [0.0, 0.99 * 0.95, 1.0])
-def test_pooled_variance_estimator_end_to_end_against_a_per_step_loop(count_target, decay):
+def test_pooled_variance_estimator_end_to_end_against_a_per_step_loop(targets, decay):
     net = make_variance_network(["observation"], OBS, seed=3)
     td = _rollout()
-    PooledVarianceEstimator(net, trace_decay=decay, count_target=count_target)(td)
-    sigma, counts = naive_pooled(td, net, decay, count_target)
-    torch.testing.assert_close(td["variance_bonus"][..., 0].double(), sigma, rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(td["variance_target"], td["variance_bonus"])
-    torch.testing.assert_close(td["count_target"][..., 0].double(), counts, rtol=1e-5, atol=1e-5)
+    PooledVarianceEstimator(net, trace_decay=decay, targets=targets)(td)
+    sigma, variances, counts = naive_pooled(td, net, decay, targets)
+    close = {"rtol": 1e-5, "atol": 1e-5}
+    torch.testing.assert_close(td["variance_bonus"][..., 0].double(), sigma, **close)
+    torch.testing.assert_close(td["variance_target"][..., 0].double(), variances, **close)
+    torch.testing.assert_close(td["count_target"][..., 0].double(), counts, **close)
+    if targets == "remaining":  # revision 2 targets are not sigma_hat
+        assert not torch.allclose(td["variance_target"], td["variance_bonus"])
 
 
 @pytest.mark.parametrize("form", ["effective", "paper", "thesis_as_run"])
@@ -97,7 +108,7 @@ def test_the_variant_table_wires_trace_decay_targets_truncation_and_network_loss
     )
     estimator = loss.variance_estimator
     assert estimator.trace_decay == pytest.approx(0.8 * 0.9)
-    assert estimator.count_target == ("as_run" if as_run else "remaining")
+    assert estimator.targets == ("as_run" if as_run else "remaining")
     assert estimator.network_loss_type == ("clipped_half_mse" if as_run else "mse")
     assert loss.truncation_as_termination is as_run
     assert loss.network_loss_scale == ("c3" if as_run else "none")

@@ -28,10 +28,24 @@ from torchrl_varcur.variance import (
     make_variance_network,
 )
 from torchrl_varcur.variance.functional import variance_term
+from torchrl_varcur.variance.rnd import make_rnd
 
 OBS, ACT, B, T = 5, 2, 4, 16
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SIGNAL_VARIANTS = sorted(v for v, row in VARIANTS.items() if row.signal is not None)
+
+
+def realisable(variant, form) -> bool:
+    """Whether ``variant`` exists in ``form`` (the field baselines have no as-run form)."""
+    try:
+        realise(get_variant(variant), get_form(form))
+    except ValueError:
+        return False
+    return True
+
+
+def pairs(variants, forms):
+    return [(v, f) for v in variants for f in forms if realisable(v, f)]
 
 
 def make_actor_critic(seed=0):
@@ -58,6 +72,8 @@ def make_rollout(actor, critic=None, seed=1, reward=None, done_p=0.1):
             "next": {
                 "observation": obs[:, 1:],
                 "reward": torch.randn(B, T, 1, generator=g) if reward is None else reward,
+                # What RND's transform writes during collection (read by the rnd variant).
+                "intrinsic_reward": torch.rand(B, T, 1, generator=g),
                 "done": done,
                 "terminated": done & (torch.rand(B, T, 1, generator=g) < 0.5),
             },
@@ -85,12 +101,13 @@ KW = {"entropy_bonus": False, "normalize_advantage": True, "critic_coeff": 0.5, 
 
 
 def variant_loss(variant, actor, critic, form="effective", **kw):
+    if VARIANTS[variant].signal == "rnd":
+        kw.setdefault("rnd_loss", make_rnd("observation", OBS, seed=0)[1])
     loss = ClipPPOVarianceLoss.from_variant(variant, actor, critic, form=form, **kw)
     return loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
 
 
-@pytest.mark.parametrize("variant", SIGNAL_VARIANTS)
-@pytest.mark.parametrize("form", ["paper", "thesis_as_run"])
+@pytest.mark.parametrize(("variant", "form"), pairs(SIGNAL_VARIANTS, ["paper", "thesis_as_run"]))
 def test_objective_placement_is_inert(variant, form):
     actor, critic = make_actor_critic()
     td = make_rollout(actor)
@@ -248,8 +265,7 @@ def test_a_forgotten_estimator_call_is_an_error_not_a_minibatch_estimate():
         TrueVarianceEstimator()(td.reshape(-1))
 
 
-@pytest.mark.parametrize("form", sorted(FORMS))
-@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize(("variant", "form"), pairs(sorted(VARIANTS), sorted(FORMS)))
 def test_every_variant_and_form_runs(variant, form):
     actor, critic = make_actor_critic()
     td = make_rollout(actor)
@@ -266,7 +282,8 @@ def test_every_variant_and_form_runs(variant, form):
     torch.testing.assert_close(selected, out, rtol=0, atol=0)
 
     spec = VARIANTS[variant]
-    assert loss.variance_coeff == spec.variance_coeff
+    assert loss.variance_coeff == realise(spec, get_form(form)).variance_coeff
+    repr(loss)
     assert loss.entropy_coeff.item() == pytest.approx(spec.entropy_coeff)
     assert "loss_entropy" in out.keys()  # ClipPPOLoss's default entropy_bonus=True is kept
 
@@ -493,6 +510,8 @@ def _custom_pipeline():
     "variant", ["absolute", "noise", "tv", "tvad", "tvad_abs", "ev", "evad", "evad_abs"]
 )
 def test_short_training_in_thesis_form_ends_bitwise_equal_to_original(variant):
+    # (The field baselines have no as-run form; their inertness under the objective
+    # placement is test_objective_placement_is_inert's paper case.)
     pipeline = _custom_pipeline()
     quiet = {"iterations": 2, "frames_per_batch": 200, "epochs": 2, "log": lambda *_: None}
     # As-run treats time limits as terminal: compare with original under the same rule.
@@ -508,9 +527,10 @@ def test_short_training_in_thesis_form_ends_bitwise_equal_to_original(variant):
     )
 
 
-def test_custom_pipeline_example_trains_evad():
+@pytest.mark.parametrize("variant", ["evad", "tdv", "rnd"])
+def test_custom_pipeline_example_trains(variant):
     rewards = _custom_pipeline().run(
-        "evad", iterations=3, frames_per_batch=200, epochs=2, log=lambda *_: None
+        variant, iterations=3, frames_per_batch=200, epochs=2, log=lambda *_: None
     )[1]
     assert len(rewards) == 3 and all(torch.isfinite(torch.tensor(rewards)))
 

@@ -332,3 +332,45 @@ def test_the_record_says_what_the_run_computed(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["realised"]["division"] == "signed_batch_mean"
     assert summary["realised"]["placement"] == "objective" and summary["form"] == "thesis_as_run"
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [("variant=rnd",), ("variant=tdvad", "form.bonus_norm=running_std")],
+    ids=["rnd", "tdvad-bonus_norm"],
+)
+def test_field_baselines_resume_exactly(overrides, tmp_path):
+    # RND's running statistics live in the env transform, bonus_norm's in the loss's value
+    # estimator: both travel in the checkpoint, so an interrupted run resumes exactly.
+    cfg = make_cfg(*overrides, "cycles=4")
+    reference = PPOTrainer(cfg, tmp_path / "ref")
+    reference.fit()
+    cut = PPOTrainer(cfg, tmp_path / "cut")
+    estimate = cut.estimate
+
+    def crash_at_cycle_2(rollout):
+        if cut.cycle == 2:
+            raise RuntimeError("interrupted")
+        estimate(rollout)
+
+    cut.estimate = crash_at_cycle_2
+    with pytest.raises(RuntimeError, match="interrupted"):
+        cut.fit()
+    state = load_checkpoint(tmp_path / "cut" / "checkpoints" / "last.pt")
+    assert state["cycle"] == 2
+    if "variant=rnd" in overrides:
+        counts = [v for k, v in state["env_transform"].items() if k.endswith("_reward_rms.count")]
+        assert counts and counts[0] > 1  # the statistics were updated during collection
+    else:
+        assert state["loss"]["_value_estimator.bonus_rms.count"] > 1
+    resumed = PPOTrainer(make_cfg(*overrides, "cycles=4", "resume=true"), tmp_path / "cut")
+    resumed.fit()
+    for a, b in zip(
+        comparable(read_metrics(tmp_path / "cut" / "metrics.csv")),
+        comparable(reference.metrics.rows),
+        strict=True,
+    ):
+        same_numbers(a, b)
+    for p, q in zip(reference.loss.parameters(), resumed.loss.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert math.isfinite(reference.metrics.rows[-1]["loss_variance_net"])

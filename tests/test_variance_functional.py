@@ -11,6 +11,8 @@ from torchrl_varcur.variance.functional import (
     pooled_variance,
     remaining_count,
     remaining_count_target,
+    remaining_variance_target,
+    return_variance_target,
     segment_end_index,
     segment_variance,
     variance_term,
@@ -115,15 +117,16 @@ def test_float32_constant_large_reward_has_zero_variance():
     assert v.dtype == torch.float32 and (v == 0).all()
 
 
-def _pool(n, v, s, N, s1, N1, term):
+def _pool(n, v, s, N, s1, N1, ended):
     t = lambda x: torch.tensor([[float(x)]])  # noqa: E731
-    return pooled_variance(t(v), t(n), t(s), t(N), t(s1), t(N1), torch.tensor([[term]])).item()
+    return pooled_variance(t(v), t(n), t(s), t(N), t(s1), t(N1), torch.tensor([[ended]])).item()
 
 
 def test_pooled_variance_hand_computed():
     # (n-1) v + (N-1) S + (N1-1) S1 over n + N + N1 - 3.
     assert _pool(4, 2.0, 1.0, 3, 0.5, 5, False) == pytest.approx((3 * 2 + 2 * 1 + 4 * 0.5) / 9)
-    # Terminal step: (S_t1, N_t1) = (0, 1) whatever the network says at the next state.
+    # The episode ended (terminated or truncated): (S_t1, N_t1) = (0, 1) whatever the
+    # network says at the next state.
     assert _pool(1, 0.0, 2.0, 3, 7.0, 9, True) == pytest.approx((0 + 2 * 2.0 + 0) / 2)
     # Denominator <= 0 (n = N = N1 = 1): falls back to v.
     assert _pool(1, 0.25, 9.0, 1, 9.0, 1, False) == pytest.approx(0.25)
@@ -135,33 +138,71 @@ def test_count_target_fixed_point_is_remaining_length():
     # A network predicting the remaining episode length reproduces its own target.
     T, horizon_left = 10, 7
     done = torch.zeros(T, 1, dtype=torch.bool)
-    done[3] = True  # first segment terminated at step 3
-    terminated = done.clone()
+    done[3] = True  # the first episode ended at step 3 (terminated or truncated alike)
     n = remaining_count(done).float()
-    # True remaining lengths: first episode ends at 3; the second is cut at T-1 with
-    # `horizon_left` more steps to come after the cut.
+    # True remaining lengths: the first episode ends at 3; the second is cut by the horizon
+    # at T-1 with `horizon_left` more steps to come after the cut.
     remaining = torch.tensor(
-        [
-            4,
-            3,
-            2,
-            1,
-            6 + horizon_left,
-            5 + horizon_left,
-            4 + horizon_left,
-            3 + horizon_left,
-            2 + horizon_left,
-            1 + horizon_left,
-        ],
-        dtype=torch.float32,
+        [4, 3, 2, 1, *(k + horizon_left for k in range(6, 0, -1))], dtype=torch.float32
     )[:, None]
     next_count = torch.cat([remaining[1:], torch.tensor([[float(horizon_left)]])])
-    target = remaining_count_target(n, next_count, done, terminated)
-    torch.testing.assert_close(target[:4], remaining[:4])
-    torch.testing.assert_close(target[4:], remaining[4:])
-    # Truncation (not termination) bootstraps from the prediction after the last step.
-    trunc = remaining_count_target(n, next_count, done, torch.zeros_like(done))
-    torch.testing.assert_close(trunc[:4], remaining[:4] + next_count[3])
+    target = remaining_count_target(n, next_count, done)
+    torch.testing.assert_close(target, remaining)
+    # Revision 2: an episode end never bootstraps, whatever the prediction after it.
+    wild = next_count.clone()
+    wild[3] = 1e6
+    torch.testing.assert_close(remaining_count_target(n, wild, done), remaining)
+
+
+def test_variance_target_hand_computed():
+    # Rewards 1, 3 | 5, 9, 9 with the first episode ended at step 1, the second cut at 4.
+    reward = torch.tensor([1.0, 3.0, 5.0, 9.0, 9.0])[:, None]
+    done = torch.tensor([False, True, False, False, False])[:, None]
+    v = segment_variance(reward, done)
+    n = remaining_count(done).float()
+    S1 = torch.full_like(reward, 123.0)  # ignored except after the cut (step 4)
+    S1[4] = 2.0
+    N1 = torch.full_like(reward, 50.0)
+    N1[4] = 5.0
+    target = remaining_variance_target(v, n, S1, N1, done)
+    # Ended episode: v_t itself (population variance of 1, 3 and of 3).
+    assert target[0].item() == pytest.approx(1.0) and target[1].item() == 0.0
+    # Cut: [(n-1) v + (N_e1-1) S_e1] / (n + N_e1 - 2).
+    v2 = np.var([5.0, 9.0, 9.0])
+    assert target[2].item() == pytest.approx((2 * v2 + 4 * 2.0) / (3 + 5 - 2))
+    assert target[3].item() == pytest.approx((1 * 0.0 + 4 * 2.0) / (2 + 5 - 2))
+    assert target[4].item() == pytest.approx((0 + 4 * 2.0) / (1 + 5 - 2))
+    # Denominator <= 0 (one reward left, a count prediction of 1): v_t.
+    N1[4] = 1.0
+    assert remaining_variance_target(v, n, S1, N1, done)[4].item() == 0.0
+
+
+def naive_return_variance_target(x_row, j_row, d_row, term_row, g):
+    ends = naive_end(d_row)
+    out = []
+    for t in range(len(x_row)):
+        e = ends[t]
+        y = sum(g**l * x_row[t + l] for l in range(e - t + 1))
+        if not term_row[e]:  # truncated or cut by the horizon: bootstrap from J(s_{e+1})
+            y += g ** (e - t + 1) * j_row[e]
+        out.append(y)
+    return np.array(out)
+
+
+@settings(max_examples=40, deadline=None)
+@given(rollouts(), st.sampled_from([0.0, 0.5, (0.99 * 0.95) ** 2, 1.0]))
+def test_return_variance_target_matches_naive_loop(data, g):
+    delta, done = data
+    gen = torch.Generator().manual_seed(int(done.sum()))
+    terminated = done & (torch.rand(done.shape, generator=gen) < 0.5)
+    j_next = torch.rand(delta.shape, generator=gen, dtype=delta.dtype) * 3
+    out = return_variance_target(delta**2, j_next, done, terminated, g)
+    for o, x, j, d, te in zip(
+        rows(out), rows(delta**2), rows(j_next), rows(done), rows(terminated), strict=True
+    ):
+        np.testing.assert_allclose(
+            o, naive_return_variance_target(x, j, d, te, g), rtol=1e-9, atol=1e-9
+        )
 
 
 def test_division_factors():

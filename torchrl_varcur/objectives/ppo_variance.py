@@ -27,6 +27,7 @@ from torchrl.objectives import ClipPPOLoss
 
 from torchrl_varcur.objectives.value import VarianceValueEstimator
 from torchrl_varcur.objectives.variants import (
+    BonusNorm,
     Division,
     NetworkLossScale,
     Placement,
@@ -42,12 +43,14 @@ from torchrl_varcur.objectives.variants import (
 from torchrl_varcur.variance.estimators import (
     AbsoluteRewardBonus,
     PooledVarianceEstimator,
+    TDVarianceEstimator,
     TrueVarianceEstimator,
     UniformNoiseBonus,
     VarianceBonusBase,
 )
 from torchrl_varcur.variance.functional import away_from_zero, variance_term
 from torchrl_varcur.variance.network import make_variance_network
+from torchrl_varcur.variance.rnd import RNDBonus
 
 PLACEMENTS = tuple(p.value for p in Placement)
 DIAGNOSTICS = (
@@ -81,6 +84,8 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             minibatch mean advantage when a division is set).
         truncation_as_termination (bool): the value estimator treats time limits as
             terminal (as-run). Defaults to ``False``.
+        bonus_norm (str): ``"none"`` (default) or ``"running_std"``: the value estimator
+            divides ``sigma_hat`` by its running std (spec section 10).
         **kwargs: ``ClipPPOLoss``'s own arguments.
 
     Returns (``forward``): everything ``ClipPPOLoss`` returns, plus ``loss_variance`` (shaped
@@ -136,9 +141,11 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         objective_sign: float = -1.0,
         network_loss_scale: str = "none",
         truncation_as_termination: bool = False,
+        bonus_norm: str = "none",
         **kwargs,
     ):
         check_coefficient(variance_coeff, "variance_coeff (c3)")
+        bonus_norm = BonusNorm.parse(bonus_norm, "bonus_norm")
         placement = Placement.parse(placement, "placement")
         division = Division.parse(division, "division")
         check_placement(placement, division)
@@ -157,6 +164,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         self.objective_sign = float(objective_sign)
         self.network_loss_scale = network_loss_scale.value
         self.truncation_as_termination = bool(truncation_as_termination)
+        self.bonus_norm = bonus_norm.value
         self._forward_value_estimator_keys()
 
     @property
@@ -194,7 +202,15 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         ev                0      0.06   ev        none
         evad              0      0.06   ev        signed
         evad_abs          0      0.06   ev        abs
+        tdv               0      0.06   tdv       none
+        tdvad             0      0.06   tdv       signed
+        rnd               0      0.06*  rnd       none
         ================  =====  =====  ========  ========
+
+        ``*`` RND's coefficient is ``c_int`` (``r' = r + c_int r_int``; its intrinsic reward
+        enters the reward in the effective form). ``tdv``/``rnd`` need
+        ``form="effective"`` or ``"paper"``; ``rnd`` needs ``rnd_loss`` (see
+        :func:`~torchrl_varcur.variance.rnd.make_rnd`).
 
         ``realise(get_variant(name), get_form(form))`` shows what a form changes (placement,
         division, targets). Keyword arguments are :meth:`from_spec`'s; the caller's
@@ -218,41 +234,51 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         variance_network: TensorDictModuleBase | None = None,
         in_features: int | None = None,
         num_cells=(64, 64),
+        gamma: float = 0.99,
+        rnd_loss=None,
         **kwargs,
     ) -> ClipPPOVarianceLoss:
         """The loss for a realised :class:`~torchrl_varcur.objectives.variants.VarianceSpec`.
 
-        ``lmbda`` and ``kappa`` set the trace decay ``kappa * lmbda`` of the estimators;
-        ``seed`` seeds the Noise variant's generator and the variance network's weights.
-        Without ``variance_network``, the EV variants build a ``num_cells`` tanh network
-        (:func:`~torchrl_varcur.variance.make_variance_network`) on the critic's input
-        keys, of size ``in_features`` (read from the critic's first ``nn.Linear`` if not
-        given). ``kwargs`` are constructor arguments and win over the spec's.
+        ``lmbda`` and ``kappa`` set the trace decay ``kappa * lmbda`` of the estimators
+        (``gamma`` and ``lmbda`` TD variance's meta-discount; both then follow the value
+        estimator); ``seed`` seeds the Noise variant's generator and the variance network's
+        weights. Without ``variance_network``, EV and TD variance build a ``num_cells`` tanh
+        network (:func:`~torchrl_varcur.variance.make_variance_network`) on the critic's
+        input keys, of size ``in_features`` (read from the critic's first ``nn.Linear`` if
+        not given). RND takes ``rnd_loss``, TorchRL's ``RNDLoss`` sharing its networks with
+        the env's ``RNDTransform``. ``kwargs`` are constructor arguments and win over the
+        spec's.
         """
         actor_network = kwargs.pop("actor", actor_network)
         critic_network = kwargs.pop("critic", critic_network)
         estimator = None
         if spec.signal is not None:
-            if spec.signal == Signal.ev and variance_network is None:
+            if spec.signal in (Signal.ev, Signal.tdv) and variance_network is None:
                 if critic_network is None:
                     raise ValueError(
-                        "Estimated Variance needs a critic_network or a variance_network"
+                        f"signal {spec.signal} needs a critic_network or a variance_network"
                     )
                 variance_network = make_variance_network(
                     list(critic_network.in_keys),
                     in_features if in_features is not None else input_features(critic_network),
                     num_cells=num_cells,
                     seed=seed,
+                    out_keys=("return_variance",)
+                    if spec.signal == Signal.tdv
+                    else ("var_pred", "count_pred"),
                 )
             estimator = make_estimator(
                 spec.signal,
                 kappa=kappa,
                 lmbda=lmbda,
+                gamma=gamma,
                 tv_trace=spec.tv_trace,
-                count_target=spec.count_target.value,
+                ev_targets=spec.ev_targets.value,
                 network_loss=spec.network_loss.value,
                 seed=seed,
                 variance_network=variance_network,
+                rnd_loss=rnd_loss,
             )
         defaults = {
             "variance_estimator": estimator,
@@ -262,6 +288,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             "network_loss_scale": spec.network_loss_scale.value,
             "truncation_as_termination": spec.truncation_as_termination,
             "objective_sign": spec.objective_sign,
+            "bonus_norm": spec.bonus_norm.value,
             "entropy_coeff": spec.entropy_coeff,
         }
         return cls(actor_network, critic_network, **{**defaults, **kwargs})
@@ -283,9 +310,14 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         # The caller's float if given: the estimator keeps lambda as a float32 buffer, whose
         # last bits would move kappa * lambda (and every traced signal) off the float's.
         lmbda = hyperparams.get("lmbda", getattr(self._value_estimator, "lmbda", None))
-        if lmbda is not None and self.variance_estimator is not None:
-            # The signals' trace decay is kappa * lambda: it follows the estimator's lambda.
-            self.variance_estimator.follow_lmbda(float(lmbda))
+        gamma = hyperparams.get("gamma", getattr(self._value_estimator, "gamma", None))
+        if self.variance_estimator is not None:
+            # The signals' trace decay is kappa * lambda (TD variance's meta-discount
+            # (gamma lambda)^2): they follow the estimator's lambda and gamma.
+            if lmbda is not None:
+                self.variance_estimator.follow_lmbda(float(lmbda))
+            if gamma is not None:
+                self.variance_estimator.follow_gamma(float(gamma))
         self._value_estimator = VarianceValueEstimator(
             self._value_estimator,
             self.variance_estimator,
@@ -293,6 +325,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             variance_coeff=self.variance_coeff,
             truncation_as_termination=self.truncation_as_termination,
             standardize_exclude_dims=standardize_exclude_dims,
+            bonus_norm=self.bonus_norm,
         )
         self._forward_value_estimator_keys()
         return self
@@ -442,16 +475,20 @@ def make_estimator(
     *,
     kappa: float = 0.99,
     lmbda: float = 0.95,
+    gamma: float = 0.99,
     tv_trace: bool = False,
-    count_target: str = "remaining",
+    ev_targets: str = "remaining",
     network_loss: str = "mse",
     seed: int = 0,
     variance_network: TensorDictModuleBase | None = None,
+    rnd_loss=None,
 ) -> VarianceBonusBase | None:
-    """The signal module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, or None).
+    """The signal module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, ``tdv``,
+    ``rnd``, or None).
 
-    The traced signals (EV, as-run TV) decay by ``kappa * lmbda``, and follow the lambda of
-    the value estimator they are installed with (``follow_lmbda``).
+    The traced signals (EV, as-run TV) decay by ``kappa * lmbda``, TD variance by
+    ``(gamma lmbda)^2``; they follow the value estimator they are installed with
+    (``follow_lmbda``, ``follow_gamma``).
     """
     if signal is None:
         return None
@@ -462,12 +499,21 @@ def make_estimator(
         return UniformNoiseBonus(seed=seed)
     if signal == Signal.tv:
         return TrueVarianceEstimator(kappa=kappa if tv_trace else None, lmbda=lmbda)
+    if signal == Signal.rnd:
+        if rnd_loss is None:
+            raise ValueError(
+                "RND needs rnd_loss: the RNDLoss of torchrl_varcur.variance.rnd.make_rnd, whose "
+                "RNDTransform goes into the training env"
+            )
+        return RNDBonus(rnd_loss)
     if variance_network is None:
-        raise ValueError("Estimated Variance needs a variance_network")
+        raise ValueError(f"signal {signal} needs a variance_network")
+    if signal == Signal.tdv:
+        return TDVarianceEstimator(variance_network, gamma=gamma, lmbda=lmbda)
     return PooledVarianceEstimator(
         variance_network,
         kappa=kappa,
         lmbda=lmbda,
-        count_target=count_target,
+        targets=ev_targets,
         network_loss=network_loss,
     )

@@ -15,8 +15,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
+from torchrl.envs.transforms.rnd import RunningMeanStd
 
-from torchrl_varcur.objectives.variants import Placement
+from torchrl_varcur.objectives.variants import BonusNorm, Placement
 from torchrl_varcur.variance.functional import standardize
 
 
@@ -31,7 +32,14 @@ class VarianceValueEstimator(TensorDictModuleBase):
     3. the advantage estimator (``advantage``, ``value_target``), then, with
        ``standardize_exclude_dims``, the advantage z-scored over the batch dimensions not
        listed (``(0,)`` on a ``[N, T]`` rollout: per worker, as AngoraPy did);
-    4. other placements: ``sigma_hat`` on the reward the loss sees.
+    4. other placements: ``sigma_hat`` on the reward the loss sees;
+    5. for a signal that reads it (TD variance), the critic's TD error
+       ``delta = r + gamma (1 - terminated) V(s') - V(s)`` from the values and reward GAE
+       used, written to ``"td_error"``, and the signal's targets computed from it.
+
+    With ``bonus_norm="running_std"``, ``sigma_hat`` is divided by its running standard
+    deviation (TorchRL's ``RunningMeanStd``, merged once per rollout, in the state dict) as
+    soon as it is computed; the raw signal stays under ``"variance_bonus_raw"``.
 
     Args:
         advantage_estimator: a TorchRL value estimator, e.g. ``GAE(...)``.
@@ -44,6 +52,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
         standardize_exclude_dims (tuple of int, optional): z-score the advantage over every
             dimension but these (TorchRL's ``normalize_advantage_exclude_dims`` sense).
             Defaults to ``None`` (the advantage estimator's result as it is).
+        bonus_norm (str): ``"none"`` (default) or ``"running_std"``.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -65,11 +74,14 @@ class VarianceValueEstimator(TensorDictModuleBase):
     @dataclass
     class _AcceptedKeys:
         """Keys of the variance step: ``variance_bonus`` (written), ``reward_extrinsic``
-        (under ``"next"``, written with ``placement="reward"``). The advantage estimator's
-        own keys are set through :meth:`set_keys` too."""
+        (under ``"next"``, written with ``placement="reward"``), ``td_error`` (for signals
+        that read it), ``variance_bonus_raw`` (with ``bonus_norm``). The advantage
+        estimator's own keys are set through :meth:`set_keys` too."""
 
         variance_bonus: NestedKey = "variance_bonus"
         reward_extrinsic: NestedKey = "reward_extrinsic"
+        td_error: NestedKey = "td_error"
+        variance_bonus_raw: NestedKey = "variance_bonus_raw"
 
     default_keys = _AcceptedKeys
 
@@ -82,6 +94,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
         variance_coeff: float = 0.0,
         truncation_as_termination: bool = False,
         standardize_exclude_dims: tuple[int, ...] | None = None,
+        bonus_norm: str = "none",
     ):
         super().__init__()
         if standardize_exclude_dims is not None and getattr(
@@ -103,6 +116,10 @@ class VarianceValueEstimator(TensorDictModuleBase):
         self.placement = Placement.parse(placement, "placement")
         self.variance_coeff = float(variance_coeff)
         self.truncation_as_termination = bool(truncation_as_termination)
+        self.bonus_norm = BonusNorm.parse(bonus_norm, "bonus_norm")
+        # The running statistics of sigma_hat: a buffer of this module, so in the loss's
+        # state_dict and every checkpoint.
+        self.bonus_rms = RunningMeanStd(shape=()) if self.bonus_norm == "running_std" else None
         self._own_keys = self._AcceptedKeys()
         self._wire_signal()
 
@@ -112,12 +129,15 @@ class VarianceValueEstimator(TensorDictModuleBase):
             return
         inner = self.advantage_estimator.tensor_keys
         reward = self._own_keys.reward_extrinsic if self.placement == "reward" else inner.reward
-        signal.set_keys(
-            reward=reward,
-            done=inner.done,
-            terminated=inner.terminated,
-            variance_bonus=self._own_keys.variance_bonus,
-        )
+        keys = {
+            "reward": reward,
+            "done": inner.done,
+            "terminated": inner.terminated,
+            "variance_bonus": self._own_keys.variance_bonus,
+        }
+        if signal.needs_td_error:
+            keys["td_error"] = self._own_keys.td_error
+        signal.set_keys(**keys)
 
     @property
     def tensor_keys(self):
@@ -156,6 +176,10 @@ class VarianceValueEstimator(TensorDictModuleBase):
             keys += list(self.variance_estimator.out_keys)
             if self.placement == "reward":
                 keys.append(("next", self._own_keys.reward_extrinsic))
+            if self.variance_estimator.needs_td_error:
+                keys.append(self._own_keys.td_error)
+            if self.bonus_rms is not None:
+                keys.append(self._own_keys.variance_bonus_raw)
         return keys
 
     def __getattr__(self, name: str):
@@ -205,7 +229,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
             if extrinsic is None:  # first call on this rollout; later calls reshape from it
                 extrinsic = tensordict.get(("next", keys.reward))
                 tensordict.set(extrinsic_key, extrinsic)
-            signal(tensordict, time_dim=time_dim)  # sigma_hat from the extrinsic reward
+            self._signal(tensordict, time_dim)  # sigma_hat from the extrinsic reward
             bonus = tensordict.get(self._own_keys.variance_bonus).to(extrinsic.dtype)
             tensordict.set(("next", keys.reward), extrinsic + self.variance_coeff * bonus)
         self.advantage_estimator(tensordict, **inner_kwargs)
@@ -214,11 +238,46 @@ class VarianceValueEstimator(TensorDictModuleBase):
             tensordict.set(
                 keys.advantage, standardize(advantage, exclude_dims=self.standardize_exclude_dims)
             )
-        if signal is not None and self.placement != "reward":
-            signal(tensordict, time_dim=time_dim)  # sigma_hat on the reward the loss sees
+        if signal is not None and signal.needs_td_error:
+            tensordict.set(self._own_keys.td_error, self.td_error(tensordict))
+        if signal is not None and (self.placement != "reward" or signal.needs_td_error):
+            # sigma_hat on the reward the loss sees (and the targets that need GAE's values;
+            # with reward placement the signal itself is the one the reward was shaped with).
+            self._signal(tensordict, time_dim)
         if tensordict is not rollout:
             rollout.update(tensordict.exclude(("next", keys.terminated)))
         return rollout
+
+    def _signal(self, tensordict: TensorDictBase, time_dim) -> None:
+        self.variance_estimator(tensordict, time_dim=time_dim)
+        if self.bonus_rms is None:
+            return
+        keys = self._own_keys
+        raw = tensordict.get(keys.variance_bonus)
+        if keys.variance_bonus_raw not in tensordict.keys(True):
+            # The first call on this rollout merges it; later calls (once per epoch in
+            # TorchRL's scripts, or the reward placement's second pass) only divide.
+            self.bonus_rms.update(raw)
+        tensordict.set(keys.variance_bonus_raw, raw)
+        std = self.bonus_rms.var.clamp_min(1e-8).sqrt().to(raw.dtype)
+        tensordict.set(keys.variance_bonus, raw / std)
+
+    def td_error(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``delta_t = r_t + gamma (1 - terminated_t) V(s_{t+1}) - V(s_t)`` from the reward,
+        flags and values the advantage estimator used (it writes ``value`` and
+        ``("next", value)``)."""
+        keys = self.tensor_keys
+        value = tensordict.get(keys.value, None)
+        next_value = tensordict.get(("next", keys.value), None)
+        if value is None or next_value is None:
+            raise KeyError(
+                f"the TD error needs {keys.value!r} and {('next', keys.value)!r}, which the "
+                f"advantage estimator ({type(self.advantage_estimator).__name__}) did not write"
+            )
+        reward = tensordict.get(("next", keys.reward))
+        live = (~tensordict.get(("next", keys.terminated)).bool()).to(value.dtype)
+        gamma = torch.as_tensor(self.advantage_estimator.gamma, dtype=value.dtype)
+        return reward + gamma * live * next_value - value
 
     def value_estimate(self, tensordict, *args, **kwargs):
         """The advantage estimator's ``value_estimate`` (no variance step)."""

@@ -53,6 +53,12 @@ class Signal(Choice):
     noise = "noise"
     tv = "tv"
     ev = "ev"
+    tdv = "tdv"  # TD return variance (Sherstan et al. 2018), spec section 10
+    rnd = "rnd"  # random network distillation (Burda et al. 2018), spec section 10
+
+
+#: Signals from the field rather than the thesis (spec section 10).
+FIELD_SIGNALS = (Signal.tdv, Signal.rnd)
 
 
 class Division(Choice):
@@ -79,11 +85,21 @@ class TraceDecay(Choice):
     kappa_lmbda = "kappa_lmbda"
 
 
-class CountTarget(Choice):
-    """EV count target: the remaining length (``remaining``) or the thesis code's ``n + N_t + N_t1``."""
+class EVTargets(Choice):
+    """EV network targets (spec section 3): the pooled variance and number of the rewards still
+    to come in the episode (``remaining``, revision 2), or the thesis code's ``sigma_hat`` and
+    ``n + N_t + N_t1`` (``as_run``, which diverge)."""
 
     remaining = "remaining"
     as_run = "as_run"
+
+
+class BonusNorm(Choice):
+    """``sigma_hat`` as computed (``none``) or over its running standard deviation
+    (``running_std``, merged once per rollout, as RND normalises its intrinsic reward)."""
+
+    none = "none"
+    running_std = "running_std"
 
 
 class NetworkLoss(Choice):
@@ -120,16 +136,17 @@ def check_sign(value, what: str) -> None:
 
 @dataclass
 class Variant:
-    """One row of the variant table: entropy c2, variance c3, signal and division."""
+    """One row of the variant table: entropy c2, variance c3 (or RND's c_int), signal, division."""
 
     name: str = MISSING
     entropy_coeff: float = 0.0  # c2
     variance_coeff: float = 0.0  # c3 (0: no variance term)
     signal: Signal | None = None
     division: Division = Division.none
+    c_int: float = 0.0  # RND: r' = r + c_int * r_int (spec section 10)
 
     def __post_init__(self):
-        for key in ("entropy_coeff", "variance_coeff"):
+        for key in ("entropy_coeff", "variance_coeff", "c_int"):
             check_coefficient(getattr(self, key), f"variant.{key}")
         if self.signal is not None:
             self.signal = Signal.parse(self.signal, "variant.signal")
@@ -139,23 +156,35 @@ class Variant:
                 f"variant {self.name!r} divides by the advantage (division {self.division}) "
                 "but has no signal to divide"
             )
+        if self.signal == Signal.rnd and self.variance_coeff != 0:
+            raise ValueError(
+                f"variant {self.name!r}: RND's coefficient is variant.c_int (r' = r + c_int "
+                f"r_int), not variant.variance_coeff (got {self.variance_coeff})"
+            )
+        if self.signal != Signal.rnd and self.c_int != 0:
+            raise ValueError(
+                f"variant {self.name!r}: c_int is RND's coefficient; signal "
+                f"{self.signal} takes variant.variance_coeff (c3)"
+            )
 
 
 @dataclass
 class Form:
-    """How a variant is realised: placement, True Variance trace, EV targets, network loss."""
+    """How a variant is realised: placement, True Variance trace, EV targets, network loss,
+    bonus normalisation."""
 
     name: str = MISSING
     placement: Placement = Placement.advantage
     tv_trace_decay: TraceDecay = TraceDecay.none
     division_override: Division | None = None  # as-run replaces signed/abs divisions
-    count_target: CountTarget = CountTarget.remaining
+    ev_targets: EVTargets = EVTargets.remaining
     network_loss_scale: NetworkLossScale = NetworkLossScale.none
     network_loss: NetworkLoss = NetworkLoss.mse
     truncation_as_termination: bool = False
     # placement=objective: loss_variance = sign * c3 * mean(sigma * factor); -1: eq. 6
     # maximises the term; +1: the thesis code added c3 * term to the loss it minimised.
     objective_sign: float = -1.0
+    bonus_norm: BonusNorm = BonusNorm.none
 
     def __post_init__(self):
         check_sign(self.objective_sign, "form.objective_sign")
@@ -166,7 +195,8 @@ class Form:
             self.division_override = Division.parse(
                 self.division_override, "form.division_override"
             )
-        self.count_target = CountTarget.parse(self.count_target, "form.count_target")
+        self.ev_targets = EVTargets.parse(self.ev_targets, "form.ev_targets")
+        self.bonus_norm = BonusNorm.parse(self.bonus_norm, "form.bonus_norm")
         self.network_loss_scale = NetworkLossScale.parse(
             self.network_loss_scale, "form.network_loss_scale"
         )
@@ -182,7 +212,8 @@ class Form:
 class VarianceSpec:
     """What a variant realised in a form computes: everything the loss is built from.
 
-    ``variant`` and ``form`` are the labels a run is filed under (:func:`label`).
+    ``variant`` and ``form`` are the labels a run is filed under (:func:`label`);
+    ``variance_coeff`` is the signal's coefficient (c3, or RND's c_int).
     """
 
     variant: str
@@ -193,11 +224,12 @@ class VarianceSpec:
     variance_coeff: float
     placement: Placement
     tv_trace: bool
-    count_target: CountTarget
+    ev_targets: EVTargets
     network_loss_scale: NetworkLossScale
     network_loss: NetworkLoss
     truncation_as_termination: bool
     objective_sign: float
+    bonus_norm: BonusNorm
 
     def to_dict(self) -> dict:
         """Plain values (strings for choices), for ``summary.json`` and ``config.yaml``."""
@@ -221,6 +253,9 @@ VARIANTS: dict[str, Variant] = {
         Variant("ev", variance_coeff=_C3, signal=Signal.ev),
         Variant("evad", variance_coeff=_C3, signal=Signal.ev, division=Division.signed),
         Variant("evad_abs", variance_coeff=_C3, signal=Signal.ev, division=Division.abs),
+        Variant("tdv", variance_coeff=_C3, signal=Signal.tdv),
+        Variant("tdvad", variance_coeff=_C3, signal=Signal.tdv, division=Division.signed),
+        Variant("rnd", signal=Signal.rnd, c_int=_C3),
     )
 }
 
@@ -234,7 +269,7 @@ FORMS: dict[str, Form] = {
             placement=Placement.objective,
             tv_trace_decay=TraceDecay.kappa_lmbda,
             division_override=Division.signed_batch_mean,
-            count_target=CountTarget.as_run,
+            ev_targets=EVTargets.as_run,
             network_loss_scale=NetworkLossScale.c3,
             network_loss=NetworkLoss.clipped_half_mse,
             truncation_as_termination=True,
@@ -287,27 +322,58 @@ def _plain(value):
 
 
 def realise(variant: Variant, form: Form) -> VarianceSpec:
-    """What ``variant`` computes in ``form``: as-run turns every division into the minibatch-mean
-    scalar; the combination is checked (reward placement cannot divide)."""
+    """What ``variant`` computes in ``form``, checked.
+
+    * as-run turns every division into the minibatch-mean scalar;
+    * RND's intrinsic reward enters the reward before GAE (spec section 10): where the form
+      places the term in the advantage (``effective``), RND's goes into the reward; in the
+      objective (``paper``) it is inert, like every signal there;
+    * the field baselines (``tdv``, ``rnd``) refuse the thesis code's EV network choices
+      (clipped, c3-scaled network loss): the thesis never ran them, so there is no as-run
+      form to reproduce; RND refuses ``bonus_norm`` (RNDTransform already divides by the
+      running std);
+    * reward placement cannot divide by the advantage.
+    """
     division = variant.division
     if form.division_override is not None and division != Division.none:
         division = form.division_override
+    placement = form.placement
+    coeff = variant.variance_coeff
+    if variant.signal in FIELD_SIGNALS and (
+        form.network_loss != NetworkLoss.mse or form.network_loss_scale != NetworkLossScale.none
+    ):
+        raise ValueError(
+            f"variant {variant.name!r} ({variant.signal}) is a baseline from the field, which the "
+            f"thesis never ran: form {form.name!r} (network_loss {form.network_loss}, "
+            f"network_loss_scale {form.network_loss_scale}) reproduces the thesis code's EV "
+            "network; use form=effective or form=paper"
+        )
+    if variant.signal == Signal.rnd:
+        coeff = variant.c_int
+        if placement == Placement.advantage:
+            placement = Placement.reward  # r' = r + c_int r_int (spec section 10)
+        if form.bonus_norm != BonusNorm.none:
+            raise ValueError(
+                "variant 'rnd': RNDTransform already divides the intrinsic reward by its running "
+                f"std; form.bonus_norm must be none (got {form.bonus_norm})"
+            )
     if variant.signal is not None:
-        check_placement(form.placement, division)
+        check_placement(placement, division)
     return VarianceSpec(
         variant=label(variant, VARIANTS),
         form=label(form, FORMS),
         signal=variant.signal,
         division=division,
         entropy_coeff=float(variant.entropy_coeff),
-        variance_coeff=float(variant.variance_coeff),
-        placement=form.placement,
+        variance_coeff=float(coeff),
+        placement=placement,
         tv_trace=form.tv_trace_decay == TraceDecay.kappa_lmbda,
-        count_target=form.count_target,
+        ev_targets=form.ev_targets,
         network_loss_scale=form.network_loss_scale,
         network_loss=form.network_loss,
         truncation_as_termination=form.truncation_as_termination,
         objective_sign=form.objective_sign,
+        bonus_norm=form.bonus_norm,
     )
 
 

@@ -28,6 +28,7 @@ from torchrl_varcur.envs.suite import EPISODE_STEPS
 from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.objectives import ClipPPOVarianceLoss, realise
+from torchrl_varcur.objectives.variants import Signal
 from torchrl_varcur.trainers.checkpoint import (
     atomic_torch_save,
     atomic_write_json,
@@ -51,6 +52,7 @@ from torchrl_varcur.trainers.run_dir import (
     read_summary,
 )
 from torchrl_varcur.trainers.schema import TrainConfig
+from torchrl_varcur.variance.rnd import make_rnd
 
 log = logging.getLogger(__name__)
 
@@ -128,6 +130,18 @@ class PPOTrainer:
         )
         self.eval_env = self.make_eval_env(cfg.eval_episodes, cfg.seed + _EVAL_SEED_OFFSET)
         in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
+        self.rnd_loss = None
+        if self.spec.signal == Signal.rnd:
+            # TorchRL's RNDTransform writes ("next", "intrinsic_reward") at every training
+            # step (from the raw policy input: it normalises with statistics of its own);
+            # its RNDLoss, sharing the networks, trains the predictor (loss_variance_net).
+            rnd_transform, self.rnd_loss = make_rnd(
+                RAW_POLICY_INPUT if ppo.obs_norm else POLICY_INPUT,
+                in_features,
+                num_cells=ppo.num_cells,
+                seed=cfg.seed,
+            )
+            self.env.append_transform(rnd_transform)
         self.actor = make_actor(
             [POLICY_INPUT],
             in_features,
@@ -195,6 +209,8 @@ class PPOTrainer:
             seed=cfg.seed,
             in_features=in_features,
             num_cells=ppo.num_cells,
+            gamma=ppo.gamma,
+            rnd_loss=self.rnd_loss,
             # No entropy term to compute where c2 = 0 (spec section 6).
             entropy_bonus=self.spec.entropy_coeff > 0,
             clip_epsilon=ppo.clip_epsilon,

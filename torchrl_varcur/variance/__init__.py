@@ -3,6 +3,7 @@
 from torchrl_varcur.variance.estimators import (
     AbsoluteRewardBonus,
     PooledVarianceEstimator,
+    TDVarianceEstimator,
     TrueVarianceEstimator,
     UniformNoiseBonus,
     VarianceBonusBase,
@@ -12,6 +13,7 @@ from torchrl_varcur.variance.network import VarianceMLP, make_variance_network
 __all__ = [
     "AbsoluteRewardBonus",
     "PooledVarianceEstimator",
+    "TDVarianceEstimator",
     "TrueVarianceEstimator",
     "UniformNoiseBonus",
     "VarianceBonusBase",

@@ -26,19 +26,22 @@ from torchrl_varcur.variance.functional import (
     pooled_variance,
     remaining_count,
     remaining_count_target,
+    remaining_variance_target,
+    return_variance_target,
     segment_variance,
 )
 
 __all__ = [
-    "COUNT_TARGETS",
+    "EV_TARGETS",
     "AbsoluteRewardBonus",
     "PooledVarianceEstimator",
+    "TDVarianceEstimator",
     "TrueVarianceEstimator",
     "UniformNoiseBonus",
     "VarianceBonusBase",
 ]
 
-COUNT_TARGETS = ("remaining", "as_run")
+EV_TARGETS = ("remaining", "as_run")
 NETWORK_LOSSES = ("mse", "clipped_half_mse")
 
 
@@ -54,6 +57,9 @@ class VarianceBonusBase(TensorDictModuleBase):
     needs_time = True
     #: The network a loss trains through :meth:`network_loss` (None: no network).
     network: torch.nn.Module | None = None
+    #: Whether the signal reads the value function's TD error (``"td_error"``), which the
+    #: value estimator writes after GAE.
+    needs_td_error = False
 
     @dataclass
     class _AcceptedKeys:
@@ -141,8 +147,20 @@ class VarianceBonusBase(TensorDictModuleBase):
     def signal(self, tensordict, reward, done, terminated, time_dim) -> dict:
         raise NotImplementedError
 
+    def _network_in_keys(self) -> list:
+        # What the network reads, at s_t and at ("next", ...) s_{t+1}.
+        net_in = list(self.network.in_keys)
+        return net_in + [("next", k) for k in net_in]
+
+    def _run_network(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # The network on a copy of its inputs only (with gradient if enabled).
+        return self.network(tensordict.select(*self.network.in_keys).copy())
+
     def follow_lmbda(self, lmbda: float) -> None:
         """Adopt the value estimator's lambda (a no-op for signals without a trace)."""
+
+    def follow_gamma(self, gamma: float) -> None:
+        """Adopt the value estimator's gamma (a no-op for signals that do not discount)."""
 
     def network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Per-sample regression loss of :attr:`network` on its targets in ``tensordict``."""
@@ -262,11 +280,16 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
 
     ``sigma_hat_t = sum_l (kappa lambda)^l pool_{t+l}`` over the segment, with ``pool`` the
     eq. 11 pooling of the segment's remaining-reward variance and the network's
-    ``(var_pred, count_pred)`` at ``s_t`` and ``s_{t+1}`` (``(0, 1)`` after termination).
-    Writes ``"variance_bonus"``, ``"variance_target"`` (= ``sigma_hat``) and
-    ``"count_target"`` (the remaining episode length, bootstrapped at truncation and
-    horizon cuts; ``count_target="as_run"`` gives the thesis code's ``n + N_t + N_t1``, with
-    ``N_t1 = 1`` at every ``done``).
+    ``(var_pred, count_pred)`` at ``s_t`` and ``s_{t+1}`` (``(0, 1)`` where the episode ended:
+    terminated or truncated). Writes ``"variance_bonus"`` and the network's targets
+    ``"variance_target"`` and ``"count_target"`` (spec section 3, revision 2):
+
+    * ``targets="remaining"`` (default): the pooled variance of, and the number of, the rewards
+      still to come in the episode; both bootstrap from the predictions after the segment's
+      last step only where the rollout's horizon cut the episode, so both have a fixed point;
+    * ``targets="as_run"``: the thesis code's ``sigma_hat`` and ``n + N_t + N_t1`` (with
+      ``N_t1 = 1`` at every ``done``), which diverge on tasks that end by a time limit.
+
     :meth:`network_loss` regresses the network on the two targets.
 
     With ``network_loss="clipped_half_mse"`` (the thesis code), the rollout's predictions
@@ -282,7 +305,7 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
         kappa, lmbda (float): the trace decay is ``kappa * lmbda`` (0.99 x 0.95 by default),
             ``lmbda`` following the value estimator the loss installs.
         trace_decay (float, optional): a fixed trace decay instead.
-        count_target (str): ``"remaining"`` (default) or ``"as_run"``.
+        targets (str): ``"remaining"`` (default) or ``"as_run"``.
         network_loss (str): ``"mse"`` (default) or ``"clipped_half_mse"``.
         network_clip (float): the clip of ``clipped_half_mse``. Defaults to ``0.2``.
     """
@@ -307,13 +330,13 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
         trace_decay: float | None = None,
         kappa: float = 0.99,
         lmbda: float = 0.95,
-        count_target: str = "remaining",
+        targets: str = "remaining",
         network_loss: str = "mse",
         network_clip: float = 0.2,
         **kwargs,
     ):
-        if count_target not in COUNT_TARGETS:
-            raise ValueError(f"count_target must be one of {COUNT_TARGETS}, got {count_target!r}")
+        if targets not in EV_TARGETS:
+            raise ValueError(f"targets must be one of {EV_TARGETS}, got {targets!r}")
         if network_loss not in NETWORK_LOSSES:
             raise ValueError(f"network_loss must be one of {NETWORK_LOSSES}, got {network_loss!r}")
         if not network_clip > 0:
@@ -321,7 +344,7 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
         super().__init__(**kwargs)
         self._init_trace(trace_decay, None if trace_decay is not None else kappa, lmbda)
         self.variance_network = variance_network
-        self.count_target = str(count_target)
+        self.targets = str(targets)
         self.network_loss_type = str(network_loss)
         self.network_clip = float(network_clip)
 
@@ -331,8 +354,7 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
 
     @property
     def in_keys(self) -> list:
-        net_in = list(self.variance_network.in_keys)
-        return super().in_keys + net_in + [("next", k) for k in net_in]
+        return super().in_keys + self._network_in_keys()
 
     @property
     def out_keys(self) -> list:
@@ -345,7 +367,7 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
     def predict(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The network's ``(var_pred, count_pred)`` on ``tensordict`` (with gradient if enabled)."""
         k = self._tensor_keys
-        out = self.variance_network(tensordict.select(*self.variance_network.in_keys).copy())
+        out = self._run_network(tensordict)
         return out.get(k.var_pred), out.get(k.count_pred)
 
     def signal(self, tensordict, reward, done, terminated, time_dim):
@@ -354,14 +376,17 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
         var_t1, count_t1 = self.predict(tensordict.get("next"))
         v = segment_variance(reward, done, time_dim=time_dim)
         n = remaining_count(done, time_dim=time_dim).to(reward.dtype)
-        pool = pooled_variance(v, n, var_t, count_t, var_t1, count_t1, terminated)
+        pool = pooled_variance(v, n, var_t, count_t, var_t1, count_t1, done)
         sigma = discounted_segment_sum(pool, done, self.trace_decay, time_dim=time_dim)
-        if self.count_target == "as_run":
-            # The thesis code appended (0, 1) at every done: N_t1 = 1 there.
+        if self.targets == "as_run":
+            # The thesis code regressed S on sigma_hat and N on n + N_t + N_t1, appending
+            # (0, 1) at every done: N_t1 = 1 there.
+            var_target = sigma
             count = n + count_t + torch.where(done.bool(), torch.ones_like(count_t1), count_t1)
         else:
-            count = remaining_count_target(n, count_t1, done, terminated, time_dim=time_dim)
-        out = {k.variance_bonus: sigma, k.variance_target: sigma, k.count_target: count}
+            var_target = remaining_variance_target(v, n, var_t1, count_t1, done, time_dim=time_dim)
+            count = remaining_count_target(n, count_t1, done, time_dim=time_dim)
+        out = {k.variance_bonus: sigma, k.variance_target: var_target, k.count_target: count}
         if self.network_loss_type == "clipped_half_mse" and k.var_pred_rollout not in (
             tensordict.keys()
         ):
@@ -386,6 +411,112 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
         return (var_pred - var_target).pow(2) + (
             count_pred.log() - count_target.clamp_min(1).log()
         ).pow(2)
+
+
+class TDVarianceEstimator(VarianceBonusBase):
+    """TD return variance (Sherstan et al. 2018; spec section 10): ``sigma_hat_t = J(s_t)``.
+
+    ``J(s) >= 0``, a network of its own, estimates ``Var[G^lambda_t | s_t]``: it is a value
+    function of the meta-reward ``delta_t^2`` (``delta`` the critic's TD error, which the
+    value estimator writes to ``"td_error"`` after GAE) with meta-discount
+    ``(gamma lmbda)^2``. Its target (``"variance_target"``) is
+    ``sum_l (gamma lmbda)^(2l) delta_{t+l}^2`` over the segment, bootstrapped with
+    ``J(s_{e+1})`` where the segment was truncated or cut by the horizon, 0 where it
+    terminated (:func:`~torchrl_varcur.variance.functional.return_variance_target`).
+    :meth:`network_loss` is ``(J(s) - target)^2``. ``gamma`` and ``lmbda`` follow the value
+    estimator the loss installs.
+
+    Args:
+        variance_network: a TensorDict module writing ``"return_variance" >= 0`` (see
+            :func:`~torchrl_varcur.variance.network.make_variance_network` with
+            ``out_keys=("return_variance",)``).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl_varcur.variance import make_variance_network
+        >>> net = make_variance_network(["observation"], 3, out_keys=["return_variance"], seed=0)
+        >>> done = torch.zeros(4, 1, dtype=torch.bool)
+        >>> td = TensorDict({"observation": torch.randn(4, 3), "td_error": torch.ones(4, 1),
+        ...     "next": {"observation": torch.randn(4, 3), "reward": torch.zeros(4, 1),
+        ...     "done": done, "terminated": done}}, [4], names=["time"])
+        >>> out = TDVarianceEstimator(net, gamma=0.5, lmbda=1.0)(td)
+        >>> bool((out["variance_bonus"] >= 0).all()), out["variance_target"].shape
+        (True, torch.Size([4, 1]))
+    """
+
+    needs_td_error = True
+
+    @dataclass
+    class _AcceptedKeys(VarianceBonusBase._AcceptedKeys):
+        """Adds ``td_error`` (read), ``return_variance`` (network output), ``variance_target``."""
+
+        td_error: NestedKey = "td_error"
+        return_variance: NestedKey = "return_variance"
+        variance_target: NestedKey = "variance_target"
+
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        variance_network: TensorDictModuleBase,
+        *,
+        gamma: float = 0.99,
+        lmbda: float = 0.95,
+        **kwargs,
+    ):
+        for name, value in (("gamma", gamma), ("lmbda", lmbda)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
+        super().__init__(**kwargs)
+        self.variance_network = variance_network
+        self.gamma = float(gamma)
+        self.lmbda = float(lmbda)
+
+    @property
+    def network(self) -> TensorDictModuleBase:
+        return self.variance_network
+
+    @property
+    def meta_discount(self) -> float:
+        """``(gamma lmbda)^2``."""
+        return (self.gamma * self.lmbda) ** 2
+
+    def follow_lmbda(self, lmbda: float) -> None:
+        self.lmbda = float(lmbda)
+
+    def follow_gamma(self, gamma: float) -> None:
+        self.gamma = float(gamma)
+
+    @property
+    def in_keys(self) -> list:
+        net_in = list(self.variance_network.in_keys)
+        return (
+            super().in_keys + [self._tensor_keys.td_error] + net_in + [("next", k) for k in net_in]
+        )
+
+    @property
+    def out_keys(self) -> list:
+        return [*super().out_keys, self._tensor_keys.variance_target]
+
+    def predict(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``J(s)`` on ``tensordict`` (with gradient if enabled)."""
+        return self._run_network(tensordict).get(self._tensor_keys.return_variance)
+
+    def signal(self, tensordict, reward, done, terminated, time_dim):
+        k = self._tensor_keys
+        out = {k.variance_bonus: self.predict(tensordict)}
+        delta = tensordict.get(k.td_error, None)
+        if delta is not None:  # the target once the critic's TD error is known (after GAE)
+            next_j = self.predict(tensordict.get("next"))
+            out[k.variance_target] = return_variance_target(
+                delta.pow(2), next_j, done, terminated, self.meta_discount, time_dim=time_dim
+            )
+        return out
+
+    def network_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``(J(s) - target)^2`` per sample."""
+        target = tensordict.get(self._tensor_keys.variance_target).detach()
+        return (self.predict(tensordict) - target).pow(2)
 
 
 def _clipped_half_se(pred, old, target, clip: float) -> torch.Tensor:

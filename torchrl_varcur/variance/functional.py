@@ -15,11 +15,14 @@ import torch
 
 __all__ = [
     "DIVISIONS",
+    "at_segment_end",
     "away_from_zero",
     "discounted_segment_sum",
     "pooled_variance",
     "remaining_count",
     "remaining_count_target",
+    "remaining_variance_target",
+    "return_variance_target",
     "segment_end_index",
     "segment_sum",
     "segment_variance",
@@ -136,6 +139,13 @@ def segment_variance(
     return _from_time_last(var, time_dim).to(reward.dtype)
 
 
+def at_segment_end(x: torch.Tensor, done: torch.Tensor, *, time_dim: int = -2) -> torch.Tensor:
+    """``x_{e_t}``: the value of ``x`` at the last step of ``t``'s segment, broadcast to every step."""
+    _check(x, done, time_dim)
+    end = _to_time_last(segment_end_index(done, time_dim=time_dim), time_dim)
+    return _from_time_last(_to_time_last(x, time_dim).gather(-1, end), time_dim)
+
+
 def pooled_variance(
     v: torch.Tensor,
     n: torch.Tensor,
@@ -143,41 +153,93 @@ def pooled_variance(
     count_pred: torch.Tensor,
     next_var_pred: torch.Tensor,
     next_count_pred: torch.Tensor,
-    terminated: torch.Tensor,
+    episode_end: torch.Tensor,
 ) -> torch.Tensor:
     """Eq. 11: pooled variance of the segment's remaining rewards and two predictions.
 
     ``pool = [(n-1) v + (N_t-1) S_t + (N_t1-1) S_t1] / (n + N_t + N_t1 - 3)``, with
     ``(S_t1, N_t1)`` the predictions at ``("next", observation)``, replaced by ``(0, 1)``
-    where the episode terminated; ``pool = v`` where the denominator is not positive.
+    where the episode ended (``episode_end``: the rollout's ``done``, terminated or truncated;
+    spec section 3, revision 2); ``pool = v`` where the denominator is not positive.
     """
-    terminated = terminated.bool()
-    s1 = torch.where(terminated, torch.zeros_like(next_var_pred), next_var_pred)
-    n1 = torch.where(terminated, torch.ones_like(next_count_pred), next_count_pred)
-    num = (n - 1) * v + (count_pred - 1) * var_pred + (n1 - 1) * s1
-    den = n + count_pred + n1 - 3
+    episode_end = episode_end.bool()
+    s1 = torch.where(episode_end, torch.zeros_like(next_var_pred), next_var_pred)
+    n1 = torch.where(episode_end, torch.ones_like(next_count_pred), next_count_pred)
+    return _pool(v, n, (var_pred, count_pred), (s1, n1))
+
+
+def _pool(v, n, *predictions) -> torch.Tensor:
+    # [(n-1) v + sum_k (N_k-1) S_k] / (n + sum_k N_k - 1 - K); v where that is not positive.
+    num, den = (n - 1) * v, n - 1
+    for var, count in predictions:
+        num = num + (count - 1) * var
+        den = den + count - 1
     positive = den > 0
     return torch.where(positive, num / torch.where(positive, den, torch.ones_like(den)), v)
 
 
 def remaining_count_target(
+    n: torch.Tensor, next_count_pred: torch.Tensor, done: torch.Tensor, *, time_dim: int = -2
+) -> torch.Tensor:
+    """Count target ``n_t + (1 - end_e) N(s_{e+1})``: the remaining episode length (spec section 3).
+
+    ``end_e`` is the segment's last ``done``: the count bootstraps from the prediction after
+    the segment's last step ``e`` only where the rollout's horizon cut the episode, so every
+    chain of bootstraps ends within one episode and the target has a fixed point.
+    """
+    tail = torch.where(done.bool(), torch.zeros_like(next_count_pred), next_count_pred)
+    return n + at_segment_end(tail, done, time_dim=time_dim)
+
+
+def remaining_variance_target(
+    v: torch.Tensor,
     n: torch.Tensor,
+    next_var_pred: torch.Tensor,
     next_count_pred: torch.Tensor,
     done: torch.Tensor,
-    terminated: torch.Tensor,
     *,
     time_dim: int = -2,
 ) -> torch.Tensor:
-    """Count target ``n_t + (1 - terminated_e) N(s_{e+1})``: the remaining episode length.
-
-    Bootstrapped with the count prediction after the segment's last step ``e`` when the
-    segment was truncated or cut by the horizon, so that the target has a fixed point.
+    """Variance target: ``v_t`` where the episode ended at the segment's end ``e``; at a horizon
+    cut ``[(n_t-1) v_t + (N_e1-1) S_e1] / (n_t + N_e1 - 2)`` (``v_t`` where that denominator
+    is not positive), with ``(S_e1, N_e1)`` the predictions after ``e`` (spec section 3,
+    revision 2): the pooled variance of the episode's remaining rewards, as a fixed point.
     """
-    end = segment_end_index(done, time_dim=time_dim)
-    tail = torch.where(terminated.bool(), torch.zeros_like(next_count_pred), next_count_pred)
-    return n + _from_time_last(
-        _to_time_last(tail, time_dim).gather(-1, _to_time_last(end, time_dim)), time_dim
-    )
+    ended = at_segment_end(done.bool(), done, time_dim=time_dim)
+    s1 = at_segment_end(next_var_pred, done, time_dim=time_dim)
+    n1 = at_segment_end(next_count_pred, done, time_dim=time_dim)
+    return torch.where(ended, v, _pool(v, n, (s1, n1)))
+
+
+def return_variance_target(
+    meta_reward: torch.Tensor,
+    next_pred: torch.Tensor,
+    done: torch.Tensor,
+    terminated: torch.Tensor,
+    meta_discount: float,
+    *,
+    time_dim: int = -2,
+) -> torch.Tensor:
+    """``sum_{l=0}^{e-t} g^l x_{t+l} + g^(e-t+1) (1 - terminated_e) J(s_{e+1})``, ``g`` the
+    meta-discount: the TD-variance target of Sherstan et al. (2018) with meta-reward
+    ``x = delta^2`` and ``g = (gamma lmbda)^2`` (spec section 10), in O(T).
+
+    The bootstrap ``g J(s_{e+1})`` is added to the meta-reward at the segment's last step
+    where the episode was truncated or cut by the horizon (0 where it terminated), so that
+    one :func:`discounted_segment_sum` carries it back with the right power of ``g``.
+    """
+    _check(meta_reward, done, time_dim)
+    last = _from_time_last(_segment_last(_to_time_last(done.bool(), time_dim)), time_dim)
+    live = ~terminated.bool()
+    bootstrap = torch.where(last & live, meta_discount * next_pred, torch.zeros_like(next_pred))
+    return discounted_segment_sum(meta_reward + bootstrap, done, meta_discount, time_dim=time_dim)
+
+
+def _segment_last(done: torch.Tensor) -> torch.Tensor:
+    # The last step of each segment (time last): a done, or the rollout's last step.
+    last = done.clone()
+    last[..., -1] = True
+    return last
 
 
 def away_from_zero(x: torch.Tensor, eps: float) -> torch.Tensor:

@@ -1,0 +1,154 @@
+"""The field's baselines (spec section 10): RND through TorchRL's own pieces, TD variance in the
+loss, bonus normalisation, and which forms they exist in."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import GymEnv, TransformedEnv
+from torchrl.envs.transforms import RNDTransform
+from torchrl.envs.transforms.rnd import RunningMeanStd
+from torchrl.objectives import RNDLoss, ValueEstimators
+
+from torchrl_varcur.objectives import ClipPPOVarianceLoss, get_form, get_variant, realise
+from torchrl_varcur.objectives.variants import Form, Variant
+from torchrl_varcur.variance.rnd import make_rnd
+
+from .test_loss import KW, OBS, make_actor_critic, make_rollout, variant_loss
+
+
+def test_rnd_transform_attached_to_an_env_updates_its_statistics():
+    # TorchRL puts transforms attached to an env in eval mode, where RNDTransform never
+    # updates its statistics; ours does, and its loss shares the very same statistics.
+    transform, loss = make_rnd("observation", 3, seed=0)
+    assert isinstance(transform, RNDTransform) and isinstance(loss, RNDLoss)
+    env = TransformedEnv(GymEnv("Pendulum-v1"), transform)
+    assert not transform.training
+    env.set_seed(0)
+    td = env.rollout(20)
+    assert transform.obs_rms.count.item() == pytest.approx(20, abs=1e-3)
+    assert transform.reward_rms.count.item() == pytest.approx(20, abs=1e-3)
+    assert loss.obs_rms is transform.obs_rms
+    assert loss.predictor_network is transform.predictor_network
+    # The intrinsic reward is RNDTransform's: the predictor's squared error on normalised
+    # next observations, over the running std at that step (here the last one).
+    obs = td["next", "observation"][-1:]
+    with torch.no_grad():
+        x = transform.obs_rms.normalize(obs).clamp(-5, 5)
+        err = (transform.predictor_network(x) - transform.target_network(x)).pow(2).mean(-1)
+    expected = err / transform.reward_rms.var.sqrt()
+    torch.testing.assert_close(td["next", "intrinsic_reward"][-1:, 0], expected.clamp(-5, 5))
+    repr(loss)  # torchrl 0.15's RNDLoss has no in_keys: repr raised
+
+
+def test_rnd_is_the_intrinsic_reward_added_before_gae_and_rnd_loss_trains_the_predictor():
+    actor, critic = make_actor_critic()
+    transform, rnd_loss = make_rnd("observation", OBS, seed=0)
+    loss = variant_loss("rnd", actor, critic, rnd_loss=rnd_loss, **KW)
+    assert loss.placement == "reward" and loss.variance_coeff == 0.06
+    td = make_rollout(actor)
+    reward = td["next", "reward"].clone()
+    loss.value_estimator(td)
+    torch.testing.assert_close(td["variance_bonus"], td["next", "intrinsic_reward"])
+    torch.testing.assert_close(
+        td["next", "reward"], reward + 0.06 * td["next", "intrinsic_reward"], rtol=0, atol=0
+    )
+    flat = td.reshape(-1)
+    torch.manual_seed(3)
+    out = loss(flat)
+    torch.manual_seed(3)
+    reference = rnd_loss(flat)["loss_predictor"]  # TorchRL's masked mean, same mask draws
+    # The ClipPPO terms draw nothing at random here, so the mask draws line up.
+    torch.testing.assert_close(out["loss_variance_net"], reference)
+    out["loss_variance_net"].backward()
+    assert all(p.grad is not None for p in rnd_loss.predictor_network.parameters())
+    assert all(p.grad is None for p in rnd_loss.target_network.parameters())
+
+
+def test_td_variance_in_the_loss_trains_j_on_its_target():
+    actor, critic = make_actor_critic()
+    loss = variant_loss("tdvad", actor, critic, **KW)
+    # gamma and lambda follow the value estimator: meta-discount (0.99 x 0.95)^2.
+    assert loss.variance_estimator.meta_discount == (0.99 * 0.95) ** 2
+    td = make_rollout(actor)
+    loss.value_estimator(td)
+    with torch.no_grad():
+        v, v1 = critic(td.clone())["state_value"], critic(td["next"].clone())["state_value"]
+    live = (~td["next", "terminated"]).float()
+    delta = td["next", "reward"] + 0.99 * live * v1 - v
+    torch.testing.assert_close(td["td_error"], delta, rtol=1e-5, atol=1e-6)
+    net = loss.variance_network
+    with torch.no_grad():
+        j = net(td.select("observation").copy())["return_variance"]
+    torch.testing.assert_close(td["variance_bonus"], j)
+    flat = td.reshape(-1)
+    out = loss(flat)
+    expected = (
+        (net(flat.select("observation").copy())["return_variance"] - flat["variance_target"])
+        .pow(2)
+        .mean()
+    )
+    torch.testing.assert_close(out["loss_variance_net"], expected)
+
+
+def test_bonus_norm_divides_by_the_running_std_merged_once_per_rollout():
+    actor, critic = make_actor_critic()
+    loss = variant_loss("tv", actor, critic, form="effective", bonus_norm="running_std", **KW)
+    rms = loss.value_estimator.bonus_rms
+    reference = RunningMeanStd(shape=())
+    for seed in (1, 2):
+        td = make_rollout(actor, seed=seed)
+        loss.value_estimator(td)
+        raw = td["variance_bonus_raw"]
+        reference.update(raw)
+        torch.testing.assert_close(td["variance_bonus"], raw / reference.var.sqrt())
+        count = rms.count.clone()
+        loss.value_estimator(td)  # TorchRL's scripts re-estimate every epoch: no second merge
+        assert torch.equal(rms.count, count)
+    torch.testing.assert_close(rms.var, reference.var)
+    # Checkpointed with the loss.
+    assert "_value_estimator.bonus_rms.var" in loss.state_dict()
+
+
+def test_which_forms_the_field_baselines_exist_in():
+    for name in ("tdv", "tdvad", "rnd"):
+        for form in ("effective", "paper"):
+            realise(get_variant(name), get_form(form))
+        with pytest.raises(ValueError, match="never ran"):
+            realise(get_variant(name), get_form("thesis_as_run"))
+    # Paper form: RND's term goes into the objective, inert like every signal there.
+    assert realise(get_variant("rnd"), get_form("paper")).placement == "objective"
+    with pytest.raises(ValueError, match="already divides"):
+        realise(get_variant("rnd"), Form("effective", bonus_norm="running_std"))
+    with pytest.raises(ValueError, match="c_int"):
+        Variant("rnd", signal="rnd", variance_coeff=0.1)
+    with pytest.raises(ValueError, match="c_int"):
+        Variant("tv", signal="tv", variance_coeff=0.1, c_int=0.1)
+    with pytest.raises(ValueError, match="c_int"):
+        Variant("rnd", signal="rnd", c_int=-1.0)
+    with pytest.raises(ValueError, match="bonus_norm"):
+        Form("effective", bonus_norm="zscore")
+    with pytest.raises(ValueError, match="rnd_loss"):
+        ClipPPOVarianceLoss.from_variant("rnd", *make_actor_critic())
+    assert (
+        realise(Variant("rnd", signal="rnd", c_int=0.5), get_form("effective")).variance_coeff
+        == 0.5
+    )
+
+
+def test_without_the_transform_rnd_names_what_is_missing():
+    actor, critic = make_actor_critic()
+    loss = variant_loss("rnd", actor, critic, **KW)
+    td = make_rollout(actor).exclude(("next", "intrinsic_reward"))
+    with pytest.raises(KeyError, match="RNDTransform"):
+        loss.value_estimator(td)
+
+
+def test_the_field_variants_keep_torchrl_s_other_estimators():
+    actor, critic = make_actor_critic()
+    loss = ClipPPOVarianceLoss.from_variant("tdv", actor, critic, **KW)
+    loss.make_value_estimator(ValueEstimators.TDLambda, gamma=0.9, lmbda=0.5)
+    assert loss.variance_estimator.meta_discount == pytest.approx(0.45**2)
+    td = make_rollout(actor)
+    loss.value_estimator(td)
+    assert torch.isfinite(td["variance_target"]).all()
+    assert isinstance(td, TensorDict)

@@ -86,6 +86,42 @@ def test_welch_and_games_howell_reduce_to_welch_t_test_for_two_groups():
     assert (gh.lower.iloc[0], gh.upper.iloc[0]) == pytest.approx((ci.low, ci.high), rel=1e-6)
 
 
+def test_signal_table_hand_computed():
+    from torchrl_varcur.analysis.signals import signal_table
+
+    done = pd.DataFrame(
+        {
+            "run_dir": ["a", "b", "c", "d"],
+            "env": ["E"] * 4,
+            "variant": ["original", "original", "ev", "ev"],
+            "wall_time": [10.0, 14.0, 30.0, 36.0],
+        }
+    )
+    rows = []
+    for run, offset in (("c", 0.0), ("d", 2.0)):
+        for cycle in range(5):  # 0..4: the middle cycle is (4 + 1) // 2 = 2
+            rows.append(
+                {
+                    "run_dir": run,
+                    "env": "E",
+                    "variant": "ev",
+                    "cycle": cycle,
+                    "variance_bonus_mean": cycle * 10 + offset,
+                }
+            )
+    rows.append(
+        {"run_dir": "x", "env": "E", "variant": "ev", "cycle": 4, "variance_bonus_mean": 1e9}
+    )  # an incomplete run: not counted
+    table = signal_table(pd.DataFrame(rows), done, "original").set_index("variant")
+    assert table.loc["ev", "signal_first"] == 1.0
+    assert table.loc["ev", "signal_mid"] == 21.0
+    assert table.loc["ev", "signal_last"] == 41.0
+    assert table.loc["ev", "signal_max"] == 42.0
+    assert table.loc["ev", "wall_time_ratio"] == pytest.approx(33.0 / 12.0)
+    assert table.loc["original", "wall_time_ratio"] == 1.0
+    assert np.isnan(table.loc["original", "signal_first"])
+
+
 def test_robust_aggregates_hand_computed():
     assert iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
     assert probability_of_improvement([3, 2], [1, 2]) == pytest.approx((1 + 1 + 1 + 0.5) / 4)

@@ -26,6 +26,7 @@ from torchrl_varcur.analysis.figures import (
     performance_profile_plot,
 )
 from torchrl_varcur.analysis.robust import improvement_table, iqm_table, performance_profile
+from torchrl_varcur.analysis.signals import signal_table
 from torchrl_varcur.analysis.stats import (
     ALPHA,
     games_howell,
@@ -117,6 +118,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
         else pd.DataFrame(),
     }
     tables["summary"] = summary_table(done, tables["iqm"], tables["tukey"])
+    tables["signals"] = signal_table(curves, done, REFERENCE)
     for name, table in tables.items():
         atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
     figures = []
@@ -308,6 +310,8 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         *[("img", f) for f in headline],
         ("table", _summary_display(tables["summary"])),
         ("list", reading(tables)),
+        ("h3", "The signal over training (mean variance_bonus_mean) and the cost (wall time)"),
+        ("table", _fmt_table(tables["signals"])),
         ("h2", "Runs"),
         ("table", cells.reset_index()),
     ]

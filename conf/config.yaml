@@ -6,7 +6,7 @@ defaults:
   - train_config           # the schema: TrainConfig
   - variant: original      # original | original_entropy | absolute | noise | tv | tvad | tvad_abs | ev | evad | evad_abs (spec section 6) | tdv | tdvad | rnd (section 10)
   - form: effective        # effective | paper | thesis_as_run (spec section 1)
-  - env: panda_reach       # panda_reach | panda_push | panda_reach_sparse | panda_push_sparse
+  - env: panda_reach       # panda_reach | panda_push | panda_reach_sparse | panda_push_sparse | panda_reach_decoy | panda_reach_decoy_sparse
   - ppo: fast              # fast (ours, 2 CPU cores) | angorapy (the thesis' PPO)
   - logger: csv            # csv | tensorboard | wandb | none
   - _self_

@@ -1,6 +1,7 @@
 """Render a scripted Panda episode headless to PNG (and optionally MP4).
 
-Usage: ``MUJOCO_GL=egl python examples/render.py --task PandaPushDense --out render_out``.
+Usage: ``MUJOCO_GL=egl python examples/render.py --task PandaPushDense --out render_out``;
+on the decoy tasks ``--target decoy`` drives to the decoy (red) instead of the goal (green).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from torchrl_varcur.envs import TASKS, load  # noqa: E402
-from torchrl_varcur.envs.scripted import scripted_policy  # noqa: E402
+from torchrl_varcur.envs.scripted import TARGETS, scripted_policy  # noqa: E402
 
 
 def main() -> None:
@@ -24,13 +25,14 @@ def main() -> None:
     parser.add_argument("--task", default="PandaPushDense", choices=sorted(TASKS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="render_out")
+    parser.add_argument("--target", default="goal", choices=TARGETS)
     parser.add_argument(
         "--mp4", action="store_true", help="also write an MP4 (needs imageio-ffmpeg)"
     )
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     env = load(args.task, random=args.seed)
-    policy = scripted_policy(args.task, 1)
+    policy = scripted_policy(args.task, 1, args.target)
     step = env.reset()
     frames = []
     while True:
@@ -45,8 +47,14 @@ def main() -> None:
         ax.imshow(frames[i])
         ax.set_title(f"step {i}")
         ax.axis("off")
-    fig.suptitle(f"{args.task}, seed {args.seed}: success={bool(step.observation['success'][0])}")
-    png = os.path.join(args.out, f"{args.task}.png")
+    outcome = ", ".join(
+        f"{flag}={bool(step.observation[flag][0])}"
+        for flag in ("success", "trapped")
+        if flag in step.observation
+    )
+    fig.suptitle(f"{args.task}, seed {args.seed}, scripted to the {args.target}: {outcome}")
+    suffix = "" if args.target == "goal" else f"_{args.target}"
+    png = os.path.join(args.out, f"{args.task}{suffix}.png")
     fig.savefig(png, dpi=80, bbox_inches="tight")
     print(f"wrote {png}")
     if args.mp4:

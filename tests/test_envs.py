@@ -10,8 +10,20 @@ from torchrl.envs.utils import check_env_specs
 from torchrl_varcur.envs import EPISODE_STEPS, TASKS, copy_seeds, load, make_env
 from torchrl_varcur.envs.panda_model import JOINT_RANGES
 from torchrl_varcur.envs.scripted import scripted_policy
+from torchrl_varcur.envs.tasks import (
+    DECOY_WORKSPACE,
+    START_TCP,
+    PandaReachDecoy,
+)
 
 NAMES = sorted(TASKS)
+DECOYS = ["PandaReachDecoyDense", "PandaReachDecoy"]
+
+
+def flags(name):
+    return {"Push": {"success", "touching"}, "Decoy": {"success", "trapped"}}.get(
+        next((k for k in ("Push", "Decoy") if k in name), None), {"success"}
+    )
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -22,7 +34,7 @@ def test_dm_control_env_passes_torchrl_specs(name):
         "observation",
         "achieved_goal",
         "desired_goal",
-        "success",
+        *flags(name),
     }
 
 
@@ -30,8 +42,9 @@ def test_dm_control_env_passes_torchrl_specs(name):
 def test_batched_env_passes_torchrl_specs(name):
     env = make_env(name, num_envs=3, seed=0)
     check_env_specs(env, seed=0)
-    obs_dim = 18 if "Push" in name else 6
+    obs_dim = 18 if "Push" in name else 9 if "Decoy" in name else 6
     assert env.observation_spec["observation"].shape == (3, obs_dim)
+    assert {"success", "trapped", "touching"} & set(env.observation_spec.keys()) == flags(name)
 
 
 def _random_actions(steps, n, seed=0):
@@ -39,7 +52,7 @@ def _random_actions(steps, n, seed=0):
     return np.random.default_rng(seed).uniform(-1.3, 1.3, size=(steps, n, 3))
 
 
-@pytest.mark.parametrize("name", ["PandaReachDense", "PandaPushDense", "PandaPush"])
+@pytest.mark.parametrize("name", ["PandaReachDense", "PandaPushDense", "PandaPush", *DECOYS])
 def test_batched_env_matches_dm_control_env(name):
     n, seed = 3, 11
     batched = make_env(name, num_envs=n, seed=seed)
@@ -59,13 +72,14 @@ def test_batched_env_matches_dm_control_env(name):
             atol=1e-5,
         )
         np.testing.assert_allclose(td["reward"].numpy()[:, 0], [s.reward for s in steps], atol=1e-6)
-        np.testing.assert_array_equal(
-            td["success"].numpy()[:, 0], [s.observation["success"][0] for s in steps]
-        )
+        for flag in flags(name):
+            np.testing.assert_array_equal(
+                td[flag].numpy()[:, 0], [s.observation[flag][0] for s in steps]
+            )
     assert all(s.last() for s in steps)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [n for n in NAMES if n not in DECOYS])
 def test_reward_is_minus_distance_from_mujoco_state(name):
     env = make_env(name, num_envs=4, seed=3)
     td = env.rollout(10, policy=lambda td: td.set("action", env.action_spec.rand()))
@@ -217,16 +231,128 @@ def test_batched_env_runs_inside_torchrl_parallel_env():
         env.close()
 
 
-@pytest.mark.parametrize("with_cube", [False, True])
-def test_named_sensor_layout_is_mujocos(with_cube):
+@pytest.mark.parametrize(
+    ("with_cube", "with_decoy"), [(False, False), (True, False), (False, True)]
+)
+def test_named_sensor_layout_is_mujocos(with_cube, with_decoy):
     import mujoco
 
     from torchrl_varcur.envs.panda_model import build_scene, sensor_layout
 
-    physics = mjcf.Physics.from_mjcf_model(build_scene(with_cube=with_cube))
-    model, layout = physics.model.ptr, sensor_layout(with_cube)
+    physics = mjcf.Physics.from_mjcf_model(build_scene(with_cube, with_decoy))
+    model, layout = physics.model.ptr, sensor_layout(with_cube, with_decoy)
     assert model.nsensordata == layout.size
     for name in layout.names:
         i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
         start = model.sensor_adr[i]
         assert layout[name] == slice(start, start + model.sensor_dim[i]), name
+
+
+# ---- PandaReachDecoy (spec section 11) ----------------------------------------------------
+@pytest.mark.parametrize("name", DECOYS)
+def test_decoy_reward_and_flags_from_mujoco_state(name):
+    env = make_env(name, num_envs=6, seed=3)
+    # Half the copies head for the decoy, half for the goal: every branch of the reward.
+    to_decoy, to_goal = scripted_policy(name, 6, "decoy"), scripted_policy(name, 6)
+
+    def policy(td):
+        a, b = to_decoy(td.clone())["action"], to_goal(td.clone())["action"]
+        return td.set("action", torch.cat([a[:3], b[3:]]))
+
+    td = env.rollout(EPISODE_STEPS, policy=policy, break_when_any_done=False)
+    assert td["next", "trapped"][:3, -1].all() and td["next", "success"][3:, -1].all()
+    x = td["next", "achieved_goal"].numpy()
+    for t in (0, 10, EPISODE_STEPS - 1):
+        physics = env.physics
+        if t == EPISODE_STEPS - 1:  # the final state is still in the physics
+            tcp = np.stack([p.named.data.site_xpos["panda/tcp"] for p in physics])
+            np.testing.assert_allclose(x[:, t], tcp, atol=1e-6)
+        goal = np.stack([p.data.mocap_pos[0] for p in physics])
+        decoy = np.stack([p.data.mocap_pos[1] for p in physics])
+        to_g = np.linalg.norm(x[:, t] - goal, axis=1)
+        to_d = np.linalg.norm(x[:, t] - decoy, axis=1)
+        if name.endswith("Dense"):
+            expected = -np.minimum(to_g, to_d + 0.1)
+        else:
+            expected = np.where(to_g < 0.05, 0.0, np.where(to_d < 0.05, -0.5, -1.0))
+        np.testing.assert_allclose(td["next", "reward"][:, t, 0].numpy(), expected, atol=1e-6)
+        np.testing.assert_array_equal(td["next", "success"][:, t, 0].numpy(), to_g < 0.05)
+        np.testing.assert_array_equal(td["next", "trapped"][:, t, 0].numpy(), to_d < 0.05)
+        np.testing.assert_allclose(td["next", "observation"][:, t, 6:9].numpy(), decoy, atol=1e-6)
+
+
+def test_decoy_and_goal_are_drawn_as_the_spec_says():
+    env = make_env("PandaReachDecoyDense", num_envs=1, seed=0)
+    np.testing.assert_allclose(env.reset()["achieved_goal"][0].numpy(), START_TCP, atol=1e-6)
+    task = PandaReachDecoy()
+    random = np.random.RandomState(0)
+    low, high = (np.asarray(b) for b in DECOY_WORKSPACE)
+    start = np.asarray(START_TCP)
+    angles = []
+    for _ in range(500):
+        goal, decoy = task.sample_targets(random)
+        assert 0.08 <= np.linalg.norm(decoy - start) <= 0.12
+        assert 0.22 <= np.linalg.norm(goal - start) <= 0.28
+        for p in (goal, decoy):
+            assert (p >= low).all() and (p <= high).all()
+        u, w = decoy - start, goal - start
+        angles.append(np.degrees(np.arccos(u @ w / np.linalg.norm(u) / np.linalg.norm(w))))
+    assert min(angles) >= 135.0 - 1e-9 and max(angles) > 170
+    # From the start the decoy is worth more than the goal: the reward is deceptive.
+    obs = {
+        "achieved_goal": start[None],
+        "desired_goal": goal[None],
+        "observation": np.concatenate([start, np.zeros(3), decoy])[None],
+    }
+    assert task.reward_of(obs)[0] == pytest.approx(-(np.linalg.norm(decoy - start) + 0.1))
+
+
+def test_scripted_goal_policy_succeeds_and_earns_more_than_the_decoy_policy():
+    n = 100
+    returns = {}
+    for target in ("goal", "decoy"):
+        env = make_env("PandaReachDecoyDense", num_envs=n, seed=0)
+        td = env.rollout(
+            EPISODE_STEPS,
+            policy=scripted_policy("PandaReachDecoyDense", n, target),
+            break_when_any_done=False,
+        )
+        returns[target] = td["next", "reward"].sum(1).mean().item()
+        flag = "success" if target == "goal" else "trapped"
+        assert td["next", flag][:, -1].float().mean().item() >= 0.95, target
+    assert returns["goal"] > returns["decoy"] + 2.0, returns
+
+
+def test_decoy_keys_are_checked():
+    with pytest.raises(ValueError, match="decoy_distance"):
+        make_env("PandaReachDecoyDense", decoy_distance=(0.2, 0.1))
+    with pytest.raises(ValueError, match="delta"):
+        make_env("PandaReachDecoyDense", delta=-0.1)
+    with pytest.raises(ValueError, match="decoy"):
+        scripted_policy("PandaReachDense", 1, "decoy")
+
+
+def test_touching_is_mujocos_hand_cube_contact():
+    n = 6
+    env = make_env("PandaPushDense", num_envs=n, seed=1)
+    pusher = scripted_policy("PandaPushDense", n)
+    td = env.reset()
+    cube = env.physics[0].model.body("cube").id
+    hand = env.physics[0].model.body("panda/hand").id
+    seen = np.zeros(n, bool)
+    for _ in range(EPISODE_STEPS):
+        td = env.step(pusher(td))["next"]
+        naive = []
+        for p in env.physics:
+            c = p.data.contact
+            bodies = {
+                frozenset((p.model.geom_bodyid[a], p.model.geom_bodyid[b]))
+                for a, b in zip(c.geom1, c.geom2, strict=True)
+            }
+            naive.append(frozenset((cube, hand)) in bodies)
+        np.testing.assert_array_equal(td["touching"][:, 0].numpy(), naive)
+        seen |= np.array(naive)
+    assert seen.mean() >= 0.8  # the scripted pusher touches the cube
+    still = make_env("PandaPushDense", num_envs=n, seed=1)
+    td = still.rollout(EPISODE_STEPS, policy=lambda td: td.set("action", torch.zeros(n, 3)))
+    assert not td["next", "touching"].any()  # 18 cm above the table: never

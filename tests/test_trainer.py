@@ -234,6 +234,10 @@ def test_non_finite_observation_names_the_entry(tmp_path):
         ("env.num_threads=0", "env.num_threads must be an integer >= 1"),
         ("ppo.num_cells=[]", "ppo.num_cells must be a non-empty list"),
         ("+cylces=2", "unknown config key cylces"),
+        ("env.delta=0.2", "key of the decoy tasks"),
+        ("env=panda_reach_decoy env.goal_distance=[0.3,0.2]", "goal_distance must be"),
+        ("variant=tdv form=thesis_as_run", "never ran"),
+        ("variant=rnd variant.variance_coeff=0.1", "c_int"),
     ],
 )
 def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, monkeypatch):
@@ -374,3 +378,24 @@ def test_field_baselines_resume_exactly(overrides, tmp_path):
     for p, q in zip(reference.loss.parameters(), resumed.loss.parameters(), strict=True):
         assert torch.equal(p, q)
     assert math.isfinite(reference.metrics.rows[-1]["loss_variance_net"])
+
+
+@pytest.mark.parametrize(
+    ("env", "keys"),
+    [
+        ("panda_reach_decoy", ["cycle_success", "cycle_trapped", "eval_trapped"]),
+        ("panda_push", ["cycle_success", "touch_rate", "cube_moved", "eval_touch_rate"]),
+    ],
+)
+def test_task_outcomes_reach_metrics_summary_and_logger(env, keys, tmp_path):
+    summary = PPOTrainer(make_cfg(f"env={env}"), tmp_path).fit()
+    last = read_metrics(tmp_path / "metrics.csv")[-1]
+    for key in keys:
+        assert math.isfinite(last[key]), key
+        assert 0 <= last[key] <= 1 or key.endswith("cube_moved"), key
+        assert any((tmp_path / "logs").rglob(f"{key}.csv")), key  # TorchRL's CSVLogger
+    eval_keys = [k for k in keys if k.startswith("eval_")]
+    for key in ["eval_return", "eval_success", *eval_keys]:
+        assert summary[f"final_{key}"] == last[key], key
+    if env == "panda_push":
+        assert math.isfinite(summary["final_eval_cube_moved"])

@@ -34,7 +34,8 @@ class PandaBatchEnv(EnvBase):
     """``num_envs`` copies of a Panda task, stepped in one process.
 
     Args:
-        name: suite name (``PandaReachDense``, ``PandaReach``, ``PandaPushDense``, ``PandaPush``).
+        name: suite name (``PandaReachDense``, ``PandaReach``, ``PandaPushDense``, ``PandaPush``,
+            ``PandaReachDecoyDense``, ``PandaReachDecoy``).
 
     Keyword Args:
         num_envs: number of copies (>= 1).
@@ -43,7 +44,8 @@ class PandaBatchEnv(EnvBase):
         num_threads: threads stepping the physics (MuJoCo releases the GIL): the calling
             thread steps one share of the copies, ``num_threads - 1`` pool threads the rest;
             1 = serial. The result does not depend on it.
-        **task_kwargs: task options (``reward_type``, ``distance_threshold``, ``goal_range``).
+        **task_kwargs: task options (``reward_type``, ``distance_threshold``, ``goal_range``;
+            the decoy's ``delta``, ``decoy_distance``, ...).
 
     Examples:
         >>> env = PandaBatchEnv("PandaReachDense", num_envs=4, seed=0)
@@ -93,7 +95,10 @@ class PandaBatchEnv(EnvBase):
                 k: Unbounded((n, obs[k].shape[-1]), dtype=torch.float32, device=self.device)
                 for k in _OBS_KEYS
             },
-            success=Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device),
+            **{
+                flag: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device)
+                for flag in self.tasks[0].flags
+            },
             shape=(n,),
         )
         self.action_spec = Bounded(-1.0, 1.0, (n, 3), dtype=torch.float32, device=self.device)
@@ -133,7 +138,8 @@ class PandaBatchEnv(EnvBase):
 
     def _to_tensordict(self, obs, **extra) -> TensorDict:
         out = {k: torch.as_tensor(obs[k], dtype=torch.float32) for k in _OBS_KEYS}
-        out["success"] = torch.as_tensor(obs["success"])
+        for flag in self.tasks[0].flags:  # success, and trapped or touching where the task has it
+            out[flag] = torch.as_tensor(obs[flag])
         out.update(extra)
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
@@ -181,7 +187,7 @@ class PandaBatchEnv(EnvBase):
         if not np.isfinite(obs["observation"]).all():
             bad = np.flatnonzero(~np.isfinite(obs["observation"]).all(axis=1)).tolist()
             raise RuntimeError(f"physics diverged (non-finite state) in copies {bad}")
-        reward = self.tasks[0].reward(obs["achieved_goal"], obs["desired_goal"])
+        reward = self.tasks[0].reward_of(obs)
         truncated = torch.as_tensor(self._steps >= EPISODE_STEPS)[:, None]
         return self._to_tensordict(
             obs,

@@ -97,16 +97,25 @@ class Layout:
         return tuple(name for name, _ in self.fields)
 
 
-#: ``sensordata`` of the Reach scene, and of the Push scene (which adds the cube's).
+#: ``sensordata`` of the Reach scene, of the Push scene (which adds the cube's, and the
+#: number of contacts between the cube and the hand or its fingers), and of the Reach scene
+#: with a decoy (which adds the decoy's position).
 REACH_SENSORS = Layout(("tcp_pos", 3), ("tcp_linvel", 3))
 PUSH_SENSORS = REACH_SENSORS + Layout(
-    ("cube_pos", 3), ("cube_quat", 4), ("cube_linvel", 3), ("cube_angvel", 3)
+    ("cube_pos", 3),
+    ("cube_quat", 4),
+    ("cube_linvel", 3),
+    ("cube_angvel", 3),
+    ("hand_cube_contacts", 1),
 )
+DECOY_SENSORS = REACH_SENSORS + Layout(("decoy_pos", 3))
 
 
-def sensor_layout(with_cube: bool) -> Layout:
+def sensor_layout(with_cube: bool, with_decoy: bool = False) -> Layout:
     """The named ``sensordata`` layout of the scene :func:`build_scene` composes."""
-    return PUSH_SENSORS if with_cube else REACH_SENSORS
+    if with_cube and with_decoy:
+        raise ValueError("the Panda scenes have a cube or a decoy, not both")
+    return PUSH_SENSORS if with_cube else DECOY_SENSORS if with_decoy else REACH_SENSORS
 
 
 def _dh_quat(alpha: float) -> np.ndarray:
@@ -159,7 +168,7 @@ class PandaArm:
                 )
             )
             parent = body
-        hand = parent.add(
+        self.hand = hand = parent.add(
             "body",
             name="hand",
             pos=(0, 0, _FLANGE_D),
@@ -209,13 +218,18 @@ def _look_at(eye, target) -> tuple[float, ...]:
     return (*right, *np.cross(right, forward))
 
 
-def build_scene(with_cube: bool) -> mjcf.RootElement:
-    """Compose the task scene: table, Panda on it, goal marker, and (Push) a 4 cm cube.
+def build_scene(with_cube: bool, with_decoy: bool = False) -> mjcf.RootElement:
+    """Compose the task scene: table, Panda on it, goal marker, and (Push) a 4 cm cube or
+    (ReachDecoy) a second, red marker: the decoy (mocap body 1; the goal is mocap body 0).
 
     Sensors (world frame) in the order of :func:`sensor_layout`: ``tcp_pos``, ``tcp_linvel``
-    and, with the cube, ``cube_pos``, ``cube_quat``, ``cube_linvel``, ``cube_angvel``.
+    and, with the cube, ``cube_pos``, ``cube_quat``, ``cube_linvel``, ``cube_angvel`` and
+    ``hand_cube_contacts`` (MuJoCo's contact sensor: contacts between the cube and the hand
+    body, fingers included), or with the decoy ``decoy_pos``.
     """
-    scene = mjcf.RootElement(model="panda_push" if with_cube else "panda_reach")
+    layout = sensor_layout(with_cube, with_decoy)
+    name = "panda_push" if with_cube else "panda_reach_decoy" if with_decoy else "panda_reach"
+    scene = mjcf.RootElement(model=name)
     scene.option.set_attributes(
         timestep=PHYSICS_TIMESTEP, integrator="implicitfast", cone="pyramidal"
     )
@@ -296,6 +310,16 @@ def build_scene(with_cube: bool) -> mjcf.RootElement:
             contype=0,
             conaffinity=0,
         )
+    if with_decoy:
+        decoy = scene.worldbody.add("body", name="decoy", mocap=True)
+        decoy.add(
+            "geom",
+            type="sphere",
+            size=(0.02,),
+            rgba=(0.9, 0.15, 0.1, 0.45),
+            contype=0,
+            conaffinity=0,
+        )
     sources = {
         "tcp_pos": ("framepos", "site", arm.tcp),
         "tcp_linvel": ("framelinvel", "site", arm.tcp),
@@ -307,7 +331,14 @@ def build_scene(with_cube: bool) -> mjcf.RootElement:
             cube_linvel=("framelinvel", "body", cube),
             cube_angvel=("frameangvel", "body", cube),
         )
-    for name in sensor_layout(with_cube).names:
+    if with_decoy:
+        sources["decoy_pos"] = ("framepos", "body", decoy)
+    for name in layout.names:
+        if name == "hand_cube_contacts":
+            scene.sensor.add(
+                "contact", name=name, body1=cube, body2=arm.hand, data="found", reduce="mindist"
+            )
+            continue
         kind, objtype, obj = sources[name]
         scene.sensor.add(kind, name=name, objtype=objtype, objname=obj)
     return scene

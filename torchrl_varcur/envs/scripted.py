@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from torchrl_varcur.envs.tasks import ACTION_SCALE, PandaPush, PandaReach
+from torchrl_varcur.envs.tasks import ACTION_SCALE, PandaPush, PandaReach, PandaReachDecoy
 
 _REACH, _PUSH = PandaReach.observation_layout, PandaPush.observation_layout
+_DECOY = PandaReachDecoy.observation_layout
+TARGETS = ("goal", "decoy")
 
 
 def reach_action(tcp: np.ndarray, goal: np.ndarray, gain: float = 1.0) -> np.ndarray:
@@ -44,14 +46,24 @@ class ScriptedPusher:
         return reach_action(tcp, target)
 
 
-def scripted_policy(name: str, num_envs: int):
-    """A TensorDict policy (``td -> td`` with ``"action"``) running the task's scripted controller."""
+def scripted_policy(name: str, num_envs: int, target: str = "goal"):
+    """A TensorDict policy (``td -> td`` with ``"action"``) running the task's scripted controller.
+
+    On the decoy tasks, ``target="decoy"`` heads for the decoy instead of the goal: the
+    policy a trapped learner ends up as (the calibration's reference for "trapped").
+    """
     import torch
 
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+    if target == "decoy" and "Decoy" not in name:
+        raise ValueError(f"{name} has no decoy to head for")
     pusher = ScriptedPusher(num_envs) if "Push" in name else None
 
     def policy(td):
         obs, goal = td["observation"].cpu().numpy(), td["desired_goal"].cpu().numpy()
+        if target == "decoy":
+            goal = obs[:, _DECOY["decoy_pos"]]
         action = (
             reach_action(obs[:, _REACH["tcp_pos"]], goal) if pusher is None else pusher(obs, goal)
         )

@@ -16,6 +16,7 @@ from torchrl_varcur.envs.tasks import (
     PandaPhysics,
     PandaPush,
     PandaReach,
+    PandaReachDecoy,
 )
 
 _DEFAULT_TIME_LIMIT = EPISODE_STEPS * CONTROL_TIMESTEP
@@ -25,6 +26,8 @@ TASKS = {
     "PandaReach": (PandaReach, "sparse"),
     "PandaPushDense": (PandaPush, "dense"),
     "PandaPush": (PandaPush, "sparse"),
+    "PandaReachDecoyDense": (PandaReachDecoy, "dense"),
+    "PandaReachDecoy": (PandaReachDecoy, "sparse"),
 }
 
 
@@ -39,8 +42,10 @@ def make_task(name: str, random=None, **task_kwargs) -> PandaReach:
 
 
 def make_physics(task: PandaReach) -> PandaPhysics:
-    """Compile the task's scene (the cube only for Push)."""
-    return PandaPhysics.from_mjcf_model(build_scene(with_cube=task.with_cube))
+    """Compile the task's scene (the cube only for Push, the decoy only for ReachDecoy)."""
+    return PandaPhysics.from_mjcf_model(
+        build_scene(with_cube=task.with_cube, with_decoy=task.with_decoy)
+    )
 
 
 def load(name: str, random=None, environment_kwargs=None, **task_kwargs) -> control.Environment:

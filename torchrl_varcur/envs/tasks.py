@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from torchrl_varcur.envs.controller import DifferentialIK
 from torchrl_varcur.envs.panda_model import (
     CUBE_HALF_SIZE,
+    DECOY_SENSORS,
     NEUTRAL_QPOS,
     PHYSICS_TIMESTEP,
     PUSH_SENSORS,
@@ -38,6 +39,15 @@ DISTANCE_THRESHOLD = 0.05  # success within 5 cm
 GOAL_RANGE = 0.3
 OBJECT_RANGE = 0.3
 REWARD_TYPES = ("dense", "sparse")
+# PandaReachDecoy (spec section 11): a decoy near the start, the goal far on the other side.
+START_TCP = (0.038440, 0.0, 0.199000)  # the TCP at the neutral pose (a test holds it to MuJoCo)
+DECOY_DELTA = 0.1  # dense: the decoy is worth -delta per step, the goal 0
+DECOY_DELTA_SPARSE = 0.5  # sparse: -delta_s within the threshold of the decoy
+DECOY_DISTANCE = (0.08, 0.12)  # from the start TCP [m]
+DECOY_GOAL_DISTANCE = (0.22, 0.28)
+DECOY_MIN_ANGLE = 135.0  # degrees between the decoy's and the goal's directions, from the start
+# Both points inside this box (reachable by the arm, above the table) [m].
+DECOY_WORKSPACE = ((-0.2, -0.2, 0.03), (0.2, 0.2, 0.35))
 
 
 class PandaPhysics(mjcf.Physics):
@@ -55,9 +65,12 @@ class PandaReach(base.Task):
     """
 
     with_cube = False
+    with_decoy = False
     sensors = REACH_SENSORS
     #: The ``observation`` entry, by name.
     observation_layout = Layout(("tcp_pos", 3), ("tcp_linvel", 3))
+    #: Boolean per-step entries of :meth:`observe` (``[N, 1]``).
+    flags = ("success",)
 
     def __init__(
         self,
@@ -99,9 +112,8 @@ class PandaReach(base.Task):
         return collections.OrderedDict((k, v[0].astype(np.float64)) for k, v in obs.items())
 
     def get_reward(self, physics):
-        """``-distance`` (dense) or ``-(distance > threshold)`` (sparse)."""
-        sensordata, goal = gather([physics])
-        return float(self.reward(self.achieved_goal(sensordata), goal)[0])
+        """The task's reward (:meth:`reward_of` its observation)."""
+        return float(self.reward_of(self.observe(*gather([physics])))[0])
 
     # ---- vectorised task logic, shared with the batched env ---------------------------
     def controller(self, model) -> DifferentialIK:
@@ -142,6 +154,10 @@ class PandaReach(base.Task):
         if self.reward_type == "sparse":
             return -(d > self.distance_threshold).astype(np.float64)
         return -d
+
+    def reward_of(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The reward ``[N]`` of the state :meth:`observe` described."""
+        return self.reward(obs["achieved_goal"], obs["desired_goal"])
 
     def observe(self, sensordata: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
         """All observation entries for ``N`` copies."""
@@ -190,6 +206,14 @@ class PandaPush(PandaReach):
         """Cube position ``[N, 3]``."""
         return sensordata[:, self.sensors["cube_pos"]]
 
+    flags = ("success", "touching")
+
+    def observe(self, sensordata: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
+        """Reach's entries plus ``touching``: the hand or a finger touches the cube."""
+        obs = super().observe(sensordata, goal)
+        obs["touching"] = sensordata[:, self.sensors["hand_cube_contacts"]] > 0
+        return obs
+
     def observation(self, sensordata: np.ndarray) -> np.ndarray:
         """TCP position, velocity; cube position, Euler angles (xyz), velocities ``[N, 18]``."""
         s = self.sensors
@@ -198,6 +222,116 @@ class PandaPush(PandaReach):
         parts = [super().observation(sensordata), sensordata[:, s["cube_pos"]], euler]
         parts += [sensordata[:, s["cube_linvel"]], sensordata[:, s["cube_angvel"]]]
         return np.concatenate(parts, axis=1)
+
+
+class PandaReachDecoy(PandaReach):
+    """PandaReach with a deceptive local optimum (spec section 11).
+
+    A decoy ``d`` is drawn ``decoy_distance`` (0.08-0.12 m) from the start TCP position in a
+    uniform direction, the goal ``g`` ``goal_distance`` (0.22-0.28 m) from it in a direction
+    at least ``min_angle`` (135 degrees) away from the decoy's, both inside
+    ``DECOY_WORKSPACE`` (redrawn until they are). Reward: ``dense`` =
+    ``-min(|x - g|, |x - d| + delta)``: from the start it rises toward the decoy, worth
+    ``-delta`` per step, and reaching the goal (worth 0) means passing through worse reward
+    first; ``sparse`` = 0 within the threshold of the goal, ``-delta_sparse`` within it of the
+    decoy, else -1. ``success`` = ``|x - g| < 0.05``, ``trapped`` = ``|x - d| < 0.05``.
+    The observation is Reach's plus the decoy position.
+    """
+
+    with_decoy = True
+    sensors = DECOY_SENSORS
+    observation_layout = PandaReach.observation_layout + Layout(("decoy_pos", 3))
+    flags = ("success", "trapped")
+
+    def __init__(
+        self,
+        *args,
+        delta: float = DECOY_DELTA,
+        delta_sparse: float = DECOY_DELTA_SPARSE,
+        decoy_distance=DECOY_DISTANCE,
+        goal_distance=DECOY_GOAL_DISTANCE,
+        min_angle: float = DECOY_MIN_ANGLE,
+        **kwargs,
+    ):
+        super().__init__(*args, **kwargs)
+        for name, value in (("delta", delta), ("delta_sparse", delta_sparse)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.decoy_distance = _range(decoy_distance, "decoy_distance")
+        self.goal_distance = _range(goal_distance, "goal_distance")
+        if not 0 <= min_angle <= 180:
+            raise ValueError(f"min_angle must be in [0, 180] degrees, got {min_angle!r}")
+        self.delta, self.delta_sparse, self.min_angle = float(delta), float(delta_sparse), min_angle
+
+    def reset_episode(self, physics, random: np.random.RandomState) -> None:
+        """Neutral arm; goal and decoy drawn together (:meth:`sample_targets`)."""
+        physics.data.qpos[:7] = NEUTRAL_QPOS
+        physics.data.ctrl[:7] = NEUTRAL_QPOS
+        goal, decoy = self.sample_targets(random)
+        physics.data.mocap_pos[0] = goal
+        physics.data.mocap_pos[1] = decoy
+
+    def sample_targets(self, random: np.random.RandomState) -> tuple[np.ndarray, np.ndarray]:
+        """``(goal, decoy)``: directions uniform on the sphere (the goal's on the cap of
+        half-angle ``180 - min_angle`` around the decoy's opposite), distances uniform in
+        their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``."""
+        start = np.asarray(START_TCP)
+        low, high = (np.asarray(b) for b in DECOY_WORKSPACE)
+        cos_max = np.cos(np.radians(180.0 - self.min_angle))
+        for _ in range(10_000):
+            u = random.normal(size=3)
+            u /= np.linalg.norm(u)
+            decoy = start + random.uniform(*self.decoy_distance) * u
+            # A direction on the cap around -u: cos of its angle to -u uniform in [cos_max, 1].
+            cos = random.uniform(cos_max, 1.0)
+            phi = random.uniform(0.0, 2 * np.pi)
+            e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(u, e1)
+            sin = np.sqrt(max(0.0, 1.0 - cos * cos))
+            w = -cos * u + sin * (np.cos(phi) * e1 + np.sin(phi) * e2)
+            goal = start + random.uniform(*self.goal_distance) * w
+            if all(((p >= low) & (p <= high)).all() for p in (goal, decoy)):
+                return goal, decoy
+        raise RuntimeError(
+            "no goal and decoy inside the workspace in 10,000 draws: check the ranges"
+        )
+
+    def decoy_position(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The decoy ``[N, 3]`` from the observation entry."""
+        return obs["observation"][:, self.observation_layout["decoy_pos"]]
+
+    def observation(self, sensordata: np.ndarray) -> np.ndarray:
+        """TCP position and velocity, decoy position ``[N, 9]``."""
+        return np.concatenate(
+            [super().observation(sensordata), sensordata[:, self.sensors["decoy_pos"]]], 1
+        )
+
+    def observe(self, sensordata: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
+        """Reach's entries plus ``trapped``: within the threshold of the decoy."""
+        obs = super().observe(sensordata, goal)
+        to_decoy = self.distance(obs["achieved_goal"], self.decoy_position(obs))
+        obs["trapped"] = (to_decoy < self.distance_threshold)[:, None]
+        return obs
+
+    def reward_of(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """``-min(|x - g|, |x - d| + delta)`` (dense); 0 / ``-delta_sparse`` / -1 (sparse)."""
+        to_goal = self.distance(obs["achieved_goal"], obs["desired_goal"])
+        to_decoy = self.distance(obs["achieved_goal"], self.decoy_position(obs))
+        if self.reward_type == "sparse":
+            near_goal, near_decoy = (
+                to_goal < self.distance_threshold,
+                to_decoy < self.distance_threshold,
+            )
+            return np.where(near_goal, 0.0, np.where(near_decoy, -self.delta_sparse, -1.0))
+        return -np.minimum(to_goal, to_decoy + self.delta)
+
+
+def _range(value, what: str) -> tuple[float, float]:
+    low, high = (float(v) for v in value)
+    if not 0 <= low <= high:
+        raise ValueError(f"{what} must be [low, high] with 0 <= low <= high, got {value!r}")
+    return low, high
 
 
 def gather(physics_list) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,7 @@ def make_transformed_env(
     num_threads: int = 1,
     obs_norm_every_step: bool = False,
     obs_norm_raw_reset: bool = False,
+    task_kwargs: dict | None = None,
 ) -> TransformedEnv:
     """``make_env`` + StepCounter, RewardSum (raw episode return), the policy input
     ``observation ++ desired_goal`` with running normalisation clipped to +-10, and reward
@@ -32,8 +33,11 @@ def make_transformed_env(
     With ``obs_norm``, the raw input stays under ``"policy_input_raw"``: the trainer updates
     the :class:`RunningObservationNorm` from it after each rollout (or the normaliser itself
     at every step, ``obs_norm_every_step``; ``obs_norm_raw_reset`` leaves reset inputs raw).
+    ``task_kwargs`` go to the task (the decoy's ``delta``, ...).
     """
-    base = make_env(name, num_envs=num_envs, seed=seed, num_threads=num_threads)
+    base = make_env(
+        name, num_envs=num_envs, seed=seed, num_threads=num_threads, **(task_kwargs or {})
+    )
     size = (
         base.observation_spec["observation"].shape[-1]
         + base.observation_spec["desired_goal"].shape[-1]

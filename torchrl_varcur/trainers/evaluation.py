@@ -19,8 +19,9 @@ def evaluate_checkpoint(
 ) -> dict:
     """Runs the deterministic policy of ``checkpoint`` for ``episodes`` fresh episodes.
 
-    Returns the mean raw return with a t confidence interval and the success rate with a
-    Wilson interval (both at level ``1 - alpha``, statsmodels). With ``video`` (``.gif``
+    Returns the mean raw return with a t confidence interval and the success rate (on the
+    decoy tasks also the trapped rate) with a Wilson interval (all at level ``1 - alpha``,
+    statsmodels). With ``video`` (``.gif``
     or ``.mp4``), the first episode is rendered headless from the ``overview`` camera.
     """
     if episodes < 1:
@@ -42,7 +43,9 @@ def evaluate_checkpoint(
     success = td.get(("next", "success"))[:, -1, 0].numpy()
     stats = DescrStatsW(returns)
     low, high = stats.tconfint_mean(alpha=alpha) if episodes > 1 else (np.nan, np.nan)
-    s_low, s_high = proportion_confint(int(success.sum()), episodes, alpha=alpha, method="wilson")
+    rates = {"success": success}
+    if ("next", "trapped") in td.keys(True):
+        rates["trapped"] = td.get(("next", "trapped"))[:, -1, 0].numpy()
     result = {
         "checkpoint": str(checkpoint),
         "env": trainer.cfg.env.name.value,
@@ -53,10 +56,12 @@ def evaluate_checkpoint(
         "episodes": episodes,
         "return_mean": float(stats.mean),
         "return_ci": [float(low), float(high)],
-        "success_rate": float(success.mean()),
-        "success_ci": [float(s_low), float(s_high)],
         "confidence": 1 - alpha,
     }
+    for name, flags in rates.items():
+        low, high = proportion_confint(int(flags.sum()), episodes, alpha=alpha, method="wilson")
+        result[f"{name}_rate"] = float(flags.mean())
+        result[f"{name}_ci"] = [float(low), float(high)]
     if video is not None:
         result["video"] = str(write_video(frames, video))
     return result

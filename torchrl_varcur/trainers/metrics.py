@@ -61,12 +61,12 @@ class MetricsTable:
                 best_reward, best_iteration = r, row["cycle"]
         return best_reward, best_iteration
 
-    def last_eval(self) -> tuple[float, float]:
-        """The most recent evaluation return and success rate (NaN if none ran)."""
+    def last_eval(self, keys=("eval_return", "eval_success")) -> dict[str, float]:
+        """The most recent evaluation's ``keys`` (NaN if none ran)."""
         for row in reversed(self.rows):
             if not math.isnan(row.get("eval_return", math.nan)):
-                return row["eval_return"], row["eval_success"]
-        return math.nan, math.nan
+                return {k: row.get(k, math.nan) for k in keys}
+        return dict.fromkeys(keys, math.nan)
 
 
 def _fmt(v):

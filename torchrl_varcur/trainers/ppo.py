@@ -44,6 +44,7 @@ from torchrl_varcur.trainers.env_factory import (
     make_transformed_env,
 )
 from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
+from torchrl_varcur.trainers.outcomes import episode_outcomes
 from torchrl_varcur.trainers.run_dir import (
     RunDirState,
     check_run_dir,
@@ -127,6 +128,7 @@ class PPOTrainer:
             num_threads=cfg.env.num_threads,
             obs_norm_every_step=ppo.obs_norm_every_step,
             obs_norm_raw_reset=ppo.obs_norm_raw_reset,
+            task_kwargs=cfg.env.task_kwargs(),
         )
         self.eval_env = self.make_eval_env(cfg.eval_episodes, cfg.seed + _EVAL_SEED_OFFSET)
         in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
@@ -191,6 +193,7 @@ class PPOTrainer:
             num_threads=cfg.env.num_threads,
             obs_norm_every_step=cfg.ppo.obs_norm_every_step,
             obs_norm_raw_reset=cfg.ppo.obs_norm_raw_reset,
+            task_kwargs=cfg.env.task_kwargs(),
         )
         norm = find_transform(env, RunningObservationNorm)
         if norm is not None:
@@ -287,7 +290,7 @@ class PPOTrainer:
                 self.cycle += 1
                 final = self.cycle == cfg.cycles
                 if final or self.cycle % cfg.eval_every == 0:
-                    row["eval_return"], row["eval_success"] = self.evaluate()
+                    row.update(self.evaluate())
                 self.metrics.append(row)
                 self.metrics.write(self.run_dir / "metrics.csv")
                 self._log_row(row)
@@ -350,12 +353,25 @@ class PPOTrainer:
                 raise NonFiniteError(self._nonfinite_message(f"parameter {name!r}"))
         return {k: v / count for k, v in sums.items()}
 
-    def evaluate(self) -> tuple[float, float]:
-        """Deterministic policy on ``eval_episodes`` fresh episodes: mean raw return and success rate."""
+    @property
+    def eval_keys(self) -> list[str]:
+        """What an evaluation reports: ``eval_return``, ``eval_success`` and the task's own
+        outcomes (``eval_trapped`` on the decoy tasks; ``eval_touch_rate``,
+        ``eval_cube_moved`` on Push)."""
+        flags = self.env.base_env.tasks[0].flags
+        keys = ["eval_return", "eval_success"]
+        if "trapped" in flags:
+            keys.append("eval_trapped")
+        if "touching" in flags:
+            keys += ["eval_touch_rate", "eval_cube_moved"]
+        return keys
+
+    def evaluate(self) -> dict[str, float]:
+        """Deterministic policy on ``eval_episodes`` fresh episodes: mean raw return, success
+        rate and the task's outcomes (:attr:`eval_keys`, :func:`episode_outcomes`)."""
         td = self.evaluation_rollout(self.eval_env)
         episode_return = td.get(("next", EPISODE_REWARD))[:, -1].mean().item()
-        success = td.get(("next", "success"))[:, -1].float().mean().item()
-        return episode_return, success
+        return {"eval_return": episode_return, **episode_outcomes(td, prefix="eval_")}
 
     def evaluation_rollout(self, env, callback=None) -> TensorDictBase:
         """One episode per copy of ``env`` with the deterministic policy and training's frozen normaliser.
@@ -388,9 +404,12 @@ class PPOTrainer:
             "time_estimate": estimate,
             "time_update": update,
         }
+        # The completed episodes' outcomes (Push: touch_rate, cube_moved, spec section 11).
+        names = {"success": "cycle_success", "trapped": "cycle_trapped"}
+        row.update({names.get(k, k): v for k, v in episode_outcomes(rollout).items()})
         row.update(losses)
-        row.setdefault("eval_return", math.nan)
-        row.setdefault("eval_success", math.nan)
+        for key in self.eval_keys:
+            row.setdefault(key, math.nan)
         return row
 
     def _state(self) -> dict:
@@ -480,7 +499,7 @@ class PPOTrainer:
 
     def _finish(self) -> dict:
         best_reward, best_iteration = self.metrics.best()
-        eval_return, eval_success = self.metrics.last_eval()
+        final_eval = {f"final_{k}": v for k, v in self.metrics.last_eval(self.eval_keys).items()}
         cfg = self.cfg
         summary = {
             "complete": True,
@@ -496,8 +515,7 @@ class PPOTrainer:
             "fps": self.frames / max(self.wall_time, 1e-9),
             "best_reward": best_reward,
             "best_iteration": best_iteration,
-            "final_eval_return": eval_return,
-            "final_eval_success": eval_success,
+            **final_eval,  # final_eval_return, final_eval_success, and the task's outcomes
             "versions": library_versions(),
         }
         plot_learning_curve(

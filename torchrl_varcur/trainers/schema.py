@@ -65,16 +65,46 @@ def _number(value, what: str, *, low=None, high=None, strict_low=False) -> None:
         raise ValueError(f"{what} must be <= {high}, got {value!r}")
 
 
+#: The decoy tasks' own keys (spec section 11), passed to ``PandaReachDecoy``.
+DECOY_KEYS = ("delta", "delta_sparse", "decoy_distance", "goal_distance", "min_angle")
+
+
 @dataclass
 class EnvConfig:
-    """The Panda task (``conf/env/``)."""
+    """The Panda task (``conf/env/``); the decoy tasks take ``delta`` (dense: the decoy is
+    worth ``-delta``), ``delta_sparse``, the ``decoy_distance`` and ``goal_distance`` ranges
+    ``[low, high]`` from the start and ``min_angle`` (degrees between their directions)."""
 
     name: PandaTask = MISSING
     num_threads: int = 1  # threads stepping the physics copies; the result does not depend on it
+    delta: float | None = None
+    delta_sparse: float | None = None
+    decoy_distance: list[float] | None = None
+    goal_distance: list[float] | None = None
+    min_angle: float | None = None
 
     def __post_init__(self):
         self.name = PandaTask.parse(self.name, "env.name")
         _integer(self.num_threads, "env.num_threads")
+        given = [k for k in DECOY_KEYS if getattr(self, k) is not None]
+        if given and "Decoy" not in self.name.value:
+            raise ValueError(
+                f"env.{given[0]} is a key of the decoy tasks (PandaReachDecoy*), not of "
+                f"{self.name.value}"
+            )
+        if given:
+            from torchrl_varcur.envs.suite import make_task
+
+            make_task(self.name.value, **self.task_kwargs())  # the task's own checks, now
+
+    def task_kwargs(self) -> dict:
+        """The task options this config sets (the decoy keys that are not None)."""
+        out = {}
+        for key in DECOY_KEYS:
+            value = getattr(self, key)
+            if value is not None:
+                out[key] = list(value) if key.endswith("distance") else value
+        return out
 
 
 @dataclass

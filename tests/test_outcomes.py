@@ -1,0 +1,70 @@
+"""Per-episode outcomes of a rollout against a naive loop over its episodes."""
+
+import math
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from torchrl_varcur.trainers.outcomes import episode_outcomes
+
+
+def rollout(seed=0, N=4, T=23, L=7):
+    """Episodes of length L, the first one of some rows begun before the rollout."""
+    g = torch.Generator().manual_seed(seed)
+    offset = torch.randint(0, L, (N, 1), generator=g)
+    step = (torch.arange(T)[None] + offset) % L  # step_count at each step
+    done = step == L - 1
+    obs = torch.randn(N, T, 18, generator=g)
+    return TensorDict(
+        {
+            "step_count": step[..., None],
+            "observation": obs,
+            "next": {
+                "observation": obs + torch.randn(N, T, 18, generator=g) * 0.1,
+                "done": done[..., None],
+                "success": (torch.rand(N, T, 1, generator=g) < 0.5),
+                "trapped": (torch.rand(N, T, 1, generator=g) < 0.3),
+                "touching": (torch.rand(N, T, 1, generator=g) < 0.05),
+            },
+        },
+        [N, T],
+    )
+
+
+def naive(td):
+    out = {"success": [], "trapped": [], "touch_rate": [], "cube_moved": []}
+    N, T = td.shape
+    for n in range(N):
+        start = None
+        for t in range(T):
+            if td["step_count"][n, t, 0] == 0:
+                start = t
+            if td["next", "done"][n, t, 0] and start is not None:
+                out["success"].append(float(td["next", "success"][n, t, 0]))
+                out["trapped"].append(float(td["next", "trapped"][n, t, 0]))
+                out["touch_rate"].append(float(td["next", "touching"][n, start : t + 1].any()))
+                a = td["observation"][n, start, 6:9].numpy()
+                b = td["next", "observation"][n, t, 6:9].numpy()
+                out["cube_moved"].append(float(np.linalg.norm(b - a)))
+                start = None
+    return {k: np.mean(v) if v else math.nan for k, v in out.items()}
+
+
+def test_episode_outcomes_match_a_loop_over_the_episodes():
+    for seed in range(5):
+        td = rollout(seed)
+        ours, reference = episode_outcomes(td, prefix="eval_"), naive(td)
+        assert set(ours) == {f"eval_{k}" for k in reference}
+        for key, value in reference.items():
+            assert ours[f"eval_{key}"] == np.float32(value) or math.isclose(
+                ours[f"eval_{key}"], value, rel_tol=1e-6
+            ), (seed, key)
+
+
+def test_only_the_task_s_outcomes_and_nan_without_a_complete_episode():
+    td = rollout().exclude(("next", "trapped"), ("next", "touching"))
+    assert set(episode_outcomes(td)) == {"success"}
+    short = rollout(T=3, L=7)
+    short["step_count"] = short["step_count"] + 1  # every row begun before the rollout
+    assert all(math.isnan(v) for v in episode_outcomes(short).values())

@@ -1,0 +1,58 @@
+"""Per-episode outcomes of a rollout: success, and where the task has them, trapped (the
+decoy), touched and how far the cube moved (Push) (spec section 11)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_varcur.envs.tasks import PandaPush
+
+_CUBE = PandaPush.observation_layout["cube_pos"]
+
+
+def episode_outcomes(rollout: TensorDictBase, prefix: str = "") -> dict[str, float]:
+    """Means over the episodes that start and end inside ``rollout`` (``[N, T]``):
+
+    * ``success``: the episode ended within the threshold of the goal;
+    * ``trapped`` (with ``("next", "trapped")``): it ended within the threshold of the decoy;
+    * ``touch_rate`` (with ``("next", "touching")``): the hand or a finger touched the cube
+      at some step; ``cube_moved``: distance [m] between the cube at the episode's start
+      and at its end (from the raw ``"observation"``).
+
+    An episode starts where ``"step_count"`` is 0 (TorchRL's ``StepCounter``) and ends at
+    ``("next", "done")``; episodes cut by the rollout's ends are left out. With no complete
+    episode every value is NaN. Keys are ``prefix + name``.
+    """
+    done = rollout.get(("next", "done"))[..., 0]
+    step = rollout.get("step_count")[..., 0]
+    # The step at which each step's episode began: a running max of episode-start indices.
+    index = torch.arange(done.shape[-1], device=done.device).expand_as(done)
+    begin = torch.where(step == 0, index, torch.full_like(index, -1)).cummax(-1).values
+    complete = done & (begin >= 0) & (step.gather(-1, begin.clamp_min(0)) == 0)
+    out = {}
+    names = [("success", ("next", "success"))]
+    if ("next", "trapped") in rollout.keys(True):
+        names.append(("trapped", ("next", "trapped")))
+    for name, key in names:
+        out[prefix + name] = _mean(rollout.get(key)[..., 0][complete].float())
+    if ("next", "touching") in rollout.keys(True):
+        touching = rollout.get(("next", "touching"))[..., 0].long()
+        # Touches so far in the episode: cumulative counts reset at each start.
+        total = touching.cumsum(-1)
+        before = total.gather(-1, (begin - 1).clamp_min(0))
+        before = torch.where(begin > 0, before, torch.zeros_like(before))
+        touched = (total - before) > 0
+        out[prefix + "touch_rate"] = _mean(touched[complete].float())
+        start = rollout.get("observation")[..., _CUBE]
+        start = start.gather(-2, begin.clamp_min(0)[..., None].expand_as(start))
+        end = rollout.get(("next", "observation"))[..., _CUBE]
+        moved = torch.linalg.vector_norm(end - start, dim=-1)
+        out[prefix + "cube_moved"] = _mean(moved[complete])
+    return out
+
+
+def _mean(x: torch.Tensor) -> float:
+    return x.mean().item() if x.numel() else math.nan

@@ -89,6 +89,8 @@ def run(
     )
     rewards = []
     for i, rollout in enumerate(collector):
+        # The env's reward, before the value estimator shapes it (placement=reward, RND).
+        rewards.append(rollout["next", "reward"].mean().item())
         loss.value_estimator(rollout)  # GAE and sigma_hat, once per rollout
         buffer.extend(rollout.reshape(-1))
         for _ in range(epochs):
@@ -98,7 +100,6 @@ def run(
                 optim.zero_grad()
                 total.backward()
                 optim.step()
-        rewards.append(rollout["next", "reward"].mean().item())
         log(
             f"iter {i:3d}  reward {rewards[-1]:8.3f}  variance_bonus {terms.get('variance_bonus_mean', torch.nan):.4f}"
         )

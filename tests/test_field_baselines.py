@@ -53,11 +53,14 @@ def test_rnd_is_the_intrinsic_reward_added_before_gae_and_rnd_loss_trains_the_pr
         td["next", "reward"], reward + 0.06 * td["next", "intrinsic_reward"], rtol=0, atol=0
     )
     flat = td.reshape(-1)
-    torch.manual_seed(3)
+    mask_state = rnd_loss.get_extra_state()["rng_state"]
+    global_state = torch.get_rng_state()
     out = loss(flat)
-    torch.manual_seed(3)
-    reference = rnd_loss(flat)["loss_predictor"]  # TorchRL's masked mean, same mask draws
-    # The ClipPPO terms draw nothing at random here, so the mask draws line up.
+    # RND's mask comes from its own stream: torch's global one is untouched ...
+    assert torch.equal(torch.get_rng_state(), global_state)
+    # ... and the loss is TorchRL's RNDLoss (its masked mean) with that stream's draws.
+    torch.set_rng_state(mask_state)
+    reference = RNDLoss.forward(rnd_loss, flat)["loss_predictor"]
     torch.testing.assert_close(out["loss_variance_net"], reference)
     out["loss_variance_net"].backward()
     assert all(p.grad is not None for p in rnd_loss.predictor_network.parameters())
@@ -152,3 +155,105 @@ def test_the_field_variants_keep_torchrl_s_other_estimators():
     loss.value_estimator(td)
     assert torch.isfinite(td["variance_target"]).all()
     assert isinstance(td, TensorDict)
+
+
+def test_td_error_is_the_critic_s_under_reward_placement_and_as_run_time_limits():
+    actor, critic = make_actor_critic()
+    td = make_rollout(actor)
+    truncated = td["next", "done"] & ~td["next", "terminated"]
+    assert truncated.any()
+    # Reward placement: delta is the TD error of the shaped reward GAE used; time limits
+    # taken as terminations (as-run): no bootstrap after them.
+    loss = variant_loss(
+        "tdv", actor, critic, placement="reward", truncation_as_termination=True, **KW
+    )
+    loss.value_estimator(td)
+    with torch.no_grad():
+        v, v1 = critic(td.clone())["state_value"], critic(td["next"].clone())["state_value"]
+    live = (~td["next", "done"]).float()  # terminated = done, as the as-run estimator saw it
+    shaped = td["next", "reward_extrinsic"] + 0.06 * td["variance_bonus"]
+    torch.testing.assert_close(td["next", "reward"], shaped)
+    torch.testing.assert_close(td["td_error"], shaped + 0.99 * live * v1 - v, rtol=1e-5, atol=1e-6)
+    assert torch.equal(td["next", "terminated"] | truncated, td["next", "done"])  # flags kept
+
+
+def test_bonus_norm_with_reward_placement_merges_once_though_the_signal_runs_twice():
+    actor, critic = make_actor_critic()
+    loss = variant_loss("tdv", actor, critic, placement="reward", bonus_norm="running_std", **KW)
+    td = make_rollout(actor)
+    reward = td["next", "reward"].clone()
+    loss.value_estimator(td)
+    rms = loss.value_estimator.bonus_rms
+    reference = RunningMeanStd(shape=())
+    reference.update(td["variance_bonus_raw"])
+    assert torch.equal(rms.count, reference.count)
+    bonus = td["variance_bonus_raw"] / reference.var.sqrt()
+    torch.testing.assert_close(td["variance_bonus"], bonus)
+    torch.testing.assert_close(td["next", "reward"], reward + 0.06 * bonus)
+
+
+def test_new_targets_take_time_on_any_dimension():
+    from torchrl_varcur.variance.functional import (
+        remaining_count,
+        remaining_count_target,
+        remaining_variance_target,
+        return_variance_target,
+        segment_variance,
+    )
+
+    g = torch.Generator().manual_seed(0)
+    r, j, s, n1 = (torch.rand(3, 17, 1, generator=g) + 1 for _ in range(4))
+    done = torch.rand(3, 17, 1, generator=g) < 0.2
+    term = done & (torch.rand(3, 17, 1, generator=g) < 0.5)
+
+    def targets(x, time_dim):
+        r, j, s, n1, done, term = x
+        v, n = (
+            segment_variance(r, done, time_dim=time_dim),
+            remaining_count(done, time_dim=time_dim),
+        )
+        return (
+            remaining_count_target(n.float(), n1, done, time_dim=time_dim),
+            remaining_variance_target(v, n.float(), s, n1, done, time_dim=time_dim),
+            return_variance_target(r, j, done, term, 0.8, time_dim=time_dim),
+        )
+
+    data = (r, j, s, n1, done, term)
+    time_first = [x.transpose(0, 1) for x in data]  # [T, B, 1], time_dim=0
+    for a, b in zip(targets(data, -2), targets(time_first, 0), strict=True):
+        torch.testing.assert_close(a, b.transpose(0, 1))
+
+
+def test_rnd_under_the_objective_placement_trains_like_original(tmp_path):
+    # RND's mask is drawn from its own stream: under the paper form, where the term is
+    # inert, actor and critic end bitwise equal to original's (the predictor trains apart).
+    from torchrl_varcur.trainers import PPOTrainer
+
+    from .test_trainer import make_cfg
+
+    runs = {}
+    for variant in ("original", "rnd"):
+        trainer = PPOTrainer(make_cfg(f"variant={variant}", "form=paper"), tmp_path / variant)
+        trainer.fit()
+        runs[variant] = trainer
+    for net in ("actor", "critic"):
+        for a, b in zip(
+            getattr(runs["original"], net).parameters(),
+            getattr(runs["rnd"], net).parameters(),
+            strict=True,
+        ):
+            assert torch.equal(a, b), net
+    assert runs["rnd"].metrics.rows[-1]["loss_variance_net"] > 0
+
+
+def test_rnd_refuses_what_it_cannot_do():
+    actor, critic = make_actor_critic()
+    with pytest.raises(ValueError, match="reduction='mean'"):
+        variant_loss("rnd", actor, critic, reduction="sum", **KW)
+    from torchrl_varcur.variance.rnd import RNDBonus
+
+    stock = RNDLoss(torch.nn.Linear(3, 4), torch.nn.Linear(3, 4))
+    with pytest.warns(UserWarning, match="raw observations"):
+        RNDBonus(stock)
+    with pytest.raises(ValueError, match="has none"):
+        realise(get_variant("original"), Form("effective", bonus_norm="running_std"))

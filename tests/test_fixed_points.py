@@ -45,7 +45,7 @@ L, T = 12, 5  # episode length (time limit), rollout length: the cuts fall at ev
 REWARD = torch.tensor([2 * math.sin(k) + 0.3 * k for k in range(L)], dtype=torch.float64)
 
 
-def ev_stream():
+def ev_stream(T=T):
     """lcm(L, T) steps cut into rollouts of T: every (state, phase) pair once."""
     steps = math.lcm(L, T)
     k = torch.arange(steps) % L
@@ -84,13 +84,13 @@ def reference_fixed_point():
     return S, N
 
 
-def iterate_ev(targets: str, iterations: int):
+def iterate_ev(targets: str, iterations: int, rollout_length=T):
     table = Table(torch.full((L,), 3.0), torch.full((L,), 2.0))
     net = TensorDictModule(table, in_keys=["state"], out_keys=["var_pred", "count_pred"])
     estimator = PooledVarianceEstimator(net, kappa=0.99, lmbda=0.95, targets=targets)
     history = []
     for _ in range(iterations):
-        td = estimator(ev_stream())
+        td = estimator(ev_stream(rollout_length))
         table.columns = [
             group_mean(td["variance_target"], td["state"], L),
             group_mean(td["count_target"], td["state"], L, geometric=True),
@@ -108,11 +108,21 @@ def test_ev_revision_2_targets_reach_their_fixed_point_on_time_limited_episodes(
     np.testing.assert_allclose(S.numpy(), S_ref, rtol=1e-10, atol=1e-12)
     for a, b in zip(history[-2], history[-1], strict=True):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
-    # Where no cut intervenes (the rollout reaches the episode's end) the target is the
-    # population variance of the remaining rewards.
-    assert S[L - 1].item() == 0.0
-    # The pooled variance stays on the scale of the rewards' own variance.
-    assert S.max().item() < 2 * float(np.var(REWARD.numpy()))
+    # The pooled variance stays on the scale of the rewards' own variance; eq. 11's pooling
+    # leaves out the gap between the pieces' means, so across cuts it sits below the
+    # variance of the remaining rewards (here 0.49-0.80 x of it).
+    remaining = np.array([np.var(REWARD[k:].numpy()) for k in range(L)])
+    ratio = S.numpy()[:-1] / remaining[:-1]
+    assert S[L - 1].item() == 0.0 and (ratio > 0.3).all() and (ratio < 1.0).all()
+
+
+def test_ev_revision_2_targets_are_the_remaining_variance_where_no_cut_intervenes():
+    # Rollouts aligned with the episodes: every segment reaches its episode's end, and the
+    # fixed point is the population variance of the rewards still to come, known exactly.
+    S, N = iterate_ev("remaining", 2, rollout_length=L)[-1]
+    remaining = [float(np.var(REWARD[k:].numpy())) for k in range(L)]
+    np.testing.assert_allclose(S.numpy(), remaining, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(N.numpy(), L - np.arange(L), rtol=1e-12)
 
 
 def test_ev_as_run_targets_diverge_on_the_same_episodes():

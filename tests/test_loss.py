@@ -35,17 +35,22 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SIGNAL_VARIANTS = sorted(v for v, row in VARIANTS.items() if row.signal is not None)
 
 
-def realisable(variant, form) -> bool:
-    """Whether ``variant`` exists in ``form`` (the field baselines have no as-run form)."""
-    try:
-        realise(get_variant(variant), get_form(form))
-    except ValueError:
-        return False
-    return True
+# The only pairs that do not exist: the field baselines have no as-run form.
+REFUSED = {(v, "thesis_as_run") for v in ("tdv", "tdvad", "rnd")}
 
 
 def pairs(variants, forms):
-    return [(v, f) for v in variants for f in forms if realisable(v, f)]
+    return [(v, f) for v in variants for f in forms if (v, f) not in REFUSED]
+
+
+def test_exactly_the_listed_pairs_are_refused():
+    for v in VARIANTS:
+        for f in FORMS:
+            if (v, f) in REFUSED:
+                with pytest.raises(ValueError, match="never ran"):
+                    realise(get_variant(v), get_form(f))
+            else:
+                realise(get_variant(v), get_form(f))
 
 
 def make_actor_critic(seed=0):
@@ -272,11 +277,15 @@ def test_every_variant_and_form_runs(variant, form):
     kw = {k: v for k, v in KW.items() if k != "entropy_bonus"}
     loss = variant_loss(variant, actor, critic, form=form, **kw)
     loss.value_estimator(td)
+    state = {k: v.clone() for k, v in loss.state_dict().items() if torch.is_tensor(v)}
+    extra = {k: v for k, v in loss.state_dict().items() if not torch.is_tensor(v)}
     torch.manual_seed(0)  # the entropy of a TanhNormal is a sample estimate
     out = loss(td.reshape(-1))
     for key, value in out.items():
         assert torch.isfinite(value).all(), key
-    # The trainer indexes minibatches of only the loss's in_keys: same result.
+    # The trainer indexes minibatches of only the loss's in_keys: same result (from the same
+    # state: RND's mask stream is the loss's own).
+    loss.load_state_dict({**state, **extra})
     torch.manual_seed(0)
     selected = loss(td.reshape(-1).select(*loss.in_keys, strict=False))
     torch.testing.assert_close(selected, out, rtol=0, atol=0)

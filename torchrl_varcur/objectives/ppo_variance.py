@@ -156,6 +156,11 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         if variance_estimator is not None and not isinstance(variance_estimator, nn.Module):
             raise TypeError("variance_estimator must be a TensorDict module (nn.Module)")
         super().__init__(actor_network, critic_network, **kwargs)
+        if isinstance(variance_estimator, RNDBonus) and self.reduction != "mean":
+            raise ValueError(
+                f"RND's predictor loss is RNDLoss's masked mean: it needs reduction='mean' "
+                f"(got {self.reduction!r})"
+            )
         self.variance_estimator = variance_estimator
         self.variance_coeff = float(variance_coeff)
         self.placement = placement.value
@@ -350,7 +355,12 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         signal = getattr(self, "variance_estimator", None)
         if signal is not None:
             extra.append(keys.variance_bonus)
-            extra += [k for k in signal.in_keys + signal.out_keys if k not in extra]
+            # Everything the signal reads and writes, but the TD error: only the value
+            # estimator uses it (for the targets), never a minibatch.
+            td_error = getattr(signal.tensor_keys, "td_error", None)
+            extra += [
+                k for k in signal.in_keys + signal.out_keys if k not in extra and k != td_error
+            ]
             if self.placement == "reward":
                 extra.append(("next", keys.reward_extrinsic))
         self._in_keys = list(dict.fromkeys([*self._in_keys, *extra]))

@@ -39,7 +39,13 @@ class VarianceValueEstimator(TensorDictModuleBase):
 
     With ``bonus_norm="running_std"``, ``sigma_hat`` is divided by its running standard
     deviation (TorchRL's ``RunningMeanStd``, merged once per rollout, in the state dict) as
-    soon as it is computed; the raw signal stays under ``"variance_bonus_raw"``.
+    soon as it is computed; the raw signal stays under ``"variance_bonus_raw"``, which marks
+    the rollout as merged (later calls on it only divide). Call it on the rollout, as the
+    trainer and TorchRL's scripts do: a loss left to estimate on a minibatch works on a
+    copy, which merges on every call.
+
+    With ``placement="reward"`` the TD error is that of the shaped reward GAE used (the
+    critic's own), so TD variance estimates the variance of the shaped return.
 
     Args:
         advantage_estimator: a TorchRL value estimator, e.g. ``GAE(...)``.
@@ -166,7 +172,9 @@ class VarianceValueEstimator(TensorDictModuleBase):
     def in_keys(self) -> list:
         keys = list(self.advantage_estimator.in_keys)
         if self.variance_estimator is not None:
-            keys += [k for k in self.variance_estimator.in_keys if k not in keys]
+            own = self._own_keys  # written here before the signal reads them
+            written = {own.td_error, ("next", own.reward_extrinsic)}
+            keys += [k for k in self.variance_estimator.in_keys if k not in keys + [*written]]
         return keys
 
     @property
@@ -274,9 +282,17 @@ class VarianceValueEstimator(TensorDictModuleBase):
                 f"the TD error needs {keys.value!r} and {('next', keys.value)!r}, which the "
                 f"advantage estimator ({type(self.advantage_estimator).__name__}) did not write"
             )
+        if getattr(self.advantage_estimator, "auto_reset_env", False):
+            raise ValueError(
+                "the TD error of an auto-reset env (auto_reset_env=True) is not implemented: "
+                "its next values belong to the next episode"
+            )
         reward = tensordict.get(("next", keys.reward))
         live = (~tensordict.get(("next", keys.terminated)).bool()).to(value.dtype)
         gamma = torch.as_tensor(self.advantage_estimator.gamma, dtype=value.dtype)
+        steps = tensordict.get(keys.steps_to_next_obs, None)
+        if steps is not None:  # multi-step transitions, as GAE discounts them
+            gamma = gamma ** steps.view_as(reward)
         return reward + gamma * live * next_value - value
 
     def value_estimate(self, tensordict, *args, **kwargs):

@@ -331,7 +331,7 @@ def realise(variant: Variant, form: Form) -> VarianceSpec:
     * the field baselines (``tdv``, ``rnd``) refuse the thesis code's EV network choices
       (clipped, c3-scaled network loss): the thesis never ran them, so there is no as-run
       form to reproduce; RND refuses ``bonus_norm`` (RNDTransform already divides by the
-      running std);
+      running std), and ``bonus_norm`` needs a signal;
     * reward placement cannot divide by the advantage.
     """
     division = variant.division
@@ -357,6 +357,11 @@ def realise(variant: Variant, form: Form) -> VarianceSpec:
                 "variant 'rnd': RNDTransform already divides the intrinsic reward by its running "
                 f"std; form.bonus_norm must be none (got {form.bonus_norm})"
             )
+    if variant.signal is None and form.bonus_norm != BonusNorm.none:
+        raise ValueError(
+            f"form.bonus_norm={form.bonus_norm} normalises a signal, and variant "
+            f"{variant.name!r} has none"
+        )
     if variant.signal is not None:
         check_placement(placement, division)
     return VarianceSpec(

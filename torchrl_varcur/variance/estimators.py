@@ -284,8 +284,11 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
     terminated or truncated). Writes ``"variance_bonus"`` and the network's targets
     ``"variance_target"`` and ``"count_target"`` (spec section 3, revision 2):
 
-    * ``targets="remaining"`` (default): the pooled variance of, and the number of, the rewards
-      still to come in the episode; both bootstrap from the predictions after the segment's
+    * ``targets="remaining"`` (default): the number of the rewards still to come in the
+      episode, and their variance pooled as eq. 11 pools (the within-piece variances of the
+      segment and of the prediction after it, weighted by ``n - 1``; the gap between the
+      pieces' means is not counted, so at a horizon cut it is below the population variance
+      of the remaining rewards); both bootstrap from the predictions after the segment's
       last step only where the rollout's horizon cut the episode, so both have a fixed point;
     * ``targets="as_run"``: the thesis code's ``sigma_hat`` and ``n + N_t + N_t1`` (with
       ``N_t1 = 1`` at every ``done``), which diverge on tasks that end by a time limit.
@@ -465,8 +468,7 @@ class TDVarianceEstimator(VarianceBonusBase):
         **kwargs,
     ):
         for name, value in (("gamma", gamma), ("lmbda", lmbda)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value}")
+            _check_unit(value, name)
         super().__init__(**kwargs)
         self.variance_network = variance_network
         self.gamma = float(gamma)
@@ -482,9 +484,11 @@ class TDVarianceEstimator(VarianceBonusBase):
         return (self.gamma * self.lmbda) ** 2
 
     def follow_lmbda(self, lmbda: float) -> None:
+        _check_unit(lmbda, "lmbda")
         self.lmbda = float(lmbda)
 
     def follow_gamma(self, gamma: float) -> None:
+        _check_unit(gamma, "gamma")
         self.gamma = float(gamma)
 
     @property
@@ -517,6 +521,11 @@ class TDVarianceEstimator(VarianceBonusBase):
         """``(J(s) - target)^2`` per sample."""
         target = tensordict.get(self._tensor_keys.variance_target).detach()
         return (self.predict(tensordict) - target).pow(2)
+
+
+def _check_unit(value, name: str) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be in [0, 1], got {value}")
 
 
 def _clipped_half_se(pred, old, target, clip: float) -> torch.Tensor:

@@ -203,7 +203,9 @@ def remaining_variance_target(
     """Variance target: ``v_t`` where the episode ended at the segment's end ``e``; at a horizon
     cut ``[(n_t-1) v_t + (N_e1-1) S_e1] / (n_t + N_e1 - 2)`` (``v_t`` where that denominator
     is not positive), with ``(S_e1, N_e1)`` the predictions after ``e`` (spec section 3,
-    revision 2): the pooled variance of the episode's remaining rewards, as a fixed point.
+    revision 2). Its fixed point is the population variance of the remaining rewards where
+    no cut intervenes; across a cut it pools the two pieces' variances without the gap
+    between their means, as eq. 11 does.
     """
     ended = at_segment_end(done.bool(), done, time_dim=time_dim)
     s1 = at_segment_end(next_var_pred, done, time_dim=time_dim)
@@ -222,7 +224,8 @@ def return_variance_target(
 ) -> torch.Tensor:
     """``sum_{l=0}^{e-t} g^l x_{t+l} + g^(e-t+1) (1 - terminated_e) J(s_{e+1})``, ``g`` the
     meta-discount: the TD-variance target of Sherstan et al. (2018) with meta-reward
-    ``x = delta^2`` and ``g = (gamma lmbda)^2`` (spec section 10), in O(T).
+    ``x = delta^2`` and ``g = (gamma lmbda)^2`` (spec section 10), vectorised (one
+    :func:`discounted_segment_sum`: ceil(log2 T) passes, no loop over steps).
 
     The bootstrap ``g J(s_{e+1})`` is added to the meta-reward at the segment's last step
     where the episode was truncated or cut by the horizon (0 where it terminated), so that

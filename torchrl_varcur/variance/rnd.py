@@ -12,6 +12,7 @@ checkpoints and sweeps serve RND as they serve the thesis' signals.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -40,9 +41,11 @@ class EagerRNDTransform(RNDTransform):
       Knowing the observation size up front, this subclass builds them at once, so
       ``RNDLoss(obs_rms=transform.obs_rms)`` shares the very statistics the transform updates
       (and a checkpoint holds them from cycle 0);
-    * it updates them only in ``training`` mode, but ``TransformedEnv`` and ``Compose`` put
-      every transform they receive in ``eval`` mode: attached to an env, its statistics stay
-      at their initial values (unit variance) for ever. Here ``update_stats`` (default
+    * it updates them only in ``training`` mode, and the module mode is shared with every
+      other transform: ``TransformedEnv(env, transform)``, ``env.append_transform`` and
+      ``Compose.append`` call ``eval()`` on what they receive (so statistics never update
+      unless the user calls ``env.train()``, which switches every transform of the env at
+      once), and any later ``eval()`` stops them silently. Here ``update_stats`` (default
       True) decides instead.
 
     The intrinsic reward itself is ``RNDTransform``'s.
@@ -65,16 +68,42 @@ class EagerRNDTransform(RNDTransform):
 
 
 class RNDPredictorLoss(RNDLoss):
-    """TorchRL's ``RNDLoss`` with the ``in_keys`` every TensorDict module declares.
+    """TorchRL's ``RNDLoss`` with declared ``in_keys`` and a random stream of its own.
 
-    Why a subclass: torchrl 0.15's ``RNDLoss`` defines ``out_keys`` but no ``in_keys``, so
-    ``repr()`` of it (and of any module holding it) raises ``AttributeError``, and key
-    selection cannot see what it reads. Its loss is unchanged.
+    Why a subclass (torchrl 0.15):
+
+    * ``RNDLoss`` defines ``out_keys`` but no ``in_keys``, so ``repr()`` of it (and of any
+      module holding it) raises ``AttributeError``, and key selection cannot see what it
+      reads;
+    * it draws its ``update_fraction`` mask with ``torch.rand`` from torch's global stream,
+      which the trainer's minibatch shuffles and action sampling also draw from: a run with
+      RND would shift every later draw, and under the objective placement would not train
+      like ``original``. Here the mask comes from a generator state of its own (seeded with
+      ``seed``, saved in the state dict), so adding RND leaves the global stream alone.
+
+    The loss itself is ``RNDLoss``'s.
     """
+
+    def __init__(self, *args, seed: int = 0, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._rng_state = torch.Generator().manual_seed(int(seed)).get_state()
 
     @property
     def in_keys(self) -> list:
         return [self.tensor_keys.observation]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with torch.random.fork_rng(devices=[]):  # the global CPU state is restored after
+            torch.set_rng_state(self._rng_state)
+            out = super().forward(tensordict)
+            self._rng_state = torch.get_rng_state()
+        return out
+
+    def get_extra_state(self):
+        return {"rng_state": self._rng_state}
+
+    def set_extra_state(self, state) -> None:
+        self._rng_state = state["rng_state"]
 
 
 def _embedding_net(in_features: int, num_cells, embedding: int) -> nn.Module:
@@ -100,7 +129,7 @@ def make_rnd(
     Target and predictor are ``num_cells`` ReLU MLPs to an ``embedding``-sized output, drawn
     from a generator seeded with ``seed`` (torch's global stream is untouched). The transform
     reads ``in_key`` of the next observation; the loss reads ``("next", in_key)`` and keeps
-    RND's ``update_fraction`` (25 %) of each minibatch.
+    RND's ``update_fraction`` (25 %) of each minibatch, drawn from a stream of its own.
     """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -115,6 +144,7 @@ def make_rnd(
         obs_rms=transform.obs_rms,
         obs_clip=transform.obs_clip,
         update_fraction=update_fraction,
+        seed=seed,
     )
     loss.set_keys(observation=("next", in_key))
     return transform, loss
@@ -126,7 +156,8 @@ class RNDBonus(VarianceBonusBase):
     ``sigma_hat_t = r_int`` at ``("next", "intrinsic_reward")``, written by an
     ``RNDTransform`` during collection (with the predictor as it was then, as in RND).
     :meth:`network_loss` is ``RNDLoss``'s (its masked mean over the minibatch, broadcast to
-    the batch so that the loss's mean reduction returns it unchanged).
+    the batch so that the loss's mean reduction returns it unchanged: the PPO loss must use
+    ``reduction="mean"``).
 
     Args:
         rnd_loss (RNDLoss): the predictor's loss, sharing networks with the env's transform
@@ -146,6 +177,13 @@ class RNDBonus(VarianceBonusBase):
     def __init__(self, rnd_loss: RNDLoss, **kwargs):
         if not isinstance(rnd_loss, RNDLoss):
             raise TypeError(f"rnd_loss must be a torchrl RNDLoss, got {type(rnd_loss).__name__}")
+        if rnd_loss.obs_rms is None:
+            warnings.warn(
+                "rnd_loss has no obs_rms: the predictor trains on raw observations; if the "
+                "RNDTransform normalises them (its default), the two disagree. make_rnd "
+                "builds a pair that shares the statistics",
+                stacklevel=2,
+            )
         super().__init__(**kwargs)
         self.rnd_loss = rnd_loss
 

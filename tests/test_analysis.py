@@ -122,6 +122,51 @@ def test_signal_table_hand_computed():
     assert np.isnan(table.loc["original", "signal_first"])
 
 
+def _fisher_two_sided(a, b, c, d):
+    """Fisher's exact test by hand: the hypergeometric tables as likely as or less than this one."""
+    from math import comb
+
+    n1, n2, k = a + b, c + d, a + c
+    p = lambda x: comb(n1, x) * comb(n2, k - x) / comb(n1 + n2, k)  # noqa: E731
+    observed = p(a)
+    return sum(p(x) for x in range(max(0, k - n2), min(k, n1) + 1) if p(x) <= observed * (1 + 1e-7))
+
+
+def test_outcome_table_against_hand_computed_fisher_and_chi_square():
+    from torchrl_varcur.analysis.outcomes import outcome_table
+
+    success = {
+        "original": [0, 0, 0.2, 0, 0.9, 0, 0, 0, 0, 0.1],
+        "tv": [1, 0.8, 0.6, 1, 0, 1, 0.4, 1, 0.9, 1],
+        "ev": [0, 1, 0, 0, 0.7, 0, 0, 0, 0, 0],
+    }
+    rows = []
+    for variant, values in success.items():
+        for seed, s in enumerate(values):
+            rows.append(
+                {
+                    "env": "D",
+                    "variant": variant,
+                    "seed": seed,
+                    "final_eval_success": s,
+                    "final_eval_trapped": 1.0 - s if s < 0.5 else 0.0,
+                }
+            )
+    table = outcome_table(pd.DataFrame(rows)).set_index("variant")
+    assert table.loc["tv", "solved"] == 8 and table.loc["original", "solved"] == 1
+    assert table.loc["original", "trapped"] == 9
+    # tv: 8 of 10 against original's 1 of 10.
+    assert table.loc["tv", "fisher_p"] == pytest.approx(_fisher_two_sided(8, 2, 1, 9), rel=1e-9)
+    assert table.loc["ev", "fisher_p"] == pytest.approx(_fisher_two_sided(2, 8, 1, 9), rel=1e-9)
+    assert np.isnan(table.loc["original", "fisher_p"])
+    # Holm over the two tests: the smaller p doubled, the larger max(own, that).
+    p_tv, p_ev = table.loc["tv", "fisher_p"], table.loc["ev", "fisher_p"]
+    assert table.loc["tv", "fisher_p_holm"] == pytest.approx(min(1, 2 * p_tv))
+    assert table.loc["ev", "fisher_p_holm"] == pytest.approx(max(min(1, 2 * p_tv), min(1, p_ev)))
+    chi2 = sps.chi2_contingency([[1, 9], [2, 8], [8, 2]], correction=False).pvalue
+    assert table.loc["tv", "chi2_p"] == pytest.approx(chi2, rel=1e-9)
+
+
 def test_robust_aggregates_hand_computed():
     assert iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
     assert probability_of_improvement([3, 2], [1, 2]) == pytest.approx((1 + 1 + 1 + 0.5) / 4)

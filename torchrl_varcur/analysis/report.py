@@ -25,6 +25,7 @@ from torchrl_varcur.analysis.figures import (
     learning_curves,
     performance_profile_plot,
 )
+from torchrl_varcur.analysis.outcomes import outcome_table
 from torchrl_varcur.analysis.robust import improvement_table, iqm_table, performance_profile
 from torchrl_varcur.analysis.signals import signal_table
 from torchrl_varcur.analysis.stats import (
@@ -119,6 +120,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
     }
     tables["summary"] = summary_table(done, tables["iqm"], tables["tukey"])
     tables["signals"] = signal_table(curves, done, REFERENCE)
+    tables["outcomes"] = outcome_table(done, REFERENCE) if len(done) else pd.DataFrame()
     for name, table in tables.items():
         atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
     figures = []
@@ -310,6 +312,8 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         *[("img", f) for f in headline],
         ("table", _summary_display(tables["summary"])),
         ("list", reading(tables)),
+        ("h3", "Runs that solved the task (and ended trapped), against original (Fisher)"),
+        ("table", _fmt_table(tables["outcomes"].dropna(axis=1, how="all"))),
         ("h3", "The signal over training (mean variance_bonus_mean) and the cost (wall time)"),
         ("table", _fmt_table(tables["signals"])),
         ("h2", "Runs"),

@@ -1,0 +1,91 @@
+"""Outcomes as proportions of runs: how many runs of each variant solved the task or ended
+trapped at the decoy, tested against ``original`` (Fisher's exact test) and across all
+variants (chi-square), one observation per run (spec section 11)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+from statsmodels.stats.contingency_tables import Table
+from statsmodels.stats.multitest import multipletests
+
+#: A run *solved* the task when at least this fraction of its final evaluation episodes
+#: ended in success, and ended *trapped* when at least this fraction ended at the decoy.
+MAJORITY = 0.5
+OUTCOME_COLUMNS = [
+    "env",
+    "variant",
+    "runs",
+    "solved",
+    "solved_frac",
+    "fisher_p",
+    "fisher_p_holm",
+    "chi2_p",
+    "trapped",
+    "trapped_frac",
+    "trapped_fisher_p",
+]
+
+
+def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFrame:
+    """Per env and variant: runs solved (final evaluation success >= 0.5) and, where the task
+    has a decoy, trapped (final trapped rate >= 0.5), with Fisher's exact test of each
+    variant's proportion against ``reference``'s (two-sided, scipy; Holm-adjusted over the
+    variants, statsmodels) and a chi-square test of independence over all variants
+    (statsmodels' ``Table``; NaN where a column of the table is empty)."""
+    rows = []
+    for env, d in done.groupby("env", sort=True):
+        solved = d.assign(_s=d.final_eval_success >= MAJORITY)
+        has_decoy = "final_eval_trapped" in d and d.final_eval_trapped.notna().any()
+        if has_decoy:
+            solved = solved.assign(_t=d.final_eval_trapped >= MAJORITY)
+        counts = solved.groupby("variant", sort=True).agg(
+            runs=("_s", "size"),
+            solved=("_s", "sum"),
+            **({"trapped": ("_t", "sum")} if has_decoy else {}),
+        )
+        chi2 = _chi2(counts[["solved"]].assign(unsolved=counts.runs - counts.solved))
+        ref = counts.loc[reference] if reference in counts.index else None
+        env_rows = []
+        for variant, c in counts.iterrows():
+            row = {
+                "env": env,
+                "variant": variant,
+                "runs": int(c.runs),
+                "solved": int(c.solved),
+                "solved_frac": c.solved / c.runs,
+                "fisher_p": _fisher(c, ref, "solved", variant == reference),
+                "chi2_p": chi2,
+            }
+            if has_decoy:
+                row.update(
+                    trapped=int(c.trapped),
+                    trapped_frac=c.trapped / c.runs,
+                    trapped_fisher_p=_fisher(c, ref, "trapped", variant == reference),
+                )
+            env_rows.append(row)
+        p = np.array([r["fisher_p"] for r in env_rows], dtype=float)
+        tested = ~np.isnan(p)
+        adjusted = np.full_like(p, np.nan)
+        if tested.any():
+            adjusted[tested] = multipletests(p[tested], method="holm")[1]
+        for r, q in zip(env_rows, adjusted, strict=True):
+            r["fisher_p_holm"] = q
+        rows += env_rows
+    return pd.DataFrame(rows).reindex(columns=OUTCOME_COLUMNS)
+
+
+def _fisher(c, ref, column: str, is_reference: bool) -> float:
+    if ref is None or is_reference:
+        return math.nan
+    table = [[c[column], c.runs - c[column]], [ref[column], ref.runs - ref[column]]]
+    return float(sps.fisher_exact(table).pvalue)
+
+
+def _chi2(table: pd.DataFrame) -> float:
+    if len(table) < 2 or (table.sum(axis=0) == 0).any():
+        return math.nan
+    return float(Table(table.to_numpy(float)).test_nominal_association().pvalue)

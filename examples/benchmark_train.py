@@ -8,12 +8,17 @@ minibatches and ``ClipPPOLoss``, with the same networks and PPO hyperparameters 
 Usage: ``python examples/benchmark_train.py [--ppo angorapy] [--cycles 3] [--parallel]``.
 Prints frames/s of both (whole runs, set-up included), their ratio, and where our cycles'
 time goes (env: physics, Panda env, TorchRL transforms; policy inference; estimators; update).
+
+``--variants original,ev,tdv,rnd [--repeats 3]`` instead prices each signal: our trainer
+on each variant in turn (interleaved, ``--repeats`` rounds), the median seconds per cycle
+of each and its ratio to the first variant's.
 """
 
 from __future__ import annotations
 
 import argparse
 import pathlib
+import statistics
 import tempfile
 import time
 import warnings
@@ -68,6 +73,22 @@ def ours(cfg) -> tuple[float, dict, float]:
             stages["collector and env wrapping (rest of collect)"] = rest / len(rows)
     per_cycle = sum(r["time_collect"] + r["time_estimate"] + r["time_update"] for r in rows)
     return trainer.frames / elapsed, stages, per_cycle / len(rows)
+
+
+def variant_costs(overrides: list[str], variants: list[str], repeats: int) -> None:
+    """Median seconds per cycle of each variant over interleaved rounds, and its ratio to the
+    first's (the same process: the ratio, not the absolute time, is the measurement)."""
+    times = {v: [] for v in variants}
+    for _ in range(repeats):
+        for variant in variants:
+            with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+                cfg = compose("config", overrides=[*overrides, f"variant={variant}"])
+            times[variant].append(ours(cfg)[2])
+    base = statistics.median(times[variants[0]])
+    print(f"{' '.join(overrides)}: seconds per cycle, median of {repeats} interleaved rounds")
+    for variant, seconds in times.items():
+        median = statistics.median(seconds)
+        print(f"  {variant:<18s} {median:7.3f} s  {median / base:5.2f} x {variants[0]}")
 
 
 def stock(cfg, parallel: bool) -> tuple[float, float, float]:
@@ -155,6 +176,8 @@ def main() -> None:
         action="store_true",
         help="stock pipeline on ParallelEnv (2 workers' processes)",
     )
+    parser.add_argument("--variants", help="comma-separated: price each variant's signal")
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(1)
     overrides = [
@@ -165,6 +188,9 @@ def main() -> None:
         "logger=none",
     ]
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
+    if args.variants:
+        variant_costs(overrides, args.variants.split(","), args.repeats)
+        return
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("config", overrides=overrides)
     ours_fps, stages, ours_cycle = ours(cfg)

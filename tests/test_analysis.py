@@ -167,6 +167,18 @@ def test_outcome_table_against_hand_computed_fisher_and_chi_square():
     assert table.loc["tv", "chi2_p"] == pytest.approx(chi2, rel=1e-9)
 
 
+def test_runs_on_a_changed_task_are_filed_apart():
+    from torchrl_varcur.trainers.schema import env_label
+
+    default = {"name": "PandaReachDecoyDense", "delta": 0.05, "decoy_distance": [0.08, 0.12]}
+    assert env_label("PandaReachDecoyDense", default) == "PandaReachDecoyDense"
+    changed = {**default, "delta": 0.03, "min_angle": 135.0}
+    assert env_label("PandaReachDecoyDense", changed) == "PandaReachDecoyDense[delta=0.03]"
+    assert env_label("PandaReachDense", {"name": "PandaReachDense", "num_threads": 2}) == (
+        "PandaReachDense"
+    )
+
+
 def test_robust_aggregates_hand_computed():
     assert iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
     assert probability_of_improvement([3, 2], [1, 2]) == pytest.approx((1 + 1 + 1 + 0.5) / 4)
@@ -244,6 +256,18 @@ def test_sweep_through_a_launcher_produces_a_complete_report(launcher, tmp_path)
     done = tables["runs"]
     means = done.groupby("variant").best_reward.mean()
     assert tv["diff_vs_original"] == pytest.approx(means["tv"] - means["original"])
+    # The exported records (what a study commits) collect exactly like the sweep.
+    from torchrl_varcur.analysis.collect import export_records
+
+    sweep_runs, sweep_curves = collect_runs(tmp_path)
+    export = tmp_path.parent / f"{tmp_path.name}_export"
+    assert export_records(tmp_path, export) == 4
+    assert not list(export.rglob("*.pt")) and (export / "multirun.yaml").is_file()
+    exported_runs, exported_curves = collect_runs(export)
+    pd.testing.assert_frame_equal(exported_runs, sweep_runs)
+    pd.testing.assert_frame_equal(exported_curves, sweep_curves)
+    with pytest.raises(FileExistsError):
+        export_records(tmp_path, export)
 
 
 def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_path):

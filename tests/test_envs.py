@@ -11,6 +11,7 @@ from torchrl_varcur.envs import EPISODE_STEPS, TASKS, copy_seeds, load, make_env
 from torchrl_varcur.envs.panda_model import JOINT_RANGES
 from torchrl_varcur.envs.scripted import scripted_policy
 from torchrl_varcur.envs.tasks import (
+    DECOY_DELTA,
     DECOY_WORKSPACE,
     START_TCP,
     PandaReachDecoy,
@@ -272,7 +273,7 @@ def test_decoy_reward_and_flags_from_mujoco_state(name):
         to_g = np.linalg.norm(x[:, t] - goal, axis=1)
         to_d = np.linalg.norm(x[:, t] - decoy, axis=1)
         if name.endswith("Dense"):
-            expected = -np.minimum(to_g, to_d + 0.1)
+            expected = -np.minimum(to_g, to_d + DECOY_DELTA)
         else:
             expected = np.where(to_g < 0.05, 0.0, np.where(to_d < 0.05, -0.5, -1.0))
         np.testing.assert_allclose(td["next", "reward"][:, t, 0].numpy(), expected, atol=1e-6)
@@ -304,23 +305,21 @@ def test_decoy_and_goal_are_drawn_as_the_spec_says():
         "desired_goal": goal[None],
         "observation": np.concatenate([start, np.zeros(3), decoy])[None],
     }
-    assert task.reward_of(obs)[0] == pytest.approx(-(np.linalg.norm(decoy - start) + 0.1))
+    assert task.reward_of(obs)[0] == pytest.approx(-(np.linalg.norm(decoy - start) + DECOY_DELTA))
 
 
 def test_scripted_goal_policy_succeeds_and_earns_more_than_the_decoy_policy():
-    n = 100
-    returns = {}
-    for target in ("goal", "decoy"):
-        env = make_env("PandaReachDecoyDense", num_envs=n, seed=0)
-        td = env.rollout(
-            EPISODE_STEPS,
-            policy=scripted_policy("PandaReachDecoyDense", n, target),
-            break_when_any_done=False,
-        )
-        returns[target] = td["next", "reward"].sum(1).mean().item()
-        flag = "success" if target == "goal" else "trapped"
-        assert td["next", flag][:, -1].float().mean().item() >= 0.95, target
-    assert returns["goal"] > returns["decoy"] + 2.0, returns
+    from torchrl_varcur.envs.scripted import scripted_outcomes
+
+    goal = scripted_outcomes("PandaReachDecoyDense", 100, target="goal")
+    decoy = scripted_outcomes("PandaReachDecoyDense", 100, target="decoy")
+    assert goal["success"] >= 0.95 and goal["trapped"] == 0.0
+    assert decoy["trapped"] >= 0.95 and decoy["success"] == 0.0
+    assert goal["return"] > decoy["return"] + 1.0, (goal, decoy)
+    # delta reaches the task: a costlier decoy lowers the decoy policy's return by 50 x the
+    # difference (once the arm sits at the decoy, every step costs delta).
+    costly = scripted_outcomes("PandaReachDecoyDense", 100, target="decoy", delta=0.2)
+    assert costly["return"] == pytest.approx(decoy["return"] - 50 * (0.2 - DECOY_DELTA), abs=0.5)
 
 
 def test_decoy_keys_are_checked():

@@ -23,6 +23,7 @@ from torchrl_varcur.trainers.run_dir import (
     read_record_config,
     read_summary,
 )
+from torchrl_varcur.trainers.schema import env_label
 
 RUN_COLUMNS = [
     "run_dir",
@@ -94,14 +95,15 @@ def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
     if record is not None and "realised" in record:  # the run's own record
         realised = record["realised"]
         return {
-            "env": record["env"]["name"],
+            "env": env_label(record["env"]["name"], record["env"]),
             "variant": realised["variant"],
             "form": realised["form"],
             "seed": record["seed"],
         }
     cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")  # failed before any record
+    env = OmegaConf.to_container(cfg.env) if "env" in cfg else {}
     return {
-        "env": OmegaConf.select(cfg, "env.name"),
+        "env": env_label(OmegaConf.select(cfg, "env.name"), env),
         "variant": OmegaConf.select(cfg, "variant.name"),
         "form": OmegaConf.select(cfg, "form.name"),
         "seed": OmegaConf.select(cfg, "seed"),
@@ -137,7 +139,11 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
         else:
             error = read_error(run_dir)
             if summary is not None and summary.get("complete"):
-                row.update({k: summary[k] for k in RUN_COLUMNS if k in summary}, status="complete")
+                # The record's labels stand (the env's includes changed decoy keys).
+                row.update(
+                    {k: summary[k] for k in RUN_COLUMNS if k in summary and k not in row},
+                    status="complete",
+                )
             elif error is not None:
                 row.update(status="failed", error=error)
             else:
@@ -168,3 +174,32 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
             )
     runs = pd.DataFrame(rows).reindex(columns=RUN_COLUMNS)
     return runs, pd.DataFrame(curves)
+
+
+#: What a committed study keeps of each run: its record, not its checkpoint or logs.
+RECORD_FILES = ("config.yaml", "summary.json", "metrics.csv", "error.txt", ".hydra/overrides.yaml")
+
+
+def export_records(sweep_dir, out_dir) -> int:
+    """Copy a sweep's ``multirun.yaml`` and each run's record (:data:`RECORD_FILES`) to
+    ``out_dir``, which must not exist yet; returns the number of runs. The copy analyses
+    exactly like the sweep (``analyze(out_dir)``)."""
+    import shutil
+
+    sweep_dir, out_dir = pathlib.Path(sweep_dir), pathlib.Path(out_dir)
+    if not sweep_dir.is_dir():
+        raise FileNotFoundError(f"no sweep directory at {sweep_dir}")
+    if out_dir.exists():
+        raise FileExistsError(f"{out_dir} exists: export into a new directory")
+    runs = _run_dirs(sweep_dir)
+    out_dir.mkdir(parents=True)
+    if (sweep_dir / "multirun.yaml").is_file():
+        shutil.copy2(sweep_dir / "multirun.yaml", out_dir / "multirun.yaml")
+    for run_dir in runs:
+        for name in RECORD_FILES:
+            src = run_dir / name
+            if src.is_file():
+                dst = out_dir / run_dir.relative_to(sweep_dir) / name
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, dst)
+    return len(runs)

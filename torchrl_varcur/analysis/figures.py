@@ -22,10 +22,13 @@ def _save(fig, out_dir: pathlib.Path, name: str) -> str:
 
 
 def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") -> list[str]:
-    """Per env: mean of ``value`` over seeds against frames, per variant, with its 95% t interval."""
+    """Per env: mean of ``value`` over seeds against frames, per variant, with its 95% t interval
+    (``curves_<env>.png`` for the cycle reward, ``curves_<env>_<value>.png`` otherwise)."""
     out_dir = pathlib.Path(out_dir)
     names = []
-    for env, d in curves.groupby("env", sort=True):
+    if value not in curves:
+        return names
+    for env, d in curves[curves[value].notna()].groupby("env", sort=True):
         fig, ax = plt.subplots(figsize=(8, 4.5))
         for variant, dv in d.groupby("variant", sort=True):
             g = dv.groupby("frames")[value]
@@ -41,7 +44,8 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
             title=f"{env}: learning curves",
         )
         ax.legend(fontsize=7, ncol=2, title="variant (runs)", title_fontsize=7)
-        names.append(_save(fig, out_dir, f"curves_{env}"))
+        suffix = "" if value == "cycle_reward" else f"_{value}"
+        names.append(_save(fig, out_dir, f"curves_{env}{suffix}"))
     return names
 
 

@@ -40,6 +40,8 @@ from torchrl_varcur.analysis.stats import (
 from torchrl_varcur.trainers.checkpoint import atomic_write_text
 
 REFERENCE = "original"
+#: Per-cycle outcomes plotted like the cycle reward (where a sweep's runs have them).
+OUTCOME_CURVES = ("cycle_success", "cycle_trapped", "touch_rate", "cube_moved")
 PROFILE_TAUS = tuple(i / 20 for i in range(21))  # final evaluation success thresholds
 
 
@@ -125,7 +127,10 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
         atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
     figures = []
     if len(curves):
-        figures += learning_curves(curves[curves.status == "complete"], out_dir)
+        complete = curves[curves.status == "complete"]
+        # The cycle reward, then the episodes' outcomes where the runs report them.
+        for value in ("cycle_reward", *OUTCOME_CURVES):
+            figures += learning_curves(complete, out_dir, value)
     if len(done):
         figures += iqm_plot(tables["iqm"], out_dir)
         figures += performance_profile_plot(tables["profiles"], out_dir)

@@ -70,3 +70,25 @@ def scripted_policy(name: str, num_envs: int, target: str = "goal"):
         return td.set("action", torch.as_tensor(action, dtype=torch.float32, device=td.device))
 
     return policy
+
+
+def scripted_outcomes(
+    name: str, episodes: int = 200, seed: int = 0, target: str = "goal", **task_kwargs
+) -> dict[str, float]:
+    """``episodes`` episodes of the scripted policy to ``target``: mean return, and the
+    fractions ending in success and (on the decoy tasks) trapped. The calibration's
+    reference (spec section 11): the goal policy must succeed and out-earn the decoy's."""
+    from torchrl_varcur.envs.batched import make_env
+    from torchrl_varcur.envs.tasks import EPISODE_STEPS
+
+    env = make_env(name, num_envs=episodes, seed=seed, **task_kwargs)
+    td = env.rollout(
+        EPISODE_STEPS, policy=scripted_policy(name, episodes, target), break_when_any_done=False
+    )
+    out = {
+        "return": td["next", "reward"].sum(-2).mean().item(),
+        "success": td["next", "success"][:, -1].float().mean().item(),
+    }
+    if ("next", "trapped") in td.keys(True):
+        out["trapped"] = td["next", "trapped"][:, -1].float().mean().item()
+    return out

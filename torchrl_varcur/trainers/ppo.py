@@ -506,7 +506,7 @@ class PPOTrainer:
             "variant": self.spec.variant,
             "form": self.spec.form,
             "realised": self.spec.to_dict(),
-            "env": cfg.env.name.value,
+            "env": cfg.env.label(),  # the name, with decoy keys that differ from the defaults
             "ppo": cfg.ppo.name,
             "seed": cfg.seed,
             "cycles": cfg.cycles,

@@ -69,6 +69,25 @@ def _number(value, what: str, *, low=None, high=None, strict_low=False) -> None:
 DECOY_KEYS = ("delta", "delta_sparse", "decoy_distance", "goal_distance", "min_angle")
 
 
+def env_label(name: str, params: dict | None = None) -> str:
+    """``name``, with the decoy keys that differ from the task's defaults, e.g.
+    ``PandaReachDecoyDense[delta=0.03]``: runs on a changed task are never filed as the task."""
+    from torchrl_varcur.envs.tasks import DECOY_DEFAULTS
+
+    changed = [
+        f"{k}={_plain_value(v)}"
+        for k, v in (params or {}).items()
+        if v is not None
+        and k in DECOY_DEFAULTS
+        and _plain_value(v) != _plain_value(DECOY_DEFAULTS[k])
+    ]
+    return f"{name}[{','.join(changed)}]" if changed else name
+
+
+def _plain_value(v):
+    return [float(x) for x in v] if isinstance(v, (list, tuple)) else float(v)
+
+
 @dataclass
 class EnvConfig:
     """The Panda task (``conf/env/``); the decoy tasks take ``delta`` (dense: the decoy is
@@ -96,6 +115,10 @@ class EnvConfig:
             from torchrl_varcur.envs.suite import make_task
 
             make_task(self.name.value, **self.task_kwargs())  # the task's own checks, now
+
+    def label(self) -> str:
+        """The env a run is filed under: :func:`env_label`."""
+        return env_label(self.name.value, self.task_kwargs())
 
     def task_kwargs(self) -> dict:
         """The task options this config sets (the decoy keys that are not None)."""

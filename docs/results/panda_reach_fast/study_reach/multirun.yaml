@@ -1,8 +1,8 @@
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}
+    dir: ${resume_dir:${resume},outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant.name}_${env.name}_s${seed}}
   sweep:
-    dir: /tmp/study/study_reach
+    dir: multirun/study_reach
     subdir: ${hydra.job.override_dirname}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
@@ -123,17 +123,17 @@ hydra:
     hydra:
     - hydra/launcher=joblib
     - hydra.launcher.n_jobs=2
-    - hydra.sweep.dir=/tmp/study/study_reach
+    - hydra.sweep.dir=multirun/study_reach
     - hydra.mode=MULTIRUN
     task:
-    - variant=original,original_entropy,absolute,noise,tv,tvad,tvad_abs,ev,evad,evad_abs
+    - variant=original,original_entropy,absolute,noise,tv,tvad,tvad_abs,ev,evad,evad_abs,tdv,tdvad,rnd
     - env=panda_reach
     - seed=range(5)
     - progress=false
   job:
     name: train
     chdir: false
-    override_dirname: env=panda_reach,seed=range(5),variant=original,original_entropy,absolute,noise,tv,tvad,tvad_abs,ev,evad,evad_abs
+    override_dirname: env=panda_reach,seed=range(5),variant=original,original_entropy,absolute,noise,tv,tvad,tvad_abs,ev,evad,evad_abs,tdv,tdvad,rnd
     id: ???
     num: ???
     config_name: config
@@ -185,19 +185,26 @@ variant:
   variance_coeff: 0.0
   signal: null
   division: none
+  c_int: 0.0
 form:
   name: effective
   placement: advantage
   tv_trace_decay: none
   division_override: null
-  count_target: remaining
+  ev_targets: remaining
   network_loss_scale: none
   network_loss: mse
   truncation_as_termination: false
   objective_sign: -1.0
+  bonus_norm: none
 env:
   name: PandaReachDense
   num_threads: 1
+  delta: null
+  delta_sparse: null
+  decoy_distance: null
+  goal_distance: null
+  min_angle: null
 ppo:
   name: fast
   frames_per_cycle: 2048

@@ -4,19 +4,26 @@ variant:
   variance_coeff: 0.06
   signal: noise
   division: none
+  c_int: 0.0
 form:
   name: effective
   placement: advantage
   tv_trace_decay: none
   division_override: null
-  count_target: remaining
+  ev_targets: remaining
   network_loss_scale: none
   network_loss: mse
   truncation_as_termination: false
   objective_sign: -1.0
+  bonus_norm: none
 env:
   name: PandaReachDense
   num_threads: 1
+  delta: null
+  delta_sparse: null
+  decoy_distance: null
+  goal_distance: null
+  min_angle: null
 ppo:
   name: fast
   frames_per_cycle: 2048
@@ -66,8 +73,14 @@ realised:
   variance_coeff: 0.06
   placement: advantage
   tv_trace: false
-  count_target: remaining
+  ev_targets: remaining
   network_loss_scale: none
   network_loss: mse
   truncation_as_termination: false
   objective_sign: -1.0
+  bonus_norm: none
+overrides:
+- variant=noise
+- env=panda_reach
+- seed=3
+- progress=False

@@ -1,0 +1,5 @@
+- variant=original
+- env=panda_reach_decoy
+- env.delta=0.03
+- seed=7
+- progress=False

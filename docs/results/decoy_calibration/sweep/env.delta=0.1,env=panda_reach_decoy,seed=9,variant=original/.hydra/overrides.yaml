@@ -1,0 +1,5 @@
+- variant=original
+- env=panda_reach_decoy
+- env.delta=0.1
+- seed=9
+- progress=False

@@ -1,0 +1,4 @@
+- variant=tdv
+- env=panda_reach
+- seed=0
+- progress=False

@@ -46,7 +46,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_varcur.envs import copy_seeds, load
 from torchrl_varcur.modules import make_actor, make_critic
-from torchrl_varcur.trainers import PPOTrainer
+from torchrl_varcur.trainers import PPOTrainer, register_configs
 from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
 
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
@@ -179,6 +179,7 @@ def main() -> None:
     parser.add_argument("--variants", help="comma-separated: price each variant's signal")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    register_configs()  # the schema and the variant / form tables, for compose()
     torch.set_num_threads(1)
     overrides = [
         f"ppo={args.ppo}",

@@ -1,5 +1,6 @@
 """StageTimer: accumulates time inside wrapped methods and restores them."""
 
+import pathlib
 import time
 import types
 
@@ -28,3 +29,30 @@ def test_stage_timer_accumulates_and_restores():
     # Class methods come back as the class's, instance attributes as themselves.
     assert "work" not in vars(worker) and worker.work == original
     assert ns.step is original_step
+
+
+def test_benchmark_train_prices_variants():
+    # A smoke run of the benchmark's variant mode (its numbers are not checked: timing).
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(root / "examples" / "benchmark_train.py"),
+            "--ppo",
+            "fast",
+            "--cycles",
+            "1",
+            "--variants",
+            "original,tdv",
+            "--repeats",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "tdv" in out.stdout and "x original" in out.stdout

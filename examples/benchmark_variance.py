@@ -2,6 +2,7 @@
 
 GAE and every estimator run on the same rollout in the same process, each timed as the
 median of repeated calls (64-64 tanh networks for the value and the variance, on CPU).
+RND's intrinsic reward is computed by its env transform during collection, not here.
 Usage: ``python examples/benchmark_variance.py [--repeats 30] [--obs-dim 9]``.
 """
 
@@ -19,6 +20,7 @@ from torchrl.objectives.value import GAE
 from torchrl_varcur.variance import (
     AbsoluteRewardBonus,
     PooledVarianceEstimator,
+    TDVarianceEstimator,
     TrueVarianceEstimator,
     UniformNoiseBonus,
     make_variance_network,
@@ -69,13 +71,16 @@ def main() -> None:
         MLP(args.obs_dim, 1, num_cells=[64, 64], activation_class=torch.nn.Tanh), ["observation"]
     )
     net = make_variance_network(["observation"], args.obs_dim)
+    j_net = make_variance_network(["observation"], args.obs_dim, out_keys=["return_variance"])
     gae = GAE(gamma=0.99, lmbda=0.95, value_network=critic)
+    td["td_error"] = torch.randn(args.workers, args.horizon, 1)  # as the value estimator writes
     candidates = {
         "AbsoluteRewardBonus": AbsoluteRewardBonus(),
         "UniformNoiseBonus": UniformNoiseBonus(seed=0),
         "TrueVarianceEstimator (eq. 9)": TrueVarianceEstimator(),
         "TrueVarianceEstimator (as-run)": TrueVarianceEstimator(trace_decay=0.99 * 0.95),
         "PooledVarianceEstimator (eq. 10-11)": PooledVarianceEstimator(net),
+        "TDVarianceEstimator (J and its target)": TDVarianceEstimator(j_net),
     }
     with torch.no_grad():
         base = median_time(gae, td, args.repeats)

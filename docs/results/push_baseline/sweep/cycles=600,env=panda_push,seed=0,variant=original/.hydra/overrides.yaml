@@ -1,0 +1,5 @@
+- variant=original
+- env=panda_push
+- cycles=600
+- seed=0
+- progress=False

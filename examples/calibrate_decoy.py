@@ -1,4 +1,5 @@
-"""The scripted half of PandaReachDecoy's calibration (spec section 11): for each ``delta``,
+"""The scripted half of PandaReachDecoy's calibration (spec section 11): for each ``delta``
+(``delta_sparse`` on the sparse task),
 the scripted policies to the goal and to the decoy, their success, trapped rate and return.
 
 Usage: ``python examples/calibrate_decoy.py --deltas 0.05 0.1 0.2 --episodes 500``

@@ -40,9 +40,10 @@ def naive(td):
         for t in range(T):
             if td["step_count"][n, t, 0] == 0:
                 start = t
-            if td["next", "done"][n, t, 0] and start is not None:
+            if td["next", "done"][n, t, 0]:  # every ending episode: its last step suffices
                 out["success"].append(float(td["next", "success"][n, t, 0]))
                 out["trapped"].append(float(td["next", "trapped"][n, t, 0]))
+            if td["next", "done"][n, t, 0] and start is not None:  # the whole episode
                 out["touch_rate"].append(float(td["next", "touching"][n, start : t + 1].any()))
                 a = td["observation"][n, start, 6:9].numpy()
                 b = td["next", "observation"][n, t, 6:9].numpy()
@@ -67,4 +68,11 @@ def test_only_the_task_s_outcomes_and_nan_without_a_complete_episode():
     assert set(episode_outcomes(td)) == {"success"}
     short = rollout(T=3, L=7)
     short["step_count"] = short["step_count"] + 1  # every row begun before the rollout
+    short["next", "done"] = torch.zeros_like(short["next", "done"])
     assert all(math.isnan(v) for v in episode_outcomes(short).values())
+    # Episodes that began before the rollout still count for success (not for touches).
+    cut = rollout(T=3, L=7)
+    cut["step_count"] = torch.full_like(cut["step_count"], 5)
+    cut["next", "done"] = torch.ones_like(cut["next", "done"])
+    out = episode_outcomes(cut)
+    assert not math.isnan(out["success"]) and math.isnan(out["touch_rate"])

@@ -209,6 +209,7 @@ def make_env(
 ) -> PandaBatchEnv:
     """The project's one entry point to the Panda suite: a batched TorchRL env.
 
-    ``name`` in ``PandaReachDense``, ``PandaReach`` (sparse), ``PandaPushDense``, ``PandaPush``.
+    ``name`` in ``PandaReachDense``, ``PandaReach`` (sparse), ``PandaPushDense``, ``PandaPush``,
+    ``PandaReachDecoyDense``, ``PandaReachDecoy``.
     """
     return PandaBatchEnv(name, num_envs=num_envs, seed=seed, device=device, **task_kwargs)

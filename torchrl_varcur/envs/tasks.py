@@ -64,7 +64,7 @@ DECOY_DEFAULTS = {
 class PandaPhysics(mjcf.Physics):
     """Physics of the Panda scenes. The tasks read many copies at once, as ``[N, k]``
     arrays of ``sensordata`` named by the scene's :class:`Layout` (``REACH_SENSORS``,
-    ``PUSH_SENSORS``), rather than through per-copy accessors."""
+    ``PUSH_SENSORS``, ``DECOY_SENSORS``), rather than through per-copy accessors."""
 
 
 class PandaReach(base.Task):
@@ -118,7 +118,7 @@ class PandaReach(base.Task):
         )[0]
 
     def get_observation(self, physics):
-        """``observation``, ``achieved_goal``, ``desired_goal`` and ``success`` (as 0./1.)."""
+        """``observation``, ``achieved_goal``, ``desired_goal`` and the task's flags (as 0./1.)."""
         obs = self.observe(*gather([physics]))
         return collections.OrderedDict((k, v[0].astype(np.float64)) for k, v in obs.items())
 
@@ -220,7 +220,9 @@ class PandaPush(PandaReach):
     flags = ("success", "touching")
 
     def observe(self, sensordata: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
-        """Reach's entries plus ``touching``: the hand or a finger touches the cube."""
+        """Reach's entries plus ``touching``: the hand or a finger touches the cube (MuJoCo's
+        contact sensor, at the state after the control step's last substep: a touch that
+        begins and ends within one control step is not seen)."""
         obs = super().observe(sensordata, goal)
         obs["touching"] = sensordata[:, self.sensors["hand_cube_contacts"]] > 0
         return obs
@@ -240,8 +242,9 @@ class PandaReachDecoy(PandaReach):
 
     A decoy ``d`` is drawn ``decoy_distance`` (0.08-0.12 m) from the start TCP position in a
     uniform direction, the goal ``g`` ``goal_distance`` (0.22-0.28 m) from it in a direction
-    at least ``min_angle`` (135 degrees) away from the decoy's, both inside
-    ``DECOY_WORKSPACE`` (redrawn until they are). Reward: ``dense`` =
+    at least ``min_angle`` (135 degrees) away from the decoy's, both redrawn until they lie
+    inside ``DECOY_WORKSPACE`` (so the directions that survive are not uniform: the box
+    around the start favours goals toward the arm's base, -x, and decoys toward +x). Reward: ``dense`` =
     ``-min(|x - g|, |x - d| + delta)``: from the start it rises toward the decoy, worth
     ``-delta`` per step, and reaching the goal (worth 0) means passing through worse reward
     first; ``sparse`` = 0 within the threshold of the goal, ``-delta_sparse`` within it of the
@@ -339,6 +342,8 @@ class PandaReachDecoy(PandaReach):
 
 
 def _range(value, what: str) -> tuple[float, float]:
+    if isinstance(value, (int, float, str)) or len(value) != 2:
+        raise ValueError(f"{what} must be [low, high], got {value!r}")
     low, high = (float(v) for v in value)
     if not 0 <= low <= high:
         raise ValueError(f"{what} must be [low, high] with 0 <= low <= high, got {value!r}")

@@ -48,7 +48,7 @@ def evaluate_checkpoint(
         rates["trapped"] = td.get(("next", "trapped"))[:, -1, 0].numpy()
     result = {
         "checkpoint": str(checkpoint),
-        "env": trainer.cfg.env.name.value,
+        "env": trainer.cfg.env.label(),
         "variant": trainer.spec.variant,
         "form": trainer.spec.form,
         "seed": seed,

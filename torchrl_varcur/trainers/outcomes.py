@@ -14,30 +14,33 @@ _CUBE = PandaPush.observation_layout["cube_pos"]
 
 
 def episode_outcomes(rollout: TensorDictBase, prefix: str = "") -> dict[str, float]:
-    """Means over the episodes that start and end inside ``rollout`` (``[N, T]``):
+    """Means over the episodes of ``rollout`` (``[N, T]``):
 
     * ``success``: the episode ended within the threshold of the goal;
     * ``trapped`` (with ``("next", "trapped")``): it ended within the threshold of the decoy;
     * ``touch_rate`` (with ``("next", "touching")``): the hand or a finger touched the cube
-      at some step; ``cube_moved``: distance [m] between the cube at the episode's start
-      and at its end (from the raw ``"observation"``).
+      at some step (the env samples contacts once per control step, after its last
+      substep); ``cube_moved``: distance [m] between the cube at the episode's start and
+      at its end (from the raw ``"observation"``; it includes the cube settling on the
+      table at the start, about 0.07 mm).
 
-    An episode starts where ``"step_count"`` is 0 (TorchRL's ``StepCounter``) and ends at
-    ``("next", "done")``; episodes cut by the rollout's ends are left out. With no complete
-    episode every value is NaN. Keys are ``prefix + name``.
+    ``success`` and ``trapped`` count every episode that ends (``("next", "done")``) in the
+    rollout, as the cycle reward does; ``touch_rate`` and ``cube_moved`` need the whole
+    episode, so they count those that also start in it (``"step_count"`` 0, TorchRL's
+    ``StepCounter``). Without such episodes the values are NaN. Keys are ``prefix + name``.
     """
     done = rollout.get(("next", "done"))[..., 0]
     step = rollout.get("step_count")[..., 0]
     # The step at which each step's episode began: a running max of episode-start indices.
     index = torch.arange(done.shape[-1], device=done.device).expand_as(done)
     begin = torch.where(step == 0, index, torch.full_like(index, -1)).cummax(-1).values
-    complete = done & (begin >= 0) & (step.gather(-1, begin.clamp_min(0)) == 0)
+    complete = done & (begin >= 0)  # ends here, and began inside the rollout
     out = {}
     names = [("success", ("next", "success"))]
     if ("next", "trapped") in rollout.keys(True):
         names.append(("trapped", ("next", "trapped")))
     for name, key in names:
-        out[prefix + name] = _mean(rollout.get(key)[..., 0][complete].float())
+        out[prefix + name] = _mean(rollout.get(key)[..., 0][done].float())
     if ("next", "touching") in rollout.keys(True):
         touching = rollout.get(("next", "touching"))[..., 0].long()
         # Touches so far in the episode: cumulative counts reset at each start.

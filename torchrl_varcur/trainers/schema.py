@@ -111,10 +111,26 @@ class EnvConfig:
                 f"env.{given[0]} is a key of the decoy tasks (PandaReachDecoy*), not of "
                 f"{self.name.value}"
             )
+        sparse = not self.name.value.endswith("Dense")
+        unused = "delta" if sparse else "delta_sparse"
+        if getattr(self, unused) is not None:
+            raise ValueError(
+                f"env.{unused} is not used by {self.name.value}'s "
+                f"{'sparse' if sparse else 'dense'} reward (it takes "
+                f"env.{'delta_sparse' if sparse else 'delta'})"
+            )
         if given:
+            import numpy as np
+
             from torchrl_varcur.envs.suite import make_task
 
-            make_task(self.name.value, **self.task_kwargs())  # the task's own checks, now
+            # The task's own checks, and one draw of goal and decoy: impossible ranges fail
+            # now, not at the first reset.
+            task = make_task(self.name.value, **self.task_kwargs())
+            try:
+                task.sample_targets(np.random.RandomState(0))
+            except RuntimeError as err:
+                raise ValueError(f"env: {err}") from None
 
     def label(self) -> str:
         """The env a run is filed under: :func:`env_label`."""

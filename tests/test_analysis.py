@@ -165,6 +165,14 @@ def test_outcome_table_against_hand_computed_fisher_and_chi_square():
     assert table.loc["ev", "fisher_p_holm"] == pytest.approx(max(min(1, 2 * p_tv), min(1, p_ev)))
     chi2 = sps.chi2_contingency([[1, 9], [2, 8], [8, 2]], correction=False).pvalue
     assert table.loc["tv", "chi2_p"] == pytest.approx(chi2, rel=1e-9)
+    # Trapped (final trapped rate >= 0.5): original 9, tv 2, ev 8 of 10; the same tests.
+    assert list(table.loc[["original", "tv", "ev"], "trapped"]) == [9, 2, 8]
+    q_tv = table.loc["tv", "trapped_fisher_p"]
+    assert q_tv == pytest.approx(_fisher_two_sided(2, 8, 9, 1), rel=1e-9)
+    assert table.loc["tv", "trapped_fisher_p_holm"] == pytest.approx(min(1, 2 * q_tv))
+    trapped_chi2 = sps.chi2_contingency([[8, 2], [9, 1], [2, 8]], correction=False).pvalue
+    assert table.loc["ev", "trapped_chi2_p"] == pytest.approx(trapped_chi2, rel=1e-9)
+    assert np.isnan(table.loc["tv", "touch_rate"])  # no Push outcomes on this task
 
 
 def test_runs_on_a_changed_task_are_filed_apart():

@@ -27,15 +27,20 @@ OUTCOME_COLUMNS = [
     "trapped",
     "trapped_frac",
     "trapped_fisher_p",
+    "trapped_fisher_p_holm",
+    "trapped_chi2_p",
+    "touch_rate",
+    "cube_moved",
 ]
 
 
 def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFrame:
     """Per env and variant: runs solved (final evaluation success >= 0.5) and, where the task
-    has a decoy, trapped (final trapped rate >= 0.5), with Fisher's exact test of each
+    has a decoy, trapped (final trapped rate >= 0.5), each with Fisher's exact test of the
     variant's proportion against ``reference``'s (two-sided, scipy; Holm-adjusted over the
     variants, statsmodels) and a chi-square test of independence over all variants
-    (statsmodels' ``Table``; NaN where a column of the table is empty)."""
+    (statsmodels' ``Table``; NaN where a column of the table is empty). On Push, the mean
+    final evaluation touch rate and cube movement per variant."""
     rows = []
     for env, d in done.groupby("env", sort=True):
         solved = d.assign(_s=d.final_eval_success >= MAJORITY)
@@ -48,6 +53,13 @@ def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFra
             **({"trapped": ("_t", "sum")} if has_decoy else {}),
         )
         chi2 = _chi2(counts[["solved"]].assign(unsolved=counts.runs - counts.solved))
+        if has_decoy:
+            trapped_chi2 = _chi2(counts[["trapped"]].assign(free=counts.runs - counts.trapped))
+        push = {
+            k: d.groupby("variant", sort=True)[f"final_eval_{k}"].mean()
+            for k in ("touch_rate", "cube_moved")
+            if f"final_eval_{k}" in d and d[f"final_eval_{k}"].notna().any()
+        }
         ref = counts.loc[reference] if reference in counts.index else None
         env_rows = []
         for variant, c in counts.iterrows():
@@ -65,17 +77,26 @@ def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFra
                     trapped=int(c.trapped),
                     trapped_frac=c.trapped / c.runs,
                     trapped_fisher_p=_fisher(c, ref, "trapped", variant == reference),
+                    trapped_chi2_p=trapped_chi2,
                 )
+            row.update({k: means[variant] for k, means in push.items()})
             env_rows.append(row)
-        p = np.array([r["fisher_p"] for r in env_rows], dtype=float)
-        tested = ~np.isnan(p)
-        adjusted = np.full_like(p, np.nan)
-        if tested.any():
-            adjusted[tested] = multipletests(p[tested], method="holm")[1]
-        for r, q in zip(env_rows, adjusted, strict=True):
-            r["fisher_p_holm"] = q
+        _holm(env_rows, "fisher_p")
+        if has_decoy:
+            _holm(env_rows, "trapped_fisher_p")
         rows += env_rows
     return pd.DataFrame(rows).reindex(columns=OUTCOME_COLUMNS)
+
+
+def _holm(rows: list[dict], key: str) -> None:
+    # Holm's adjustment over the variants tested (statsmodels), as ``key + "_holm"``.
+    p = np.array([r[key] for r in rows], dtype=float)
+    tested = ~np.isnan(p)
+    adjusted = np.full_like(p, np.nan)
+    if tested.any():
+        adjusted[tested] = multipletests(p[tested], method="holm")[1]
+    for r, q in zip(rows, adjusted, strict=True):
+        r[f"{key}_holm"] = q
 
 
 def _fisher(c, ref, column: str, is_reference: bool) -> float:

@@ -331,27 +331,71 @@ def test_decoy_keys_are_checked():
         scripted_policy("PandaReachDense", 1, "decoy")
 
 
-def test_touching_is_mujocos_hand_cube_contact():
+def test_the_scripted_pusher_touches_the_cube_and_a_still_arm_never_does():
     n = 6
     env = make_env("PandaPushDense", num_envs=n, seed=1)
-    pusher = scripted_policy("PandaPushDense", n)
-    td = env.reset()
-    cube = env.physics[0].model.body("cube").id
-    hand = env.physics[0].model.body("panda/hand").id
-    seen = np.zeros(n, bool)
-    for _ in range(EPISODE_STEPS):
-        td = env.step(pusher(td))["next"]
-        naive = []
-        for p in env.physics:
-            c = p.data.contact
-            bodies = {
-                frozenset((p.model.geom_bodyid[a], p.model.geom_bodyid[b]))
-                for a, b in zip(c.geom1, c.geom2, strict=True)
-            }
-            naive.append(frozenset((cube, hand)) in bodies)
-        np.testing.assert_array_equal(td["touching"][:, 0].numpy(), naive)
-        seen |= np.array(naive)
-    assert seen.mean() >= 0.8  # the scripted pusher touches the cube
+    td = env.rollout(
+        EPISODE_STEPS, policy=scripted_policy("PandaPushDense", n), break_when_any_done=False
+    )
+    assert td["next", "touching"].any(1).float().mean() >= 0.8
     still = make_env("PandaPushDense", num_envs=n, seed=1)
     td = still.rollout(EPISODE_STEPS, policy=lambda td: td.set("action", torch.zeros(n, 3)))
     assert not td["next", "touching"].any()  # 18 cm above the table: never
+
+
+def test_touching_counts_contacts_at_every_substep_and_leaves_the_physics_alone(monkeypatch):
+    import mujoco
+
+    import torchrl_varcur.envs.batched as batched
+
+    n, seed = 24, 5
+    actions = []
+
+    def run(step_fn):
+        monkeypatch.setattr(batched, "step_holding_contacts", step_fn)
+        env = make_env("PandaPushDense", num_envs=n, seed=seed)
+        pusher = scripted_policy("PandaPushDense", n)
+        g = torch.Generator().manual_seed(0)
+        td, flags, qpos = env.reset(), [], []
+        for t in range(EPISODE_STEPS):
+            if len(actions) <= t:  # the first run draws the actions, the others replay them
+                noise = 0.5 * torch.randn(n, 3, generator=g)
+                actions.append((pusher(td.clone())["action"] + noise).clamp(-1, 1))
+            td = env.step(td.set("action", actions[t]))["next"]
+            flags.append(td["touching"][:, 0].clone())
+            qpos.append(np.stack([p.data.qpos.copy() for p in env.physics]))
+        return torch.stack(flags, 1), np.stack(qpos), env
+
+    ours, qpos, env = run(batched.step_holding_contacts)
+    cube = env.physics[0].model.body("cube").id
+    hand = env.physics[0].model.body("panda/hand").id
+    bodies = env.physics[0].model.geom_bodyid
+
+    def touching(data):
+        c = data.contact
+        return any(
+            {bodies[a], bodies[b]} == {cube, hand} for a, b in zip(c.geom1, c.geom2, strict=True)
+        )
+
+    def reference(model, data, nstep, address):  # substep by substep, from data.contact
+        mujoco.mj_step2(model, data)
+        touched = False
+        for _ in range(nstep - 1):
+            mujoco.mj_step(model, data)
+            touched |= touching(data)
+        mujoco.mj_step1(model, data)
+        touched |= touching(data)
+        data.sensordata[address] = float(touched)
+
+    def last_state_only(model, data, nstep, address):  # the stepping before this change
+        mujoco.mj_step2(model, data)
+        mujoco.mj_step(model, data, nstep - 1)
+        mujoco.mj_step1(model, data)
+
+    expected, qpos_ref, _ = run(reference)
+    sampled, qpos_plain, _ = run(last_state_only)
+    assert torch.equal(ours, expected)
+    np.testing.assert_array_equal(qpos, qpos_plain)  # the same physics, bit for bit
+    np.testing.assert_array_equal(qpos, qpos_ref)
+    assert ours.any(1).sum() > sampled.any(1).sum()  # touches inside a step were missed
+    assert (ours | ~sampled).all()  # and every sampled touch is still seen

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
-import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -20,7 +19,12 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS, N_SUB_STEPS, make_physics, make_task
-from torchrl_varcur.envs.tasks import check_action, gather
+from torchrl_varcur.envs.tasks import (
+    check_action,
+    contact_sensor_address,
+    gather,
+    step_holding_contacts,
+)
 
 _OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
 
@@ -76,6 +80,7 @@ class PandaBatchEnv(EnvBase):
         self._model = base.model.ptr
         self._datas = [p.data.ptr for p in self.physics]
         self._controller = self.tasks[0].controller(base.model.ptr)
+        self._contact_address = contact_sensor_address(base.model.ptr)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         # The caller steps the first chunk itself: one pool hand-off per step, not two.
         self._pool = ThreadPoolExecutor(num_threads - 1) if num_threads > 1 else None
@@ -157,13 +162,11 @@ class PandaBatchEnv(EnvBase):
     def _step_physics(self, idx) -> None:
         # dm_control's ``Physics.step`` (legacy_step, Euler-family integrators) without its
         # per-call Python wrapping: finish the step begun by the last mj_step1, take the
-        # remaining substeps, then bring positions and velocities up to date.
-        model, datas = self._model, self._datas
+        # remaining substeps, then bring positions and velocities up to date; Push's contact
+        # sensor holds its largest value over the substeps (as PandaPhysics does).
+        model, datas, address = self._model, self._datas, self._contact_address
         for i in idx:
-            data = datas[i]
-            mujoco.mj_step2(model, data)
-            mujoco.mj_step(model, data, N_SUB_STEPS - 1)
-            mujoco.mj_step1(model, data)
+            step_holding_contacts(model, datas[i], N_SUB_STEPS, address)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")

@@ -61,10 +61,51 @@ DECOY_DEFAULTS = {
 }
 
 
+def contact_sensor_address(model) -> int | None:
+    """``sensordata`` index of the Push scene's ``hand_cube_contacts`` sensor (None elsewhere)."""
+    import mujoco
+
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "hand_cube_contacts")
+    return None if i < 0 else int(model.sensor_adr[i])
+
+
+def step_holding_contacts(model, data, nstep: int, address: int | None) -> None:
+    """dm_control's legacy physics step (``mj_step2``, ``nstep - 1`` x ``mj_step``,
+    ``mj_step1``), the same arithmetic, with the contact sensor at ``address`` left holding
+    its largest value over the states the step passed through (each substep's and the
+    last), not only the last state's: a touch inside one control step is not missed."""
+    import mujoco
+
+    mujoco.mj_step2(model, data)
+    if address is None:
+        if nstep > 1:
+            mujoco.mj_step(model, data, nstep - 1)
+        mujoco.mj_step1(model, data)
+        return
+    most = 0.0
+    for _ in range(nstep - 1):
+        mujoco.mj_step(model, data)  # its forward pass sensed this substep's state
+        most = max(most, data.sensordata[address])
+    mujoco.mj_step1(model, data)
+    data.sensordata[address] = max(most, data.sensordata[address])
+
+
 class PandaPhysics(mjcf.Physics):
     """Physics of the Panda scenes. The tasks read many copies at once, as ``[N, k]``
     arrays of ``sensordata`` named by the scene's :class:`Layout` (``REACH_SENSORS``,
-    ``PUSH_SENSORS``, ``DECOY_SENSORS``), rather than through per-copy accessors."""
+    ``PUSH_SENSORS``, ``DECOY_SENSORS``), rather than through per-copy accessors.
+
+    A step is dm_control's, except that Push's contact sensor holds the largest number of
+    hand-cube contacts over the step's substeps (:func:`step_holding_contacts`)."""
+
+    def _step_with_up_to_date_position_velocity(self, nstep: int = 1) -> None:
+        import mujoco
+
+        if self.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4.value:
+            return super()._step_with_up_to_date_position_velocity(nstep)  # dm_control's
+        step_holding_contacts(
+            self.model.ptr, self.data.ptr, nstep, contact_sensor_address(self.model.ptr)
+        )
 
 
 class PandaReach(base.Task):
@@ -220,9 +261,8 @@ class PandaPush(PandaReach):
     flags = ("success", "touching")
 
     def observe(self, sensordata: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
-        """Reach's entries plus ``touching``: the hand or a finger touches the cube (MuJoCo's
-        contact sensor, at the state after the control step's last substep: a touch that
-        begins and ends within one control step is not seen)."""
+        """Reach's entries plus ``touching``: the hand or a finger touched the cube during the
+        control step (MuJoCo's contact sensor, at any of the step's substeps)."""
         obs = super().observe(sensordata, goal)
         obs["touching"] = sensordata[:, self.sensors["hand_cube_contacts"]] > 0
         return obs

@@ -19,8 +19,7 @@ def episode_outcomes(rollout: TensorDictBase, prefix: str = "") -> dict[str, flo
     * ``success``: the episode ended within the threshold of the goal;
     * ``trapped`` (with ``("next", "trapped")``): it ended within the threshold of the decoy;
     * ``touch_rate`` (with ``("next", "touching")``): the hand or a finger touched the cube
-      at some step (the env samples contacts once per control step, after its last
-      substep); ``cube_moved``: distance [m] between the cube at the episode's start and
+      at some step (the env counts contacts at every physics substep); ``cube_moved``: distance [m] between the cube at the episode's start and
       at its end (from the raw ``"observation"``; it includes the cube settling on the
       table at the start, about 0.07 mm).
 

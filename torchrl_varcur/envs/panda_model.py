@@ -218,6 +218,11 @@ def _look_at(eye, target) -> tuple[float, ...]:
     return (*right, *np.cross(right, forward))
 
 
+def _marker(body, rgba) -> None:
+    """A 2 cm sphere on a mocap body, drawn but never colliding (goal, decoy)."""
+    body.add("geom", type="sphere", size=(0.02,), rgba=rgba, contype=0, conaffinity=0)
+
+
 def build_scene(with_cube: bool, with_decoy: bool = False) -> mjcf.RootElement:
     """Compose the task scene: table, Panda on it, goal marker, and (Push) a 4 cm cube or
     (ReachDecoy) a second, red marker: the decoy (mocap body 1; the goal is mocap body 0).
@@ -302,24 +307,10 @@ def build_scene(with_cube: bool, with_decoy: bool = False) -> mjcf.RootElement:
             friction=(1.0, 0.005, 0.0001),
         )
     else:
-        goal.add(
-            "geom",
-            type="sphere",
-            size=(0.02,),
-            rgba=(0.1, 0.9, 0.1, 0.35),
-            contype=0,
-            conaffinity=0,
-        )
+        _marker(goal, (0.1, 0.9, 0.1, 0.35))
     if with_decoy:
         decoy = scene.worldbody.add("body", name="decoy", mocap=True)
-        decoy.add(
-            "geom",
-            type="sphere",
-            size=(0.02,),
-            rgba=(0.9, 0.15, 0.1, 0.45),
-            contype=0,
-            conaffinity=0,
-        )
+        _marker(decoy, (0.9, 0.15, 0.1, 0.45))
     sources = {
         "tcp_pos": ("framepos", "site", arm.tcp),
         "tcp_linvel": ("framelinvel", "site", arm.tcp),

@@ -12,6 +12,7 @@ defaults:
   - _self_
 
 seed: 0                    # seeds torch, the env copies, the evaluation env, the noise and the variance network
+seeds: 1                   # K > 1 packs seeds seed .. seed+K-1 into one process, one run directory each (seed=<s>/)
 # cycles and num_envs come from the ppo preset; override them here (cycles=N num_envs=K).
 eval_every: 5              # evaluate the deterministic policy every k cycles (and at the end)
 eval_episodes: 32          # fresh evaluation episodes per evaluation

@@ -12,12 +12,17 @@ time goes (env: physics, Panda env, TorchRL transforms; policy inference; estima
 ``--variants original,ev,tdv,rnd [--repeats 3]`` instead prices each signal: our trainer
 on each variant in turn (interleaved, ``--repeats`` rounds), the median seconds per cycle
 of each and its ratio to the first variant's.
+
+``--seeds 1,4,8,16`` measures packs (spec section 12): seed-frames/s of ``seeds=K`` for each
+K (K = 1 is the single run) against the single run and the stock pipeline, the peak memory
+of the process after each, and where a pack's cycle goes.
 """
 
 from __future__ import annotations
 
 import argparse
 import pathlib
+import resource
 import statistics
 import tempfile
 import time
@@ -47,6 +52,7 @@ from torchrl.objectives.value import GAE
 from torchrl_varcur.envs import copy_seeds, load
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.trainers import PPOTrainer, register_configs
+from torchrl_varcur.trainers.packed import PackedPPOTrainer
 from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
 
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
@@ -56,14 +62,18 @@ warnings.filterwarnings("ignore", message=".*VecNorm", category=FutureWarning)
 
 
 def ours(cfg) -> tuple[float, dict, float]:
-    """Frames/s of a whole ``fit``, seconds per cycle in each stage, and mean seconds per cycle."""
+    """Frames/s of a whole ``fit`` (seed-frames/s of a pack: every seed's frames), seconds per
+    cycle in each stage, and mean seconds per cycle."""
     with tempfile.TemporaryDirectory() as run_dir, StageTimer() as timer:
-        trainer = PPOTrainer(cfg, run_dir)
+        packed = cfg.seeds > 1
+        trainer = (PackedPPOTrainer if packed else PPOTrainer)(cfg, run_dir)
         time_trainer_stages(trainer, timer)
         start = time.perf_counter()
         trainer.fit()
         elapsed = time.perf_counter() - start
-        rows = trainer.metrics.rows
+        members = trainer.members if packed else [trainer]
+        rows = members[0].metrics.rows
+        frames = sum(m.frames for m in members)
     collect = sum(r["time_collect"] for r in rows)
     rest = collect - timer.totals["env step (all)"] - timer.totals["policy inference"]
     stages = {}
@@ -72,7 +82,48 @@ def ours(cfg) -> tuple[float, dict, float]:
         if name == "policy inference":
             stages["collector and env wrapping (rest of collect)"] = rest / len(rows)
     per_cycle = sum(r["time_collect"] + r["time_estimate"] + r["time_update"] for r in rows)
-    return trainer.frames / elapsed, stages, per_cycle / len(rows)
+    return frames / elapsed, stages, per_cycle / len(rows)
+
+
+def pack_costs(overrides: list[str], seeds: list[int], parallel: bool, threads: int) -> None:
+    """Seed-frames/s of ``seeds=K`` for each K against the single run (K = 1) and the stock
+    pipeline, in this one process; the process's peak memory after each; a pack's stages."""
+    results = {}
+    for k in seeds:
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            extra = [f"env.num_threads={threads}"] if k > 1 else []
+            cfg = compose("config", overrides=[*overrides, f"seeds={k}", *extra])
+        fps, stages, per_cycle = ours(cfg)
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
+        results[k] = (fps, stages, per_cycle, peak)
+        print(
+            f"  seeds={k:<3d} {fps:8.0f} seed-frames/s  peak memory so far {peak:5.2f} GiB",
+            flush=True,
+        )
+    stock_fps = stock(cfg, parallel)[0]
+    single = results[seeds[0]][0]
+    frames = cfg.ppo.frames_per_cycle
+    print(
+        f"{' '.join(overrides)}: {cfg.num_envs} envs x {frames} frames per seed and cycle; "
+        f"packs step their physics on {threads} threads"
+    )
+    print(
+        f"  stock TorchRL ({'ParallelEnv' if parallel else 'SerialEnv'}): {stock_fps:8.0f} frames/s"
+    )
+    print(
+        "  seeds  seed-frames/s  x single  x stock  s/cycle  min per 500 cycles per seed  peak GiB"
+    )
+    for k, (fps, _, per_cycle, peak) in results.items():
+        minutes = 500 * per_cycle / k / 60
+        print(
+            f"  {k:5d}  {fps:13.0f}  {fps / single:8.2f}  {fps / stock_fps:7.2f}  "
+            f"{per_cycle:7.3f}  {minutes:27.2f}  {peak:8.2f}"
+        )
+    k = max(results)
+    _, stages, per_cycle, _ = results[k]
+    print(f"  seconds per cycle of seeds={k} ({per_cycle:.3f}):")
+    for name, seconds in stages.items():
+        print(f"    {name:<48s} {seconds:6.3f}  ({seconds / per_cycle:4.0%})")
 
 
 def variant_costs(overrides: list[str], variants: list[str], repeats: int) -> None:
@@ -178,6 +229,14 @@ def main() -> None:
     )
     parser.add_argument("--variants", help="comma-separated: price each variant's signal")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seeds", help="comma-separated pack sizes, e.g. 1,4,8,16")
+    parser.add_argument(
+        "--pack-threads",
+        type=int,
+        default=2,
+        help="env.num_threads of a pack (K x N copies per step pay for a second thread; the "
+        "single run keeps its default, 1, its fastest at 12 copies)",
+    )
     args = parser.parse_args()
     register_configs()  # the schema and the variant / form tables, for compose()
     torch.set_num_threads(1)
@@ -189,6 +248,10 @@ def main() -> None:
         "logger=none",
     ]
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
+    if args.seeds:
+        sizes = [int(k) for k in args.seeds.split(",")]
+        pack_costs(overrides, sizes, args.parallel, args.pack_threads)
+        return
     if args.variants:
         variant_costs(overrides, args.variants.split(","), args.repeats)
         return

@@ -9,6 +9,9 @@ A refused attempt leaves the record as it was. In a sweep (``-m``), a complete j
 skipped and a job with a checkpoint resumes, so re-running an interrupted sweep with the
 same ``hydra.sweep.dir`` finishes it; a failing job writes ``error.txt`` to its directory and
 the other jobs go on.
+
+``seeds=K`` (K > 1) trains seeds ``seed .. seed + K - 1`` as one pack in this process, each in
+its own run directory ``seed=<s>/`` under the job's (spec section 12; ``PackedPPOTrainer``).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from omegaconf import DictConfig, open_dict
 
 from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, register_configs
 from torchrl_varcur.trainers.checkpoint import RunDirError
+from torchrl_varcur.trainers.packed import PackedPPOTrainer, has_pack_record
 from torchrl_varcur.trainers.run_dir import (
     clear_error,
     discard_attempt,
@@ -42,7 +46,8 @@ def main(cfg: DictConfig) -> float | None:
     hydra_cfg = HydraConfig.get()
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     run_dir = hydra_cfg.runtime.output_dir  # the resume path itself with resume=<run dir>
-    had_record = has_record(run_dir)
+    packed = int(cfg.get("seeds", 1)) > 1
+    had_record = has_record(run_dir) or (packed and has_pack_record(run_dir, cfg))
     if multirun and had_record:
         with open_dict(cfg):
             cfg.resume = True  # a re-run sweep resumes, restarts or skips its jobs
@@ -51,7 +56,8 @@ def main(cfg: DictConfig) -> float | None:
             pathlib.Path(cfg.resume).resolve() != pathlib.Path(run_dir).resolve()
         ):
             raise ConfigError(f"resume={cfg.resume} but hydra.run.dir={run_dir}: give one of them")
-        trainer = PPOTrainer(cfg, run_dir, overrides=list(hydra_cfg.overrides.task))
+        trainer_class = PackedPPOTrainer if packed else PPOTrainer
+        trainer = trainer_class(cfg, run_dir, overrides=list(hydra_cfg.overrides.task))
     except (ConfigError, RunDirError) as err:  # refused before any work
         if had_record:
             restore_hydra_record(run_dir)  # Hydra wrote this attempt's .hydra/ over the run's
@@ -75,6 +81,8 @@ def main(cfg: DictConfig) -> float | None:
         if isinstance(err, (NonFiniteError, RunDirError)):
             return _fail(err, multirun, code=1)
         raise
+    if packed:
+        return _report_pack(trainer, summary)
     log.info(
         "done: best reward %.3f at cycle %d, eval success %.2f, %.0f frames/s -> %s",
         summary["best_reward"],
@@ -84,6 +92,22 @@ def main(cfg: DictConfig) -> float | None:
         os.path.relpath(run_dir),
     )
     return summary["best_reward"]
+
+
+def _report_pack(trainer, summaries: list[dict]) -> float:
+    stopped = [m.cfg.seed for m in trainer.members if m.stopped is not None]
+    for summary in summaries:
+        log.info(
+            "seed %d: best reward %.3f at cycle %d, eval success %.2f",
+            summary["seed"],
+            summary["best_reward"],
+            summary["best_iteration"],
+            summary["final_eval_success"],
+        )
+    if stopped:
+        log.warning("seeds %s stopped (error.txt in their directories)", stopped)
+    log.info("done: %d seeds -> %s", len(summaries), os.path.relpath(trainer.job_dir))
+    return sum(s["best_reward"] for s in summaries) / len(summaries)
 
 
 def _fail(err: BaseException, multirun: bool, code: int):

@@ -53,6 +53,17 @@ def same_numbers(a, b):
         assert (x == y) or (isinstance(x, float) and math.isnan(x) and math.isnan(y)), (k, x, y)
 
 
+def kill_when_written(cmd, path, cwd) -> None:
+    """Run ``cmd`` and SIGKILL it as soon as ``path`` exists (it must not finish first)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
+    deadline = time.time() + 120
+    while not path.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+
+
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
     summary = PPOTrainer(make_cfg(f"variant={variant}"), tmp_path).fit()
@@ -157,14 +168,8 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
         *overrides,
         f"hydra.run.dir={run_dir}",
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
     ckpt = run_dir / "checkpoints" / "last.pt"
-    deadline = time.time() + 120
-    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    kill_when_written(cmd, ckpt, cwd=tmp_path)
     killed_at = load_checkpoint(ckpt)["cycle"]
     assert 1 <= killed_at < 6 and not (run_dir / "summary.json").exists()
 

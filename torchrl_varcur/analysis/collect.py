@@ -86,8 +86,12 @@ def _override_value(job: tuple[str, ...], key: str):
 
 def _run_dirs(sweep_dir: pathlib.Path) -> list[pathlib.Path]:
     """Directories holding a run's record, or Hydra's files of a job that wrote none."""
-    found = {p.parent for p in sweep_dir.rglob(CONFIG) if p.parent.name != ".hydra"}
-    found |= {p.parent for p in sweep_dir.rglob(".hydra") if (p / "config.yaml").is_file()}
+    records = {p.parent for p in sweep_dir.rglob(CONFIG) if p.parent.name != ".hydra"}
+    hydra_only = {p.parent for p in sweep_dir.rglob(".hydra") if (p / "config.yaml").is_file()}
+    # A pack's job directory (seeds=K) holds Hydra's files and its seeds' runs below it: the
+    # runs are the seeds'. A job that wrote no run at all is listed by its Hydra files.
+    hydra_only = {d for d in hydra_only - records if not any(d in r.parents for r in records)}
+    found = records | hydra_only
     return sorted(d for d in found if "analysis" not in d.relative_to(sweep_dir).parts)
 
 

@@ -10,6 +10,7 @@ physics (``mj_step``) dominates from 16 copies on.
 
 from __future__ import annotations
 
+import math
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -48,6 +49,10 @@ class PandaBatchEnv(EnvBase):
         num_threads: threads stepping the physics (MuJoCo releases the GIL): the calling
             thread steps one share of the copies, ``num_threads - 1`` pool threads the rest;
             1 = serial. The result does not depend on it.
+        pack (sequence of int, optional): a pack of seeds (spec section 12): the env holds
+            ``len(pack) x num_envs`` copies, ``batch_size=[len(pack), num_envs]``, and copy
+            ``i`` of row ``k`` is seeded as copy ``i`` of a single env with ``seed=pack[k]``
+            (then ``seed`` must be None).
         **task_kwargs: task options (``reward_type``, ``distance_threshold``, ``goal_range``;
             the decoy's ``delta``, ``decoy_distance``, ...).
 
@@ -66,15 +71,24 @@ class PandaBatchEnv(EnvBase):
         seed: int | None = None,
         device="cpu",
         num_threads: int = 1,
+        pack=None,
         **task_kwargs,
     ):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if not isinstance(num_threads, int) or num_threads < 1:
             raise ValueError(f"num_threads must be an integer >= 1, got {num_threads!r}")
+        batch_size = [num_envs]
+        if pack is not None:
+            pack = [int(s) for s in pack]
+            if not pack or seed is not None:
+                raise ValueError("pack needs at least one seed, and seed=None")
+            batch_size = [len(pack), num_envs]
         self.task_name = name
+        self.pack = pack
+        num_envs = math.prod(batch_size)  # copies in all
         self.tasks = [make_task(name, **dict(task_kwargs)) for _ in range(num_envs)]
-        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        super().__init__(device=device, batch_size=torch.Size(batch_size))
         base = make_physics(self.tasks[0])
         self.physics = [base] + [base.copy(share_model=True) for _ in range(num_envs - 1)]
         self._model = base.model.ptr
@@ -90,31 +104,39 @@ class PandaBatchEnv(EnvBase):
 
     @property
     def num_envs(self) -> int:
-        return self.batch_size[0]
+        """Copies in all (``K x num_envs`` in a pack)."""
+        return len(self.tasks)
 
     def _make_specs(self) -> None:
-        n = self.num_envs
+        n = tuple(self.batch_size)
         obs = self._observe()
         self.observation_spec = Composite(
             {
-                k: Unbounded((n, obs[k].shape[-1]), dtype=torch.float32, device=self.device)
+                k: Unbounded((*n, obs[k].shape[-1]), dtype=torch.float32, device=self.device)
                 for k in _OBS_KEYS
             },
             **{
-                flag: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device)
+                flag: Binary(n=1, shape=(*n, 1), dtype=torch.bool, device=self.device)
                 for flag in self.tasks[0].flags
             },
-            shape=(n,),
+            shape=n,
         )
-        self.action_spec = Bounded(-1.0, 1.0, (n, 3), dtype=torch.float32, device=self.device)
-        self.reward_spec = Unbounded((n, 1), dtype=torch.float32, device=self.device)
-        done = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
+        self.action_spec = Bounded(-1.0, 1.0, (*n, 3), dtype=torch.float32, device=self.device)
+        self.reward_spec = Unbounded((*n, 1), dtype=torch.float32, device=self.device)
+        done = Categorical(2, (*n, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(
-            done=done, terminated=done.clone(), truncated=done.clone(), shape=(n,)
+            done=done, terminated=done.clone(), truncated=done.clone(), shape=n
         )
 
     def _set_seed(self, seed: int | None) -> None:
-        for task, s in zip(self.tasks, copy_seeds(seed, self.num_envs), strict=True):
+        if self.pack is not None:
+            if seed is not None:
+                raise ValueError("a pack's copies are seeded by its seeds (pack=...), not seed")
+            per_seed = self.batch_size[-1]
+            seeds = [s for k in self.pack for s in copy_seeds(k, per_seed)]
+        else:
+            seeds = copy_seeds(seed, self.num_envs)
+        for task, s in zip(self.tasks, seeds, strict=True):
             # Seeding only: the next reset draws each copy's first episode, as the first
             # reset of ``load(name, random=s)`` does.
             task._random = np.random.RandomState(s)
@@ -146,7 +168,9 @@ class PandaBatchEnv(EnvBase):
         for flag in self.tasks[0].flags:  # success, and trapped or touching where the task has it
             out[flag] = torch.as_tensor(obs[flag])
         out.update(extra)
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        shape = self.batch_size
+        out = {k: v.reshape(*shape, *v.shape[1:]) for k, v in out.items()}
+        return TensorDict(out, batch_size=shape, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         if tensordict is not None and "_reset" in tensordict.keys():
@@ -170,9 +194,10 @@ class PandaBatchEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
-        action = check_action(
-            action.detach().cpu().numpy().astype(np.float64, copy=False), self.num_envs
-        )
+        action = action.detach().cpu().numpy().astype(np.float64, copy=False)
+        if self.pack is not None and action.shape == (*self.batch_size, 3):
+            action = action.reshape(self.num_envs, 3)  # the copies in order, row by row
+        action = check_action(action, self.num_envs)
         targets = self._controller.joint_targets(action, self._datas)
         for data, q in zip(self._datas, targets, strict=True):
             data.ctrl[:7] = q

@@ -27,43 +27,68 @@ from torchrl.envs.transforms.utils import _get_reset
 class RunningMoments(nn.Module):
     """Count, mean and sum of squared deviations of a stream of ``[..., *shape]`` batches.
 
+    With ``groups=K`` (a pack of K seeds, spec section 12) it keeps K independent sets of
+    moments: ``count [K]``, ``mean`` and ``m2 [K, *shape]``, and a batch ``[K, ..., *shape]``
+    merges row ``k`` into set ``k`` only.
+
     The buffers stay on the CPU (they are updated through NumPy views); batches may come
     from any device.
     """
 
-    def __init__(self, shape=()):
+    def __init__(self, shape=(), *, groups: int | None = None):
         super().__init__()
+        if groups is not None and (not isinstance(groups, int) or groups < 1):
+            raise ValueError(f"groups must be an integer >= 1 or None, got {groups!r}")
         self.shape = torch.Size(shape)
-        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
-        self.register_buffer("mean", torch.zeros(self.shape, dtype=torch.float64))
-        self.register_buffer("m2", torch.zeros(self.shape, dtype=torch.float64))
+        self.groups = groups
+        lead = () if groups is None else (groups,)
+        self.register_buffer("count", torch.zeros(lead, dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros((*lead, *self.shape), dtype=torch.float64))
+        self.register_buffer("m2", torch.zeros((*lead, *self.shape), dtype=torch.float64))
 
     def update(self, batch: torch.Tensor | np.ndarray) -> None:
-        """Merge a batch (leading dims pooled) into the moments: exact, order-independent.
+        """Merge a batch (leading dims pooled, per group) into the moments: exact, order-independent.
 
         ``count' = c + n``, ``mean' = mean + delta n / count'``,
         ``M2' = M2 + M2_batch + delta^2 c n / count'`` with ``delta = mean_batch - mean``.
         """
         if isinstance(batch, torch.Tensor):
             batch = batch.detach().cpu().numpy()
-        x = np.asarray(batch, dtype=np.float64).reshape(-1, *self.shape)
-        n = x.shape[0]
+        batch = np.asarray(batch, dtype=np.float64)
+        if self.groups is None:
+            x, axis = batch.reshape(-1, *self.shape), 0
+        else:
+            if batch.shape[:1] != (self.groups,):
+                raise ValueError(
+                    f"a batch of {self.groups} groups must lead with them, got {batch.shape}"
+                )
+            x, axis = batch.reshape(self.groups, -1, *self.shape), 1
+        n = x.shape[axis]
         if n == 0:
             return
         count, mean, m2 = self.count.numpy(), self.mean.numpy(), self.m2.numpy()  # views
-        mean_b = x.mean(0)
-        m2_b = ((x - mean_b) ** 2).sum(0)
+        mean_b = x.mean(axis)
+        m2_b = ((x - np.expand_dims(mean_b, axis)) ** 2).sum(axis)
         delta = mean_b - mean
         total = count + n
-        m2 += m2_b + delta**2 * count * n / total
-        mean += delta * n / total
+        # Per group, the counts broadcast over the feature dims (no-op without groups).
+        c, t = (a.reshape(a.shape + (1,) * len(self.shape)) for a in (count, total))
+        m2 += m2_b + delta**2 * c * n / t
+        mean += delta * n / t
         count[...] = total
 
     def std(self, eps: float) -> torch.Tensor:
-        """``sqrt(Var + eps)`` (population variance); 1 until two samples have been seen."""
-        if self.count.numpy() < 2:
-            return torch.ones(self.shape, dtype=torch.float64)
-        return torch.as_tensor(np.sqrt(self.m2.numpy() / self.count.numpy() + eps))
+        """``sqrt(Var + eps)`` (population variance); 1 until two samples have been seen
+        (per group)."""
+        count, m2 = self.count.numpy(), self.m2.numpy()
+        if self.groups is None:
+            if count < 2:
+                return torch.ones(self.shape, dtype=torch.float64)
+            return torch.as_tensor(np.sqrt(m2 / count + eps))
+        count = count.reshape(count.shape + (1,) * len(self.shape))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            std = np.sqrt(m2 / count + eps)
+        return torch.as_tensor(np.where(count < 2, 1.0, std))
 
 
 class RunningObservationNorm(ObservationNorm):
@@ -84,6 +109,9 @@ class RunningObservationNorm(ObservationNorm):
         eps: added to the variance. Defaults to ``1e-8``.
         update_every_step (bool): merge at every step. Defaults to ``False``.
         raw_reset (bool): leave reset inputs unnormalised. Defaults to ``False``.
+        groups (int, optional): a pack of K seeds on a ``[K, N]`` env: K normalisers, row
+            ``k`` of every batch normalised and merged by its own (``loc``, ``scale``:
+            ``[K, 1, *shape]``).
     """
 
     def __init__(
@@ -95,10 +123,12 @@ class RunningObservationNorm(ObservationNorm):
         eps: float = 1e-8,
         update_every_step: bool = False,
         raw_reset: bool = False,
+        groups: int | None = None,
     ):
+        lead = () if groups is None else (groups, 1)
         super().__init__(
-            loc=torch.zeros(shape),
-            scale=torch.ones(shape),
+            loc=torch.zeros(*lead, *shape),
+            scale=torch.ones(*lead, *shape),
             in_keys=in_keys,
             out_keys=out_keys,
             standard_normal=True,
@@ -107,13 +137,13 @@ class RunningObservationNorm(ObservationNorm):
         self.update_every_step = update_every_step
         self.raw_reset = raw_reset
         self.frozen = False
-        self.moments = RunningMoments(shape)
+        self.moments = RunningMoments(shape, groups=groups)
 
     def update(self, raw: torch.Tensor) -> None:
         """Merge ``raw [..., *shape]`` into the moments and refresh ``loc``/``scale``."""
         self.moments.update(raw)
-        self.loc.copy_(self.moments.mean.to(self.loc.dtype))
-        self.scale.copy_(self.moments.std(self.eps).to(self.scale.dtype))
+        self.loc.copy_(self.moments.mean.to(self.loc.dtype).view_as(self.loc))
+        self.scale.copy_(self.moments.std(self.eps).to(self.scale.dtype).view_as(self.scale))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         if self.update_every_step and not self.frozen:
@@ -151,16 +181,26 @@ class DiscountedReturnScaling(Transform):
         clip: bound of the scaled reward. Defaults to ``10``.
         eps: added to the variance. Defaults to ``1e-8``.
         in_keys: reward key(s); defaults to ``["reward"]``, scaled in place.
+        groups (int, optional): a pack of K seeds on a ``[K, N]`` env: ``Var[R]`` per row.
     """
 
-    def __init__(self, gamma: float = 0.99, *, clip: float = 10.0, eps: float = 1e-8, in_keys=None):
+    def __init__(
+        self,
+        gamma: float = 0.99,
+        *,
+        clip: float = 10.0,
+        eps: float = 1e-8,
+        in_keys=None,
+        groups: int | None = None,
+    ):
         if not 0 <= gamma <= 1 or not clip > 0 or not eps > 0:
             raise ValueError("need 0 <= gamma <= 1, clip > 0, eps > 0")
         in_keys = ["reward"] if in_keys is None else list(in_keys)
         super().__init__(in_keys=in_keys, out_keys=in_keys)
         self.gamma, self.clip, self.eps = float(gamma), float(clip), float(eps)
         self.frozen = False
-        self.moments = RunningMoments(())
+        self.groups = groups
+        self.moments = RunningMoments((), groups=groups)
         self.register_buffer("returns", torch.zeros(0, dtype=torch.float64))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
@@ -191,9 +231,10 @@ class DiscountedReturnScaling(Transform):
         returns += reward.detach().cpu().numpy()
         if not self.frozen:
             self.moments.update(returns)
-        next_tensordict.set(
-            key, (reward / self.moments.std(self.eps)).clamp(-self.clip, self.clip).to(reward.dtype)
-        )
+        std = self.moments.std(self.eps)
+        if self.groups is not None:  # one std per row of the [K, N, 1] reward
+            std = std.reshape(-1, *(1,) * (reward.ndim - 1))
+        next_tensordict.set(key, (reward / std).clamp(-self.clip, self.clip).to(reward.dtype))
 
         done = next_tensordict.get("done", None)
         if done is not None:

@@ -23,6 +23,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torch import nn
+from torchrl.modules.distributions.utils import has_analytic_entropy
 from torchrl.objectives import ClipPPOLoss
 
 from torchrl_varcur.objectives.value import VarianceValueEstimator
@@ -421,6 +422,17 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
                 "shaped; compute the advantage with loss.value_estimator(rollout)"
             )
         return bonus.detach()
+
+    #: Under ``torch.vmap`` (a pack of seeds, spec section 12) ClipPPOLoss's check of the
+    #: analytic entropy's finiteness is data-dependent control flow; with this set, the
+    #: analytic entropy is used as it is (a non-finite one then stops the seed as any
+    #: non-finite loss term does, where ClipPPOLoss would fall back to a Monte-Carlo estimate).
+    analytic_entropy_unchecked: bool = False
+
+    def _get_entropy(self, dist, adv_shape):
+        if self.analytic_entropy_unchecked and has_analytic_entropy(dist):
+            return dist.entropy().unsqueeze(-1)
+        return super()._get_entropy(dist, adv_shape)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

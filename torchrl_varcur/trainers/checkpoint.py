@@ -80,7 +80,8 @@ def atomic_write_json(path, obj) -> None:
 
 
 def load_checkpoint(path) -> dict:
-    """Load a checkpoint written by the trainer (CPU tensors, full pickle: trusted files only).
+    """Load a checkpoint written by a trainer, a run's or a pack's (CPU tensors, full pickle:
+    trusted files only).
 
     Raises :class:`CheckpointError` naming the file when it is missing, truncated or corrupt.
     """
@@ -93,6 +94,8 @@ def load_checkpoint(path) -> dict:
         raise CheckpointError(
             f"corrupt or truncated checkpoint {path}: {type(err).__name__}: {err}"
         ) from None
-    if not isinstance(state, dict) or not {"cycle", "config", "loss"} <= state.keys():
+    if not isinstance(state, dict) or not (
+        {"cycle", "config"} <= state.keys() and state.keys() & {"loss", "members"}
+    ):  # a run's checkpoint (its loss) or a pack's (its members)
         raise CheckpointError(f"{path} is not a torchrl_varcur checkpoint")
     return state

@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS
-from torchrl_varcur.objectives.variants import realise
+from torchrl_varcur.objectives.variants import Signal, realise
 from torchrl_varcur.trainers.run_dir import DERIVED_KEYS
 from torchrl_varcur.trainers.schema import TrainConfig
 
@@ -84,9 +84,14 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
             f"ppo.minibatch_size ({ppo.minibatch_size}) exceeds ppo.frames_per_cycle ({frames})"
         )
     try:
-        realise(cfg.variant, cfg.form)
+        spec = realise(cfg.variant, cfg.form)
     except ValueError as err:
         raise ConfigError(
             f"variant {cfg.variant.name!r} in form {cfg.form.name!r}: {err}"
         ) from None
+    if cfg.seeds > 1 and spec.signal == Signal.rnd:
+        raise ConfigError(
+            "variant 'rnd' cannot be packed (seeds > 1): TorchRL's RNDTransform and RNDLoss "
+            "hold one target and one predictor network, not one per seed; run seeds=1"
+        )
     return cfg

@@ -25,6 +25,7 @@ def make_transformed_env(
     obs_norm_every_step: bool = False,
     obs_norm_raw_reset: bool = False,
     task_kwargs: dict | None = None,
+    pack=None,
 ) -> TransformedEnv:
     """``make_env`` + StepCounter, RewardSum (raw episode return), the policy input
     ``observation ++ desired_goal`` with running normalisation clipped to +-10, and reward
@@ -34,9 +35,21 @@ def make_transformed_env(
     the :class:`RunningObservationNorm` from it after each rollout (or the normaliser itself
     at every step, ``obs_norm_every_step``; ``obs_norm_raw_reset`` leaves reset inputs raw).
     ``task_kwargs`` go to the task (the decoy's ``delta``, ...).
+
+    ``pack=[s_0, ..., s_K-1]`` (then ``seed`` is ignored) makes a pack's env (spec section 12):
+    ``batch_size=[K, num_envs]``, row ``k`` seeded as the single env of seed ``s_k``, with a
+    normaliser and a reward scaler per row.
     """
+    groups = None
+    if pack is not None:
+        groups, seed = len(pack), None
     base = make_env(
-        name, num_envs=num_envs, seed=seed, num_threads=num_threads, **(task_kwargs or {})
+        name,
+        num_envs=num_envs,
+        seed=seed,
+        num_threads=num_threads,
+        pack=pack,
+        **(task_kwargs or {}),
     )
     size = (
         base.observation_spec["observation"].shape[-1]
@@ -56,11 +69,12 @@ def make_transformed_env(
                 out_keys=[POLICY_INPUT],
                 update_every_step=obs_norm_every_step,
                 raw_reset=obs_norm_raw_reset,
+                groups=groups,
             )
         )
         transforms.append(ClipTransform(in_keys=[POLICY_INPUT], low=-OBS_CLIP, high=OBS_CLIP))
     if reward_scaling:
-        transforms.append(DiscountedReturnScaling(gamma))
+        transforms.append(DiscountedReturnScaling(gamma, groups=groups))
     return TransformedEnv(base, Compose(*transforms))
 
 

@@ -61,6 +61,41 @@ log = logging.getLogger(__name__)
 _EVAL_SEED_OFFSET = 1_000_003
 
 
+def train_cycle(trainer, batches) -> tuple[TensorDictBase, dict, tuple[float, float, float]]:
+    """One cycle of a trainer (a run or a pack): collect, check, update the normaliser,
+    estimate, optimise. Returns the estimated rollout, the losses and the seconds spent
+    collecting, estimating and updating."""
+    t0 = time.perf_counter()
+    rollout = next(batches)
+    t1 = time.perf_counter()
+    trainer._check_finite_rollout(rollout)
+    trainer.update_normaliser(rollout)
+    rollout = trainer.estimate(rollout)
+    t2 = time.perf_counter()
+    losses = trainer.optimise(rollout)
+    t3 = time.perf_counter()
+    return rollout, losses, (t1 - t0, t2 - t1, t3 - t2)
+
+
+def deterministic_rollout(env, train_env, policy, eval_action: str, callback=None):
+    """One episode per copy of ``env`` acting with ``policy``'s mode (``eval_action="mode"``)
+    or mean, its normaliser loaded from ``train_env``'s (frozen); ``callback(env, td)`` runs
+    after every step (``EnvBase.rollout``'s callback)."""
+    train_norm = find_transform(train_env, RunningObservationNorm)
+    if train_norm is not None:
+        find_transform(env, RunningObservationNorm).copy_stats_from(train_norm)
+    exploration = ExplorationType.MODE if eval_action == "mode" else ExplorationType.DETERMINISTIC
+    with torch.no_grad(), set_exploration_type(exploration):
+        return env.rollout(EPISODE_STEPS, policy, break_when_any_done=False, callback=callback)
+
+
+def evaluation_row(td: TensorDictBase) -> dict[str, float]:
+    """An evaluation rollout ``[episodes, steps]``'s mean raw return (``eval_return``) and
+    outcomes (``eval_success``, ...: :func:`episode_outcomes`)."""
+    episode_return = td.get(("next", EPISODE_REWARD))[:, -1].mean().item()
+    return {"eval_return": episode_return, **episode_outcomes(td, prefix="eval_")}
+
+
 class NonFiniteError(RuntimeError):
     """A non-finite loss, parameter or observation; the run stops at the last good checkpoint."""
 
@@ -81,6 +116,55 @@ def library_versions() -> dict[str, str]:
         "numpy": np.__version__,
         "torchrl_varcur": torchrl_varcur.__version__,
     }
+
+
+def build_modules(cfg: TrainConfig, spec, in_features: int, action_spec, *, rnd_loss=None):
+    """``(actor, critic, loss)`` of a run, drawn from torch's global stream as it stands (a
+    run seeds it with its seed first): the policy, the critic and ``ClipPPOVarianceLoss``
+    with its value estimator (GAE and the variance step)."""
+    ppo = cfg.ppo
+    actor = make_actor(
+        [POLICY_INPUT],
+        in_features,
+        action_spec,
+        policy=ppo.policy.value,
+        num_cells=ppo.num_cells,
+        out_gain=ppo.policy_out_gain,
+    )
+    critic = make_critic([POLICY_INPUT], in_features, num_cells=ppo.num_cells)
+    loss = ClipPPOVarianceLoss.from_spec(
+        spec,
+        actor,
+        critic,
+        lmbda=ppo.lmbda,
+        kappa=ppo.kappa,
+        seed=cfg.seed,
+        in_features=in_features,
+        num_cells=ppo.num_cells,
+        gamma=ppo.gamma,
+        rnd_loss=rnd_loss,
+        # No entropy term to compute where c2 = 0 (spec section 6).
+        entropy_bonus=spec.entropy_coeff > 0,
+        clip_epsilon=ppo.clip_epsilon,
+        # AngoraPy's value loss is c1 * 0.5 * (V - target)^2; TorchRL's "l2" is (V - target)^2.
+        critic_coeff=0.5 * ppo.critic_coeff,
+        loss_critic_type="l2",
+        clip_value=ppo.clip_value,
+        normalize_advantage=False,
+        # Plain modules rather than functional parameter copies: ~20% less per minibatch.
+        functional=False,
+    )
+    # GAE with the variance step around it; advantages z-scored per rollout
+    # (average_gae), not per minibatch (spec section 7), or per worker as AngoraPy did.
+    per_worker = ppo.normalize_advantage and ppo.advantage_norm_scope == "worker"
+    loss.make_value_estimator(
+        ValueEstimators.GAE,
+        gamma=ppo.gamma,
+        lmbda=ppo.lmbda,
+        average_gae=ppo.normalize_advantage and not per_worker,
+        standardize_exclude_dims=(0,) if per_worker else None,  # [workers, time]
+    )
+    return actor, critic, loss
 
 
 class PPOTrainer:
@@ -144,16 +228,9 @@ class PPOTrainer:
                 seed=cfg.seed,
             )
             self.env.append_transform(rnd_transform)
-        self.actor = make_actor(
-            [POLICY_INPUT],
-            in_features,
-            self.env.action_spec,
-            policy=ppo.policy.value,
-            num_cells=ppo.num_cells,
-            out_gain=ppo.policy_out_gain,
+        self.actor, self.critic, self.loss = build_modules(
+            cfg, self.spec, in_features, self.env.action_spec, rnd_loss=self.rnd_loss
         )
-        self.critic = make_critic([POLICY_INPUT], in_features, num_cells=ppo.num_cells)
-        self.loss = self._make_loss(in_features)
         # fused: one kernel per update step instead of a dozen ops per parameter (~10% of a
         # 64-sample minibatch's update); Adam's arithmetic to the last bit or so.
         self.optim = torch.optim.Adam(
@@ -161,11 +238,7 @@ class PPOTrainer:
         )
         # Gradient norms are clipped per network: one norm over policy, critic and variance
         # network would let the variance network's gradient rescale the policy's.
-        self.clip_groups = [
-            list(m.parameters())
-            for m in (self.actor, self.critic, self.loss.variance_network)
-            if m is not None
-        ]
+        self.clip_groups = [list(m.parameters()) for m in self.networks]
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
@@ -180,13 +253,15 @@ class PPOTrainer:
         trainer._restore(state)
         return trainer
 
-    def make_eval_env(self, num_episodes: int, seed: int):
-        """An evaluation env: same transforms as training's but no reward scaling."""
+    def make_eval_env(self, num_episodes: int, seed: int | None, pack=None):
+        """An evaluation env: same transforms as training's but no reward scaling (``pack``:
+        a pack's, ``[K, num_episodes]``, see :func:`make_transformed_env`)."""
         cfg = self.cfg
         env = make_transformed_env(
             cfg.env.name.value,
             num_episodes,
             seed,
+            pack=pack,
             obs_norm=cfg.ppo.obs_norm,
             reward_scaling=False,
             gamma=cfg.ppo.gamma,
@@ -201,40 +276,11 @@ class PPOTrainer:
         env.reset()  # initialises its normaliser, loaded from training's at each evaluation
         return env
 
-    def _make_loss(self, in_features: int) -> ClipPPOVarianceLoss:
-        cfg, ppo = self.cfg, self.cfg.ppo
-        loss = ClipPPOVarianceLoss.from_spec(
-            self.spec,
-            self.actor,
-            self.critic,
-            lmbda=ppo.lmbda,
-            kappa=ppo.kappa,
-            seed=cfg.seed,
-            in_features=in_features,
-            num_cells=ppo.num_cells,
-            gamma=ppo.gamma,
-            rnd_loss=self.rnd_loss,
-            # No entropy term to compute where c2 = 0 (spec section 6).
-            entropy_bonus=self.spec.entropy_coeff > 0,
-            clip_epsilon=ppo.clip_epsilon,
-            # AngoraPy's value loss is c1 * 0.5 * (V - target)^2; TorchRL's "l2" is (V - target)^2.
-            critic_coeff=0.5 * ppo.critic_coeff,
-            loss_critic_type="l2",
-            clip_value=ppo.clip_value,
-            normalize_advantage=False,
-            # Plain modules rather than functional parameter copies: ~20% less per minibatch.
-            functional=False,
-        )
-        # GAE with the variance step around it; advantages z-scored per rollout
-        # (average_gae), not per minibatch (spec section 7), or per worker as AngoraPy did.
-        per_worker = ppo.normalize_advantage and ppo.advantage_norm_scope == "worker"
-        return loss.make_value_estimator(
-            ValueEstimators.GAE,
-            gamma=ppo.gamma,
-            lmbda=ppo.lmbda,
-            average_gae=ppo.normalize_advantage and not per_worker,
-            standardize_exclude_dims=(0,) if per_worker else None,  # [workers, time]
-        )
+    @property
+    def networks(self) -> list[torch.nn.Module]:
+        """Policy, critic and (where the signal has one) variance network: the groups whose
+        gradient norms are clipped separately."""
+        return [m for m in (self.actor, self.critic, self.loss.variance_network) if m is not None]
 
     # ---- the loop -----------------------------------------------------------------------
     def fit(self) -> dict:
@@ -275,18 +321,10 @@ class PPOTrainer:
         batches = iter(collector)
         try:
             while self.cycle < cfg.cycles:
-                t0 = time.perf_counter()
-                rollout = next(batches)
-                t1 = time.perf_counter()
-                self._check_finite_rollout(rollout)
-                self.update_normaliser(rollout)
-                self.estimate(rollout)
-                t2 = time.perf_counter()
-                losses = self.optimise(rollout)
-                t3 = time.perf_counter()
+                rollout, losses, timings = train_cycle(self, batches)
                 self.frames += rollout.numel()
                 self.wall_time = time.perf_counter() - started
-                row = self._cycle_row(rollout, losses, timings=(t1 - t0, t2 - t1, t3 - t2))
+                row = self._cycle_row(rollout, losses, timings=timings)
                 self.cycle += 1
                 final = self.cycle == cfg.cycles
                 if final or self.cycle % cfg.eval_every == 0:
@@ -313,10 +351,11 @@ class PPOTrainer:
         if norm is not None and not norm.update_every_step:
             norm.update(rollout.get(RAW_POLICY_INPUT))
 
-    def estimate(self, rollout: TensorDictBase) -> None:
+    def estimate(self, rollout: TensorDictBase) -> TensorDictBase:
         """Once per rollout: the advantage (GAE) and the variance signal ``sigma_hat``, in the
-        order the form needs (:class:`~torchrl_varcur.objectives.VarianceValueEstimator`)."""
-        self.loss.value_estimator(rollout)
+        order the form needs (:class:`~torchrl_varcur.objectives.VarianceValueEstimator`),
+        written into ``rollout``, which is returned."""
+        return self.loss.value_estimator(rollout)
 
     def optimise(self, rollout: TensorDictBase) -> dict[str, float]:
         """``epochs`` passes of shuffled minibatches through the loss; mean of each term."""
@@ -369,24 +408,16 @@ class PPOTrainer:
     def evaluate(self) -> dict[str, float]:
         """Deterministic policy on ``eval_episodes`` fresh episodes: mean raw return, success
         rate and the task's outcomes (:attr:`eval_keys`, :func:`episode_outcomes`)."""
-        td = self.evaluation_rollout(self.eval_env)
-        episode_return = td.get(("next", EPISODE_REWARD))[:, -1].mean().item()
-        return {"eval_return": episode_return, **episode_outcomes(td, prefix="eval_")}
+        return evaluation_row(self.evaluation_rollout(self.eval_env))
 
     def evaluation_rollout(self, env, callback=None) -> TensorDictBase:
         """One episode per copy of ``env`` with the deterministic policy and training's frozen normaliser.
 
         ``callback(env, td)`` runs after every step (``EnvBase.rollout``'s callback).
         """
-        train_norm = find_transform(self.env, RunningObservationNorm)
-        if train_norm is not None:
-            find_transform(env, RunningObservationNorm).copy_stats_from(train_norm)
-        action = self.cfg.ppo.eval_action  # the policy's mean (DETERMINISTIC) or mode
-        exploration = ExplorationType.MODE if action == "mode" else ExplorationType.DETERMINISTIC
-        with torch.no_grad(), set_exploration_type(exploration):
-            return env.rollout(
-                EPISODE_STEPS, self.actor, break_when_any_done=False, callback=callback
-            )
+        return deterministic_rollout(
+            env, self.env, self.actor, self.cfg.ppo.eval_action, callback=callback
+        )
 
     # ---- metrics, checkpoints -------------------------------------------------------------
     def _cycle_row(self, rollout, losses, timings) -> dict:
@@ -418,10 +449,7 @@ class PPOTrainer:
             "frames": self.frames,
             "wall_time": self.wall_time,
             "loss": self.loss.state_dict(),
-            "optimizer": self.optim.state_dict(),
-            "env_transform": self.env.transform.state_dict(),
-            "env_random": self.env.base_env.get_random_state(),
-            "eval_random": self.eval_env.base_env.get_random_state(),
+            **self._env_and_optimizer_state(),
             "torch_rng": torch.get_rng_state(),
             "metrics": self.metrics.rows,
             "logger": self.logger.state_dict()
@@ -429,6 +457,14 @@ class PPOTrainer:
             else None,
             "config": self.config_dict(),
             "versions": library_versions(),
+        }
+
+    def _env_and_optimizer_state(self) -> dict:
+        return {
+            "optimizer": self.optim.state_dict(),
+            "env_transform": self.env.transform.state_dict(),
+            "env_random": self.env.base_env.get_random_state(),
+            "eval_random": self.eval_env.base_env.get_random_state(),
         }
 
     def config_dict(self) -> dict:

@@ -69,7 +69,8 @@ class StageTimer:
 
 
 def time_trainer_stages(trainer, timer: StageTimer) -> None:
-    """Wrap a :class:`PPOTrainer`'s stages: env step (physics, transforms), policy, estimate, update.
+    """Wrap a :class:`PPOTrainer`'s (or a pack's) stages: env step (physics, transforms),
+    policy, estimate, update.
 
     The policy's time counts only its calls on the training env's batch (the collector's),
     not the evaluation env's.
@@ -82,7 +83,7 @@ def time_trainer_stages(trainer, timer: StageTimer) -> None:
 
     batch = env.batch_size
     timer.wrap(
-        trainer.actor,
+        getattr(trainer, "policy", None) or trainer.actor,  # a pack's vmapped policy
         "forward",
         "policy inference",
         when=lambda td, *a, **k: td.batch_size == batch,

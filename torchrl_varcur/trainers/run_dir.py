@@ -25,9 +25,9 @@ CONFIG = "config.yaml"
 CHECKPOINT = "checkpoints/last.pt"
 ERROR = "error.txt"
 
-# What a run's config.yaml holds beside its config: what it computed (``realised``) and its
-# job's overrides. Derived, written by the trainer, ignored when the file is read as a config.
-DERIVED_KEYS = ("realised", "overrides")
+# What a run's config.yaml holds beside its config: what it computed (``realised``), its
+# job's overrides and, for a seed of a pack, the pack's seeds and its index. Derived, written by the trainer, ignored when the file is read as a config.
+DERIVED_KEYS = ("realised", "overrides", "pack")
 
 # Keys that do not change a run's numbers: they may differ between a run and its resumption.
 # (``cycles`` may grow while the run is unfinished; see check_run_dir.) Every other key must match.

@@ -225,6 +225,7 @@ class TrainConfig:
     ppo: PPOConfig = MISSING
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     seed: int = 0
+    seeds: int = 1  # a pack: seeds seed .. seed + seeds - 1 in one process (spec section 12)
     cycles: int = MISSING
     num_envs: int = MISSING
     eval_every: int = 5
@@ -237,6 +238,7 @@ class TrainConfig:
     def __post_init__(self):
         _integer(self.seed, "seed", low=0)
         for key in (
+            "seeds",
             "cycles",
             "num_envs",
             "eval_every",

@@ -1,0 +1,413 @@
+"""Packs of seeds (spec section 12) against their single runs, and against themselves.
+
+References: the single run of each seed (its env, initial weights, value estimator, loss and
+Adam step), the committed record of a run made before packing existed, each module run
+alone (for the vmapped loss), ``torch.nn.utils.clip_grad_norm_`` per row, an uninterrupted
+pack (for kill and resume), and a pack whose other seed's rollout was perturbed.
+
+Tolerances: a packed seed's update runs TorchRL's loss under ``torch.vmap``, whose batched
+kernels may sum in another order than the single run's; where the test asserts closeness
+rather than equality, it is 1e-5 relative on losses and estimates and 1e-6 absolute on
+parameters after two Adam steps (Adam divides by the gradient's running RMS, so a rounding
+difference in a near-zero gradient moves a weight by at most about lr x 1e-3).
+"""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from tests.test_trainer import (
+    ROOT,
+    SMALL,
+    comparable,
+    kill_when_written,
+    make_cfg,
+    same_numbers,
+)
+from torchrl_varcur.analysis.collect import collect_runs
+from torchrl_varcur.envs.batched import PandaBatchEnv
+from torchrl_varcur.envs.transforms import RunningMoments
+from torchrl_varcur.modules.stacked import (
+    clip_grad_norm_per_seed_,
+    leaves_in_order,
+    seed_batched_copy,
+    stack_parameters,
+    vmap_over_seeds,
+)
+from torchrl_varcur.objectives import VARIANTS
+from torchrl_varcur.trainers import ConfigError, PPOTrainer
+from torchrl_varcur.trainers.checkpoint import load_checkpoint
+from torchrl_varcur.trainers.metrics import read_metrics
+from torchrl_varcur.trainers.packed import PackedPPOTrainer, seed_run_dir
+from torchrl_varcur.trainers.run_dir import DERIVED_KEYS, read_record_config
+
+RESULTS = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
+
+
+# ---- the env and its normalisers -----------------------------------------------------------
+@pytest.mark.parametrize("name", ["PandaReachDecoyDense", "PandaPushDense"])
+def test_pack_env_rows_are_the_single_envs_bitwise(name):
+    pack = PandaBatchEnv(name, num_envs=3, pack=[3, 7])
+    singles = [PandaBatchEnv(name, num_envs=3, seed=s) for s in (3, 7)]
+    assert pack.batch_size == (2, 3) and pack.action_spec.shape == (2, 3, 3)
+    actions = torch.rand(2 * 50 + 5, 2, 3, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    td_pack = pack.reset()
+    td_single = [env.reset() for env in singles]
+    for t in range(len(actions)):  # across an episode end: the second episode's draws too
+        for k in range(2):
+            for key in td_single[k].keys(True, True):
+                assert torch.equal(td_pack[k][key], td_single[k][key]), (t, k, key)
+        if td_pack.get("done").all():
+            td_pack = pack.reset()
+            td_single = [env.reset() for env in singles]
+            continue
+        td_pack.set("action", actions[t])
+        td_pack = pack.step(td_pack).get("next")
+        for k, env in enumerate(singles):
+            td_single[k].set("action", actions[t, k])
+            td_single[k] = env.step(td_single[k]).get("next")
+    states = pack.get_random_state()
+    for k, env in enumerate(singles):
+        for a, b in zip(states[3 * k : 3 * k + 3], env.get_random_state(), strict=True):
+            assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    with pytest.raises(ValueError, match="seed=None"):
+        PandaBatchEnv(name, num_envs=3, seed=0, pack=[1])
+
+
+@pytest.mark.parametrize("shape", [(), (4,)])
+def test_grouped_moments_are_one_set_of_moments_per_group(shape):
+    rng = np.random.default_rng(0)
+    grouped = RunningMoments(shape, groups=3)
+    alone = [RunningMoments(shape) for _ in range(3)]
+    for n in (1, 5, 0, 40):
+        loc = np.array([1.0, -3.0, 50.0]).reshape(3, *(1,) * (2 + len(shape)))
+        batch = loc + 2.0 * rng.normal(size=(3, n, 2, *shape))
+        grouped.update(torch.as_tensor(batch))
+        for k in range(3):
+            alone[k].update(batch[k])
+    for k in range(3):
+        assert grouped.count[k] == alone[k].count
+        np.testing.assert_allclose(grouped.mean[k].numpy(), alone[k].mean.numpy(), rtol=1e-13)
+        np.testing.assert_allclose(grouped.m2[k].numpy(), alone[k].m2.numpy(), rtol=1e-12)
+        np.testing.assert_allclose(grouped.std(1e-8)[k], alone[k].std(1e-8), rtol=1e-13)
+    fresh = RunningMoments(shape, groups=2)
+    assert torch.equal(fresh.std(1e-8), torch.ones(2, *shape, dtype=torch.float64))
+    with pytest.raises(ValueError, match="lead with them"):
+        grouped.update(np.zeros((2, *shape)))
+
+
+# ---- stacked modules ----------------------------------------------------------------------
+def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
+    trainers = [
+        PPOTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / str(s)) for s in (1, 2)
+    ]
+    batches = []
+    for t in trainers:
+        with torch.no_grad():
+            rollout = t.env.rollout(64, t.actor, break_when_any_done=False)
+        t.estimate(rollout)
+        batches.append(rollout.reshape(-1)[:64].select(*t.loss.in_keys, strict=False))
+    reference = []
+    for t, batch in zip(trainers, batches, strict=True):
+        out = t.loss(batch)
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        reference.append((out.detach(), {n: p.grad.clone() for n, p in t.loss.named_parameters()}))
+    losses = [t.loss for t in trainers]
+    params, names = stack_parameters(losses)
+    losses[0].reduction = "none"
+
+    def one_seed(batch):
+        out = losses[0](batch)
+        return out.named_apply(lambda n, v: v.mean() if n.startswith("loss_") else v)
+
+    terms = vmap_over_seeds(losses[0], one_seed)(params, torch.stack(batches))
+    total = sum(terms.get(k) for k in terms.keys() if k.startswith("loss_"))
+    total.sum().backward()
+    for k, (out, grads) in enumerate(reference):
+        for key in out.keys():
+            torch.testing.assert_close(
+                terms.get(key)[k].reshape(()), out.get(key).reshape(()), rtol=1e-5, atol=1e-7
+            )
+        for name, leaf in zip(names, leaves_in_order(params, names), strict=True):
+            torch.testing.assert_close(leaf.grad[k], grads[name], rtol=1e-5, atol=1e-7)
+    # The modules are views of the stack: an update of the stack is theirs.
+    with torch.no_grad():
+        leaves_in_order(params, names)[0][1].add_(1.0)
+    assert torch.equal(
+        dict(losses[1].named_parameters())[names[0]], params.get(tuple(names[0].split(".")))[1]
+    )
+
+
+def test_batched_policy_is_each_seeds_actor_on_its_row(tmp_path):
+    pack = PackedPPOTrainer(make_cfg("seed=4", "seeds=3"), tmp_path)
+    td = pack.env.reset()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = pack.policy(td.clone())
+        for member in pack.members:
+            alone = member.actor(td[member.index].clone())
+            for key in ("alpha", "beta", "action", "action_log_prob"):
+                torch.testing.assert_close(
+                    out.get(key)[member.index], alone.get(key), rtol=1e-6, atol=1e-6
+                )
+    with pytest.raises(ValueError, match="nn.Linear parameters only"):
+        seed_batched_copy(torch.nn.LayerNorm(3), TensorDict({}, [3]))
+
+
+def test_per_seed_clipping_is_clip_grad_norm_on_each_row():
+    gen = torch.Generator().manual_seed(0)
+    groups = [
+        [torch.zeros(3, 4, 5, requires_grad=True), torch.zeros(3, 5, requires_grad=True)],
+        [torch.zeros(3, 2, requires_grad=True)],
+    ]
+    for group in groups:
+        for p in group:
+            p.grad = torch.randn(p.shape, generator=gen) * torch.tensor([0.01, 1.0, 10.0]).view(
+                3, *(1,) * (p.dim() - 1)
+            )
+    expected = []
+    for group in groups:
+        rows = []
+        for k in range(3):
+            copies = [torch.zeros(p.shape[1:], requires_grad=True) for p in group]
+            for c, p in zip(copies, group, strict=True):
+                c.grad = p.grad[k].clone()
+            torch.nn.utils.clip_grad_norm_(copies, 0.5)
+            rows.append([c.grad for c in copies])
+        expected.append(rows)
+    clip_grad_norm_per_seed_(groups, 0.5)
+    for group, rows in zip(groups, expected, strict=True):
+        for k, row in enumerate(rows):
+            for p, g in zip(group, row, strict=True):
+                torch.testing.assert_close(p.grad[k], g, rtol=1e-6, atol=0)
+
+
+# ---- a packed seed against its single run ---------------------------------------------------
+ONE_MINIBATCH = ["ppo.epochs=2", "ppo.minibatch_size=256"]  # the shuffle cannot matter
+
+
+def _pack_and_singles(tmp_path, *overrides, seeds=(3, 4)):
+    singles = [
+        PPOTrainer(make_cfg(*overrides, f"seed={s}"), tmp_path / f"single{s}") for s in seeds
+    ]
+    pack = PackedPPOTrainer(
+        make_cfg(*overrides, f"seed={seeds[0]}", f"seeds={len(seeds)}"), tmp_path / "pack"
+    )
+    return pack, singles
+
+
+def test_pack_members_start_as_their_single_runs(tmp_path):
+    pack, singles = _pack_and_singles(
+        tmp_path, "variant=ev", "ppo=angorapy", "num_envs=2", "ppo.frames_per_cycle=1024"
+    )
+    for member, single in zip(pack.members, singles, strict=True):
+        own = dict(single.loss.named_parameters())
+        for name, p in member.loss.named_parameters():
+            assert torch.equal(p, own[name]), name
+        for key, buf in single.loss.state_dict().items():
+            assert torch.equal(member.loss.state_dict()[key], buf), key
+    train, evaluation = pack.env.reset(), pack.eval_env.reset()
+    for k, single in enumerate(singles):
+        for ours, theirs in (
+            (train[k], single.env.reset()),
+            (evaluation[k], single.eval_env.reset()),
+        ):
+            for key in ("observation", "desired_goal", "policy_input_raw"):
+                assert torch.equal(ours.get(key), theirs.get(key)), key
+
+
+CASES = [(v, "effective") for v in sorted(VARIANTS) if v != "rnd"] + [
+    ("evad", "paper"),
+    ("tdvad", "paper"),
+    ("evad", "thesis_as_run"),
+    ("tvad", "thesis_as_run"),
+    ("noise", "thesis_as_run"),
+]
+
+
+@pytest.mark.parametrize(("variant", "form"), CASES)
+def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form, tmp_path):
+    overrides = [f"variant={variant}", f"form={form}", *ONE_MINIBATCH]
+    if form == "effective" and variant == "ev":
+        overrides.append("form.placement=reward")  # reward placement, packed
+    pack, singles = _pack_and_singles(tmp_path, *overrides)
+    rollouts = []
+    for i, single in enumerate(singles):
+        torch.manual_seed(i)
+        with torch.no_grad():
+            rollouts.append(single.env.rollout(64, single.actor, break_when_any_done=False))
+    estimated = pack.estimate(torch.stack([r.clone() for r in rollouts]))
+    torch.manual_seed(0)
+    pack_losses = pack.optimise(estimated)
+    for k, (single, rollout) in enumerate(zip(singles, rollouts, strict=True)):
+        single.estimate(rollout)
+        for key in ("advantage", "value_target", "variance_bonus"):
+            if key in rollout.keys():
+                torch.testing.assert_close(
+                    estimated[k].get(key), rollout.get(key), rtol=1e-5, atol=1e-6
+                )
+        torch.manual_seed(0)
+        losses = single.optimise(rollout)
+        assert pack_losses[k].keys() == losses.keys()
+        for key, value in losses.items():
+            assert math.isclose(pack_losses[k][key], value, rel_tol=1e-5, abs_tol=1e-6), key
+        own = dict(single.loss.named_parameters())
+        for name, p in pack.members[k].loss.named_parameters():
+            torch.testing.assert_close(p, own[name], rtol=0, atol=1e-6)
+
+
+def test_perturbing_one_seeds_rollout_leaves_the_other_seeds_update_bitwise(tmp_path):
+    cfg = make_cfg("variant=evad", "seed=5", "seeds=3", "ppo.epochs=2")
+    packs = [PackedPPOTrainer(cfg, tmp_path / f"p{i}") for i in range(2)]
+    torch.manual_seed(0)
+    with torch.no_grad():
+        rollout = packs[0].env.rollout(64, packs[0].policy, break_when_any_done=False)
+    perturbed = rollout.clone()
+    perturbed["next", "reward"][2] += 1.0
+    perturbed["policy_input"][2] *= -1.0
+    results = []
+    for pack, data in zip(packs, (rollout, perturbed), strict=True):
+        torch.manual_seed(1)
+        results.append(pack.optimise(pack.estimate(data.clone())))
+    for k in (0, 1):
+        assert results[0][k] == results[1][k]
+    assert results[0][2] != results[1][2]
+    for a, b in zip(packs[0].leaves, packs[1].leaves, strict=True):
+        assert torch.equal(a[:2], b[:2])
+        assert not torch.equal(a[2], b[2])
+
+
+def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
+    # Today's trainer, seeds=1, on the committed study's config: its first 5 cycles
+    # (evaluation at cycle 5) equal the record written before packing existed.
+    record_dir = RESULTS / "env=panda_reach,seed=0,variant=evad"
+    record = read_record_config(record_dir)
+    cfg = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
+    cfg.update(seeds=1, cycles=5, progress=False, logger={"backend": "none"})
+    trainer = PPOTrainer(cfg, tmp_path)
+    trainer.fit()
+    committed = read_metrics(record_dir / "metrics.csv")[:5]
+    for a, b in zip(comparable(trainer.metrics.rows), comparable(committed), strict=True):
+        same_numbers(a, {k: b[k] for k in a})
+    with pytest.raises(ConfigError, match="seeds=1 is PPOTrainer"):
+        PackedPPOTrainer(make_cfg("seeds=1"), tmp_path / "p")
+
+
+# ---- the pack's own run: files, resume, a seed that fails --------------------------------
+def _pack_cmd(job_dir, *overrides):
+    return [
+        sys.executable,
+        str(ROOT / "examples" / "train.py"),
+        *SMALL,
+        *overrides,
+        f"hydra.run.dir={job_dir}",
+    ]
+
+
+def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
+    overrides = [
+        "variant=noise",
+        "seed=2",
+        "seeds=2",
+        "cycles=6",
+        "ppo.frames_per_cycle=1024",
+        "eval_every=2",
+    ]
+    reference = PackedPPOTrainer(make_cfg(*overrides), tmp_path / "ref")
+    ref = reference.fit()
+    job = tmp_path / "killed"
+    ckpt = job / "checkpoints" / "pack.pt"
+    kill_when_written(_pack_cmd(job, *overrides), ckpt, cwd=tmp_path)
+    assert 1 <= load_checkpoint(ckpt)["cycle"] < 6
+    resumed = PackedPPOTrainer(make_cfg(*overrides, "resume=true"), job)
+    summaries = resumed.fit()
+    drop = {"wall_time", "fps"}
+    for a, b in zip(summaries, ref, strict=True):
+        assert {k: v for k, v in a.items() if k not in drop} == {
+            k: v for k, v in b.items() if k not in drop
+        }
+    for s in (2, 3):
+        rows = [
+            comparable(read_metrics(seed_run_dir(d, s) / "metrics.csv"))
+            for d in (job, tmp_path / "ref")
+        ]
+        for a, b in zip(*rows, strict=True):
+            same_numbers(a, b)
+    for a, b in zip(reference.leaves, resumed.leaves, strict=True):
+        assert torch.equal(a, b)
+    # Each seed's checkpoint is a single run's: PPOTrainer resumes it, with the pack's weights.
+    alone = PPOTrainer.from_checkpoint(seed_run_dir(job, 3) / "checkpoints" / "last.pt")
+    for name, p in alone.loss.named_parameters():
+        assert torch.equal(p, dict(resumed.members[1].loss.named_parameters())[name])
+    assert alone.cfg.seed == 3 and alone.cycle == 6
+
+
+def test_a_seed_going_nan_stops_alone(tmp_path):
+    pack = PackedPPOTrainer(make_cfg("variant=tv", "seed=0", "seeds=3", "cycles=4"), tmp_path)
+    step = pack._loss_step
+
+    def poisoned(params, batch):
+        terms = step(params, batch)
+        if pack.cycle == 2:
+            bad = torch.tensor([1.0, float("nan"), 1.0])
+            terms.set("loss_critic", terms.get("loss_critic") * bad)
+        return terms
+
+    pack._loss_step = poisoned
+    summaries = pack.fit()
+    assert [s["seed"] for s in summaries] == [0, 2]
+    failed = seed_run_dir(tmp_path, 1)
+    assert "cycle 2: non-finite loss term 'loss_critic'" in (failed / "error.txt").read_text()
+    assert not (failed / "summary.json").exists()
+    assert len(read_metrics(failed / "metrics.csv")) == 2
+    assert load_checkpoint(failed / "checkpoints" / "last.pt")["cycle"] == 2  # the last good one
+    for s in (0, 2):
+        run = seed_run_dir(tmp_path, s)
+        assert (run / "summary.json").is_file() and not (run / "error.txt").exists()
+        assert len(read_metrics(run / "metrics.csv")) == 4
+    for leaf in pack.leaves:
+        assert torch.isfinite(leaf).all()  # the stopped seed's rows stayed as they were
+
+
+def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
+    sweep = tmp_path / "sweep"
+    cmd = [
+        sys.executable,
+        str(ROOT / "examples" / "train.py"),
+        "-m",
+        *SMALL,
+        "variant=original",
+        "seed=0,2",
+        "seeds=2",
+        f"hydra.sweep.dir={sweep}",
+    ]
+    subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)
+    runs, curves = collect_runs(sweep)
+    assert sorted(runs["seed"].astype(int)) == [0, 1, 2, 3]
+    assert set(runs["status"]) == {"complete"}
+    assert sorted(d.split(",seed=")[-1] for d in runs["run_dir"]) == [
+        "0,seeds=2,variant=original/seed=0",
+        "0,seeds=2,variant=original/seed=1",
+        "2,seeds=2,variant=original/seed=2",
+        "2,seeds=2,variant=original/seed=3",
+    ]
+    assert len(curves) == 4 * 2
+    metrics = next(sweep.glob("*seed=0,seeds=2,variant=original/seed=1/metrics.csv"))
+    before = metrics.read_text()
+    subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)  # complete: skipped
+    assert metrics.read_text() == before
+
+
+def test_pack_config_errors_come_before_any_env(tmp_path):
+    with pytest.raises(ConfigError, match="seeds must be"):
+        PackedPPOTrainer(make_cfg("seeds=0"), tmp_path)
+    with pytest.raises(ConfigError, match="'rnd' cannot be packed"):
+        PackedPPOTrainer(make_cfg("variant=rnd", "seeds=2"), tmp_path)
+    with pytest.raises(ConfigError, match="nothing to resume"):
+        PackedPPOTrainer(make_cfg("seeds=2", "resume=true"), tmp_path / "none")
+    assert not (tmp_path / "none").exists()

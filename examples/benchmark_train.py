@@ -13,9 +13,10 @@ time goes (env: physics, Panda env, TorchRL transforms; policy inference; estima
 on each variant in turn (interleaved, ``--repeats`` rounds), the median seconds per cycle
 of each and its ratio to the first variant's.
 
-``--seeds 1,4,8,16`` measures packs (spec section 12): seed-frames/s of ``seeds=K`` for each
-K (K = 1 is the single run) against the single run and the stock pipeline, the peak memory
-of the process after each, and where a pack's cycle goes.
+``--seeds 1,4,8,16 [--repeats 3]`` measures packs (spec section 12): seed-frames/s of
+``seeds=K`` for each K (K = 1 is the single run; interleaved rounds, medians) against the
+single run and the stock pipeline, the peak memory of the process, and where a pack's cycle
+goes.
 """
 
 from __future__ import annotations
@@ -85,27 +86,30 @@ def ours(cfg) -> tuple[float, dict, float]:
     return frames / elapsed, stages, per_cycle / len(rows)
 
 
-def pack_costs(overrides: list[str], seeds: list[int], parallel: bool, threads: int) -> None:
+def pack_costs(
+    overrides: list[str], seeds: list[int], parallel: bool, threads: int, repeats: int
+) -> None:
     """Seed-frames/s of ``seeds=K`` for each K against the single run (K = 1) and the stock
-    pipeline, in this one process; the process's peak memory after each; a pack's stages."""
-    results = {}
-    for k in seeds:
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    pipeline, in this one process (``repeats`` interleaved rounds, medians); the process's
+    peak memory after each K of the first round (K ascending: an upper bound for that K);
+    where the largest pack's cycle goes."""
+    fps, cycle, peak, stages = {k: [] for k in seeds}, {k: [] for k in seeds}, {}, {}
+    for round_ in range(repeats):
+        for k in seeds:
             extra = [f"env.num_threads={threads}"] if k > 1 else []
-            cfg = compose("config", overrides=[*overrides, f"seeds={k}", *extra])
-        fps, stages, per_cycle = ours(cfg)
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
-        results[k] = (fps, stages, per_cycle, peak)
-        print(
-            f"  seeds={k:<3d} {fps:8.0f} seed-frames/s  peak memory so far {peak:5.2f} GiB",
-            flush=True,
-        )
-    stock_fps = stock(cfg, parallel)[0]
-    single = results[seeds[0]][0]
+            with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+                cfg = compose("config", overrides=[*overrides, f"seeds={k}", *extra])
+            k_fps, stages[k], per_cycle = ours(cfg)
+            fps[k].append(k_fps)
+            cycle[k].append(per_cycle)
+            peak.setdefault(k, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
+            print(f"  round {round_}: seeds={k:<3d} {k_fps:8.0f} seed-frames/s", flush=True)
+    stock_fps = statistics.median(stock(cfg, parallel)[0] for _ in range(repeats))
+    single = statistics.median(fps[seeds[0]])
     frames = cfg.ppo.frames_per_cycle
     print(
         f"{' '.join(overrides)}: {cfg.num_envs} envs x {frames} frames per seed and cycle; "
-        f"packs step their physics on {threads} threads"
+        f"packs step their physics on {threads} threads; medians of {repeats} rounds"
     )
     print(
         f"  stock TorchRL ({'ParallelEnv' if parallel else 'SerialEnv'}): {stock_fps:8.0f} frames/s"
@@ -113,16 +117,19 @@ def pack_costs(overrides: list[str], seeds: list[int], parallel: bool, threads: 
     print(
         "  seeds  seed-frames/s  x single  x stock  s/cycle  min per 500 cycles per seed  peak GiB"
     )
-    for k, (fps, _, per_cycle, peak) in results.items():
+    for k in seeds:
+        k_fps, per_cycle = statistics.median(fps[k]), statistics.median(cycle[k])
         minutes = 500 * per_cycle / k / 60
         print(
-            f"  {k:5d}  {fps:13.0f}  {fps / single:8.2f}  {fps / stock_fps:7.2f}  "
-            f"{per_cycle:7.3f}  {minutes:27.2f}  {peak:8.2f}"
+            f"  {k:5d}  {k_fps:13.0f}  {k_fps / single:8.2f}  {k_fps / stock_fps:7.2f}  "
+            f"{per_cycle:7.3f}  {minutes:27.2f}  {peak[k]:8.2f}"
         )
-    k = max(results)
-    _, stages, per_cycle, _ = results[k]
-    print(f"  seconds per cycle of seeds={k} ({per_cycle:.3f}):")
-    for name, seconds in stages.items():
+    k = max(seeds)
+    per_cycle = cycle[k][-1]
+    print(
+        f"  seconds per cycle of seeds={k}, last round ({per_cycle:.3f}; physics summed over threads):"
+    )
+    for name, seconds in stages[k].items():
         print(f"    {name:<48s} {seconds:6.3f}  ({seconds / per_cycle:4.0%})")
 
 
@@ -250,7 +257,7 @@ def main() -> None:
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
     if args.seeds:
         sizes = [int(k) for k in args.seeds.split(",")]
-        pack_costs(overrides, sizes, args.parallel, args.pack_threads)
+        pack_costs(overrides, sizes, args.parallel, args.pack_threads, args.repeats)
         return
     if args.variants:
         variant_costs(overrides, args.variants.split(","), args.repeats)

@@ -321,3 +321,24 @@ def test_missing_and_incomplete_runs_are_listed(tmp_path):
         "original": "incomplete",
         "tv": "missing",
     }
+
+
+def test_a_pack_job_without_runs_is_listed_as_its_seeds(tmp_path):
+    # A pack (seeds=3) refused before any seed wrote a record, and a pack never started.
+    (tmp_path / "multirun.yaml").write_text(
+        "hydra:\n  overrides:\n    task: ['variant=original,tv', 'seed=4', 'seeds=3']\n"
+        "  launcher: {}\nppo: {name: fast}\ncycles: 2\nnum_envs: 4\n"
+    )
+    job = tmp_path / "seed=4,seeds=3,variant=original"
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "overrides.yaml").write_text("- variant=original\n- seed=4\n- seeds=3\n")
+    (job / ".hydra" / "config.yaml").write_text(
+        "variant: {name: original}\nform: {name: effective}\nenv: {name: PandaReachDense}\n"
+        "seed: 4\nseeds: 3\n"
+    )
+    (job / "error.txt").write_text("ConfigError: refused\n")
+    runs, _ = collect_runs(tmp_path)
+    got = sorted(zip(runs.variant, runs.seed.astype(int), runs.status, strict=True))
+    assert got == [("original", s, "failed") for s in (4, 5, 6)] + [
+        ("tv", s, "missing") for s in (4, 5, 6)
+    ]

@@ -12,6 +12,8 @@ parameters after two Adam steps (Adam divides by the gradient's running RMS, so 
 difference in a near-zero gradient moves a weight by at most about lr x 1e-3).
 """
 
+import dataclasses
+import json
 import math
 import subprocess
 import sys
@@ -34,17 +36,17 @@ from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.envs.batched import PandaBatchEnv
 from torchrl_varcur.envs.transforms import RunningMoments
 from torchrl_varcur.modules.stacked import (
-    clip_grad_norm_per_seed_,
-    leaves_in_order,
     seed_batched_copy,
     stack_parameters,
     vmap_over_seeds,
 )
 from torchrl_varcur.objectives import VARIANTS
 from torchrl_varcur.trainers import ConfigError, PPOTrainer
-from torchrl_varcur.trainers.checkpoint import load_checkpoint
+from torchrl_varcur.trainers.checkpoint import CheckpointError, load_checkpoint
+from torchrl_varcur.trainers.env_factory import make_transformed_env
 from torchrl_varcur.trainers.metrics import read_metrics
 from torchrl_varcur.trainers.packed import PackedPPOTrainer, seed_run_dir
+from torchrl_varcur.trainers.ppo import env_options
 from torchrl_varcur.trainers.run_dir import DERIVED_KEYS, read_record_config
 
 RESULTS = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
@@ -119,7 +121,10 @@ def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
         sum(v for k, v in out.items() if k.startswith("loss_")).backward()
         reference.append((out.detach(), {n: p.grad.clone() for n, p in t.loss.named_parameters()}))
     losses = [t.loss for t in trainers]
-    params, names = stack_parameters(losses)
+    for loss in losses:
+        loss.zero_grad(set_to_none=True)
+    names = [n for n, _ in losses[0].named_parameters()]
+    params = stack_parameters(losses, names)
     losses[0].reduction = "none"
 
     def one_seed(batch):
@@ -128,20 +133,14 @@ def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
 
     terms = vmap_over_seeds(losses[0], one_seed)(params, torch.stack(batches))
     total = sum(terms.get(k) for k in terms.keys() if k.startswith("loss_"))
-    total.sum().backward()
+    total.sum().backward()  # into each module's own tensors
     for k, (out, grads) in enumerate(reference):
         for key in out.keys():
             torch.testing.assert_close(
                 terms.get(key)[k].reshape(()), out.get(key).reshape(()), rtol=1e-5, atol=1e-7
             )
-        for name, leaf in zip(names, leaves_in_order(params, names), strict=True):
-            torch.testing.assert_close(leaf.grad[k], grads[name], rtol=1e-5, atol=1e-7)
-    # The modules are views of the stack: an update of the stack is theirs.
-    with torch.no_grad():
-        leaves_in_order(params, names)[0][1].add_(1.0)
-    assert torch.equal(
-        dict(losses[1].named_parameters())[names[0]], params.get(tuple(names[0].split(".")))[1]
-    )
+        for name, p in losses[k].named_parameters():
+            torch.testing.assert_close(p.grad, grads[name], rtol=1e-5, atol=1e-7)
 
 
 def test_batched_policy_is_each_seeds_actor_on_its_row(tmp_path):
@@ -159,36 +158,7 @@ def test_batched_policy_is_each_seeds_actor_on_its_row(tmp_path):
         seed_batched_copy(torch.nn.LayerNorm(3), TensorDict({}, [3]))
 
 
-def test_per_seed_clipping_is_clip_grad_norm_on_each_row():
-    gen = torch.Generator().manual_seed(0)
-    groups = [
-        [torch.zeros(3, 4, 5, requires_grad=True), torch.zeros(3, 5, requires_grad=True)],
-        [torch.zeros(3, 2, requires_grad=True)],
-    ]
-    for group in groups:
-        for p in group:
-            p.grad = torch.randn(p.shape, generator=gen) * torch.tensor([0.01, 1.0, 10.0]).view(
-                3, *(1,) * (p.dim() - 1)
-            )
-    expected = []
-    for group in groups:
-        rows = []
-        for k in range(3):
-            copies = [torch.zeros(p.shape[1:], requires_grad=True) for p in group]
-            for c, p in zip(copies, group, strict=True):
-                c.grad = p.grad[k].clone()
-            torch.nn.utils.clip_grad_norm_(copies, 0.5)
-            rows.append([c.grad for c in copies])
-        expected.append(rows)
-    clip_grad_norm_per_seed_(groups, 0.5)
-    for group, rows in zip(groups, expected, strict=True):
-        for k, row in enumerate(rows):
-            for p, g in zip(group, row, strict=True):
-                torch.testing.assert_close(p.grad[k], g, rtol=1e-6, atol=0)
-
-
 # ---- a packed seed against its single run ---------------------------------------------------
-ONE_MINIBATCH = ["ppo.epochs=2", "ppo.minibatch_size=256"]  # the shuffle cannot matter
 
 
 def _pack_and_singles(tmp_path, *overrides, seeds=(3, 4)):
@@ -221,20 +191,21 @@ def test_pack_members_start_as_their_single_runs(tmp_path):
                 assert torch.equal(ours.get(key), theirs.get(key)), key
 
 
-CASES = [(v, "effective") for v in sorted(VARIANTS) if v != "rnd"] + [
-    ("evad", "paper"),
-    ("tdvad", "paper"),
-    ("evad", "thesis_as_run"),
-    ("tvad", "thesis_as_run"),
-    ("noise", "thesis_as_run"),
+CASES = [(v, "effective", ()) for v in sorted(VARIANTS) if v != "rnd"] + [
+    ("ev", "effective", ("form.placement=reward",)),
+    ("evad", "effective", ("form.bonus_norm=running_std", "ppo.max_grad_norm=0.5")),
+    ("tvad", "effective", ("ppo=angorapy", "num_envs=2", "ppo.frames_per_cycle=1024")),
+    ("evad", "paper", ()),
+    ("tdvad", "paper", ()),
+    ("evad", "thesis_as_run", ()),
+    ("tvad", "thesis_as_run", ()),
+    ("noise", "thesis_as_run", ()),
 ]
 
 
-@pytest.mark.parametrize(("variant", "form"), CASES)
-def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form, tmp_path):
-    overrides = [f"variant={variant}", f"form={form}", *ONE_MINIBATCH]
-    if form == "effective" and variant == "ev":
-        overrides.append("form.placement=reward")  # reward placement, packed
+@pytest.mark.parametrize(("variant", "form", "extra"), CASES)
+def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form, extra, tmp_path):
+    overrides = [f"variant={variant}", f"form={form}", "ppo.epochs=2", *extra]
     pack, singles = _pack_and_singles(tmp_path, *overrides)
     rollouts = []
     for i, single in enumerate(singles):
@@ -242,7 +213,10 @@ def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form
         with torch.no_grad():
             rollouts.append(single.env.rollout(64, single.actor, break_when_any_done=False))
     estimated = pack.estimate(torch.stack([r.clone() for r in rollouts]))
-    torch.manual_seed(0)
+    torch.manual_seed(0)  # the same shuffles: each seed's stream in the state of its run's
+    state = torch.get_rng_state()
+    for member in pack.members:
+        member.stream.state = state.clone()
     pack_losses = pack.optimise(estimated)
     for k, (single, rollout) in enumerate(zip(singles, rollouts, strict=True)):
         single.estimate(rollout)
@@ -251,7 +225,7 @@ def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form
                 torch.testing.assert_close(
                     estimated[k].get(key), rollout.get(key), rtol=1e-5, atol=1e-6
                 )
-        torch.manual_seed(0)
+        torch.set_rng_state(state)
         losses = single.optimise(rollout)
         assert pack_losses[k].keys() == losses.keys()
         for key, value in losses.items():
@@ -259,6 +233,34 @@ def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form
         own = dict(single.loss.named_parameters())
         for name, p in pack.members[k].loss.named_parameters():
             torch.testing.assert_close(p, own[name], rtol=0, atol=1e-6)
+
+
+def test_a_packed_seed_does_not_depend_on_its_pack_and_follows_its_single_run(tmp_path):
+    # Seed 3 beside seed 4 (first of its pack) and beside seed 2 (second of its pack): the
+    # same numbers bitwise, collection included (its own stream, row-independent kernels).
+    overrides = ["variant=evad", "cycles=3"]
+    packs = [
+        PackedPPOTrainer(make_cfg(*overrides, f"seed={first}", "seeds=2"), tmp_path / str(first))
+        for first in (3, 2)
+    ]
+    for pack in packs:
+        pack.fit()
+    ours, other = packs[0].members[0], packs[1].members[1]
+    assert ours.cfg.seed == other.cfg.seed == 3
+    for a, b in zip(comparable(ours.metrics.rows), comparable(other.metrics.rows), strict=True):
+        same_numbers(a, b)
+    for (name, p), q in zip(ours.loss.named_parameters(), other.loss.parameters(), strict=True):
+        assert torch.equal(p, q), name
+    # Its single run: the same stream, so the same episodes and draws; the batched kernels
+    # round differently (about 1e-7 relative per step), which three cycles keep below 1e-4.
+    single = PPOTrainer(make_cfg(*overrides, "seed=3"), tmp_path / "single")
+    single.fit()
+    for a, b in zip(comparable(ours.metrics.rows), comparable(single.metrics.rows), strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            assert math.isclose(a[key], b[key], rel_tol=1e-4, abs_tol=1e-5) or (
+                math.isnan(a[key]) and math.isnan(b[key])
+            ), (key, a[key], b[key])
 
 
 def test_perturbing_one_seeds_rollout_leaves_the_other_seeds_update_bitwise(tmp_path):
@@ -277,9 +279,17 @@ def test_perturbing_one_seeds_rollout_leaves_the_other_seeds_update_bitwise(tmp_
     for k in (0, 1):
         assert results[0][k] == results[1][k]
     assert results[0][2] != results[1][2]
-    for a, b in zip(packs[0].leaves, packs[1].leaves, strict=True):
-        assert torch.equal(a[:2], b[:2])
-        assert not torch.equal(a[2], b[2])
+
+    def params(pack, k):
+        return list(pack.members[k].loss.parameters())
+
+    for k in (0, 1):
+        assert all(
+            torch.equal(a, b) for a, b in zip(params(packs[0], k), params(packs[1], k), strict=True)
+        )
+    assert not all(
+        torch.equal(a, b) for a, b in zip(params(packs[0], 2), params(packs[1], 2), strict=True)
+    )
 
 
 def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
@@ -338,13 +348,64 @@ def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
         ]
         for a, b in zip(*rows, strict=True):
             same_numbers(a, b)
-    for a, b in zip(reference.leaves, resumed.leaves, strict=True):
-        assert torch.equal(a, b)
+    for m, n in zip(reference.members, resumed.members, strict=True):
+        for a, b in zip(m.loss.parameters(), n.loss.parameters(), strict=True):
+            assert torch.equal(a, b)
     # Each seed's checkpoint is a single run's: PPOTrainer resumes it, with the pack's weights.
     alone = PPOTrainer.from_checkpoint(seed_run_dir(job, 3) / "checkpoints" / "last.pt")
     for name, p in alone.loss.named_parameters():
         assert torch.equal(p, dict(resumed.members[1].loss.named_parameters())[name])
     assert alone.cfg.seed == 3 and alone.cycle == 6
+
+
+def test_a_pack_killed_after_its_last_checkpoint_finishes_its_seeds_on_resume(tmp_path):
+    cfg = ["variant=tv", "seed=0", "seeds=2"]
+    PackedPPOTrainer(make_cfg(*cfg), tmp_path).fit()
+    run = seed_run_dir(tmp_path, 1)
+    before = (run / "summary.json").read_text()
+    (run / "summary.json").unlink()  # as if killed between the pack's checkpoint and this
+    (run / "checkpoints" / "last.pt").unlink()
+    pack = PackedPPOTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
+    assert pack.run_state.status == "resume"
+    summaries = pack.fit()
+    assert [s["seed"] for s in summaries] == [0, 1]
+    drop = {"wall_time", "fps"}
+    assert {
+        k: v for k, v in json.loads((run / "summary.json").read_text()).items() if k not in drop
+    } == {k: v for k, v in json.loads(before).items() if k not in drop}
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["cycle"] == 2
+    again = PackedPPOTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
+    assert again.run_state.status == "complete" and len(again.fit()) == 2
+    with pytest.raises(CheckpointError, match="a pack's checkpoint"):
+        PPOTrainer.from_checkpoint(tmp_path / "checkpoints" / "pack.pt")
+
+
+def test_pack_transforms_are_each_seeds_own(tmp_path):
+    # The angorapy preset's normaliser (merged every step, raw reset inputs) and the reward
+    # scaler, per row of the pack's env, against each seed's own env, step by step.
+    cfg = make_cfg("ppo=angorapy", "num_envs=3", "ppo.frames_per_cycle=1536", "seed=6", "seeds=2")
+    pack = PackedPPOTrainer(cfg, tmp_path / "pack")
+    singles = [
+        make_transformed_env(
+            "PandaReachDense", 3, s, **env_options(dataclasses.replace(pack.cfg, seed=s), True)
+        )
+        for s in (6, 7)
+    ]
+    actions = torch.rand(60, 2, 3, 3, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    td = pack.env.reset()
+    alone = [env.reset() for env in singles]
+    for t in range(60):
+        td.set("action", actions[t])
+        td = pack.env.step_and_maybe_reset(td)[1]
+        for k, env in enumerate(singles):
+            alone[k].set("action", actions[t, k])
+            alone[k] = env.step_and_maybe_reset(alone[k])[1]
+            for key in ("policy_input", "policy_input_raw"):
+                torch.testing.assert_close(td[k].get(key), alone[k].get(key), rtol=1e-6, atol=1e-6)
+    rollout_reward = [env.transform[-1].moments.std(1e-8) for env in singles]
+    scaler = pack.env.transform[-1].moments.std(1e-8)
+    for k in range(2):
+        torch.testing.assert_close(scaler[k], rollout_reward[k], rtol=1e-12, atol=0)
 
 
 def test_a_seed_going_nan_stops_alone(tmp_path):
@@ -370,8 +431,10 @@ def test_a_seed_going_nan_stops_alone(tmp_path):
         run = seed_run_dir(tmp_path, s)
         assert (run / "summary.json").is_file() and not (run / "error.txt").exists()
         assert len(read_metrics(run / "metrics.csv")) == 4
-    for leaf in pack.leaves:
-        assert torch.isfinite(leaf).all()  # the stopped seed's rows stayed as they were
+    stopped = pack.members[1]
+    for p in stopped.loss.parameters():
+        assert torch.isfinite(p).all()  # back to its last finite values, and no step since
+    assert pack.policy.frozen.tolist() == [False, True, False]
 
 
 def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
@@ -408,6 +471,8 @@ def test_pack_config_errors_come_before_any_env(tmp_path):
         PackedPPOTrainer(make_cfg("seeds=0"), tmp_path)
     with pytest.raises(ConfigError, match="'rnd' cannot be packed"):
         PackedPPOTrainer(make_cfg("variant=rnd", "seeds=2"), tmp_path)
+    with pytest.raises(ConfigError, match="wandb cannot be packed"):
+        PackedPPOTrainer(make_cfg("logger=wandb", "seeds=2"), tmp_path)
     with pytest.raises(ConfigError, match="nothing to resume"):
         PackedPPOTrainer(make_cfg("seeds=2", "resume=true"), tmp_path / "none")
     assert not (tmp_path / "none").exists()

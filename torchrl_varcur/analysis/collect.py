@@ -1,6 +1,6 @@
 """Collect a Hydra sweep into tidy tables: one row per run, and per-cycle learning curves.
 
-Every job the sweep asked for appears, with a status: ``complete`` (a complete
+Every job the sweep asked for appears (a pack's job, ``seeds=K``, as its K runs), with a status: ``complete`` (a complete
 ``summary.json``), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``summary.json``),
 ``incomplete`` (started, none of these), or ``missing`` (asked for in ``multirun.yaml``,
 never started). Nothing is dropped silently. A run is described by its own record
@@ -111,7 +111,17 @@ def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
         "variant": OmegaConf.select(cfg, "variant.name"),
         "form": OmegaConf.select(cfg, "form.name"),
         "seed": OmegaConf.select(cfg, "seed"),
+        "seeds": OmegaConf.select(cfg, "seeds", default=1),
     }
+
+
+def _per_seed(row: dict, seeds) -> list[dict]:
+    """A job's row, once per seed of its pack (``seeds=K``: K runs, seed .. seed + K - 1)."""
+    seeds = int(seeds or 1)
+    if seeds == 1 or row.get("seed") is None:
+        return [row]
+    first = int(row["seed"])
+    return [dict(row, seed=first + k) for k in range(seeds)]
 
 
 def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -136,6 +146,8 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
         if job is not None:
             seen.add(job)
         row = {"run_dir": str(run_dir.relative_to(sweep_dir)), **_describe(run_dir, record)}
+        # A pack's job that failed before any of its seeds wrote a record: K failed runs.
+        seeds = row.pop("seeds", 1)
         try:
             summary = read_summary(run_dir)
         except SummaryError as err:
@@ -152,7 +164,7 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
                 row.update(status="failed", error=error)
             else:
                 row.update(status="incomplete")
-        rows.append(row)
+        rows.extend(_per_seed(row, seeds))
         if (run_dir / "metrics.csv").is_file():
             for m in read_metrics(run_dir / "metrics.csv"):
                 curves.append(
@@ -167,15 +179,14 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
                 )
     for job in expected_jobs(sweep_dir) or []:
         if job not in seen:
-            rows.append(
-                {
-                    "run_dir": ",".join(job),
-                    "env": _override_value(job, "env"),
-                    "variant": _override_value(job, "variant"),
-                    "seed": _override_value(job, "seed"),
-                    "status": "missing",
-                }
-            )
+            row = {
+                "run_dir": ",".join(job),
+                "env": _override_value(job, "env"),
+                "variant": _override_value(job, "variant"),
+                "seed": _override_value(job, "seed"),
+                "status": "missing",
+            }
+            rows.extend(_per_seed(row, _override_value(job, "seeds")))
     runs = pd.DataFrame(rows).reindex(columns=RUN_COLUMNS)
     return runs, pd.DataFrame(curves)
 

@@ -1,22 +1,23 @@
-"""K copies of a module run as one: parameters stacked on a leading seed axis, ``torch.vmap``.
+"""K copies of a module run as one: parameters stacked on a leading seed axis.
 
-This is TorchRL's ensemble recipe (``TensorDict.from_modules`` and ``torch.vmap``, as its
-ensemble losses and tensordict's ``EnsembleModule`` do), kept to what a pack of seeds needs
-(spec section 12):
+TorchRL's ensemble recipe (``TensorDict.from_modules`` and ``torch.vmap``, as its ensemble
+losses and tensordict's ``EnsembleModule`` use it), kept to what a pack of seeds needs (spec
+section 12). Each seed keeps its own modules and their own ``nn.Parameter`` tensors, so its
+optimizer state, gradient clipping and checkpoint are its single run's; only the calls are
+batched:
 
-* :func:`stack_parameters` stacks the parameters of K modules of one structure into
-  ``nn.Parameter`` leaves ``[K, ...]`` and makes each module's parameters views of its row,
-  so that each module still runs alone (the per-seed value estimators, checkpoints) and
-  sees every update of the stack;
+* :func:`stack_parameters` stacks K modules' parameters into one ``[K, ...]`` TensorDict,
+  differentiably (a gradient of the stack reaches each module's own tensors);
 * :func:`vmap_over_seeds` runs a function of one seed's parameters and data on all K rows at
   once (the loss). Nothing mixes rows, so row ``k``'s outputs and gradients are those of
   module ``k`` alone (tested against the modules run one by one);
 * :func:`seed_batched_copy` runs a module's ``nn.Linear`` layers as batched matrix products
-  on the stack, for the policy at every env step (a quarter of vmap's cost there).
+  on stacked weights, and :class:`PackPolicy` builds the pack's policy on it, each seed
+  sampling from its own :class:`SeedStream` (``examples/benchmark_train.py`` times it).
 
-``torch.vmap`` rather than a batched-linear MLP: it runs TorchRL's own modules and losses
-unchanged (every diagnostic comes out per seed), and measured on the 64-64 networks it
-costs 2.5 x one seed's minibatch update for 8 seeds (``examples/benchmark_train.py``).
+``torch.vmap`` for the loss rather than a batched-linear MLP: it runs TorchRL's own loss
+unchanged, so every diagnostic (clip fraction, ESS, KL, explained variance) comes out per
+seed; a batched MLP under one loss on ``[K, B]`` data would pool those over the seeds.
 """
 
 from __future__ import annotations
@@ -26,42 +27,20 @@ from collections.abc import Callable, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 
-def stack_parameters(modules: Sequence[nn.Module]) -> tuple[TensorDict, list[str]]:
-    """``(params, names)``: the modules' parameters stacked as ``nn.Parameter [K, ...]`` leaves
-    of a ``TensorDict`` with ``batch_size=[K]`` (keys nested as the module's), and their names in
-    ``modules[0].named_parameters()`` order (an optimizer over ``params`` in that order has
-    one module's layout, row by row).
-
-    Afterwards module ``k``'s parameters are (detached) views of row ``k``: an in-place update
-    of the stack (an optimizer step) is every module's, ``modules[k].state_dict()`` is row
-    ``k`` and ``load_state_dict`` writes into it. Gradients reach the stack only through
-    :func:`vmap_over_seeds`. Buffers stay each module's own.
-    """
-    if not modules:
-        raise ValueError("stack_parameters needs at least one module")
-    names = [name for name, _ in modules[0].named_parameters()]
-    for module in modules[1:]:
-        other = [name for name, _ in module.named_parameters()]
-        if other != names:
-            raise ValueError("the modules to stack must have the same parameters, in order")
+def stack_parameters(modules: Sequence[nn.Module], names: Sequence[str]) -> TensorDict:
+    """The modules' parameters ``names`` stacked (``torch.stack``, differentiable: a gradient
+    reaches each module's own tensors), as a ``TensorDict`` with ``batch_size=[K]`` keyed as
+    the modules' (``params.to_module(modules[0])`` puts a row in place)."""
     tensors = [dict(m.named_parameters()) for m in modules]
-    leaves = {
-        name: nn.Parameter(torch.stack([t[name].detach() for t in tensors])) for name in names
-    }
-    params = TensorDict(leaves, batch_size=[len(modules)]).unflatten_keys(".")
-    for k, module in enumerate(modules):
-        # Detached views of row k replace the module's own tensors: they share the stack's
-        # storage, and stay leaves (TorchRL's hold_out_net toggles requires_grad on them).
-        params[k].detach().to_module(module)
-    return params, names
-
-
-def leaves_in_order(params: TensorDictBase, names: Sequence[str]) -> list[torch.Tensor]:
-    """The stacked leaves of ``params`` in the order of ``names``."""
-    return [params.get(tuple(name.split("."))) for name in names]
+    for t in tensors[1:]:
+        if list(t) != list(tensors[0]):
+            raise ValueError("the modules to stack must have the same parameters, in order")
+    stacked = {name: torch.stack([t[name] for t in tensors]) for name in names}
+    return TensorDict(stacked, batch_size=[len(modules)]).unflatten_keys(".")
 
 
 def vmap_over_seeds(
@@ -90,6 +69,10 @@ class RowLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         k = self.weight.shape[0]
+        if x.shape[0] != k:
+            raise ValueError(
+                f"RowLinear of {k} seeds needs inputs [{k}, ..., in], got {tuple(x.shape)}"
+            )
         flat = x.reshape(k, -1, x.shape[-1])
         weight = self.weight.transpose(1, 2)
         if self.bias is None:
@@ -120,31 +103,86 @@ def seed_batched_copy(module: nn.Module, params: TensorDictBase) -> nn.Module:
     return batched
 
 
-@torch.no_grad()
-def clip_grad_norm_per_seed_(groups: Sequence[Sequence[torch.Tensor]], max_norm: float):
-    """``torch.nn.utils.clip_grad_norm_`` per seed and per group: in each group, row ``k`` of
-    every gradient is scaled by ``min(1, max_norm / (||g_k|| + 1e-6))``, ``||g_k||`` the 2-norm
-    over the group's row-``k`` gradients. Returns the norms ``[groups, K]``."""
-    norms = []
-    for group in groups:
-        grads = [p.grad for p in group if p.grad is not None]
-        if not grads:
-            continue
-        k = grads[0].shape[0]
-        per_tensor = torch.stack([torch.linalg.vector_norm(g.reshape(k, -1), dim=1) for g in grads])
-        norm = torch.linalg.vector_norm(per_tensor, dim=0)
-        coef = (max_norm / (norm + 1e-6)).clamp(max=1.0)
-        for g in grads:
-            g.mul_(coef.reshape(k, *(1,) * (g.dim() - 1)))
-        norms.append(norm)
-    return torch.stack(norms) if norms else torch.zeros(0)
+class SeedStream:
+    """One seed's own random stream in a process whose draws use torch's global generator:
+    ``with stream:`` swaps its state in, and out again on exit (1-2 microseconds), so that a
+    seed's draws (actions, shuffles) follow its single run's stream and no other seed's.
+
+    Args:
+        seed: seeds the stream as ``torch.manual_seed(seed)`` seeds the global one.
+    """
+
+    def __init__(self, seed: int):
+        outer = torch.get_rng_state()
+        torch.manual_seed(seed)
+        self.state = torch.get_rng_state()
+        torch.set_rng_state(outer)
+        self._outer = None
+
+    def __enter__(self) -> SeedStream:
+        self._outer = torch.get_rng_state()
+        torch.set_rng_state(self.state)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.state = torch.get_rng_state()
+        torch.set_rng_state(self._outer)
+
+
+class PackPolicy(TensorDictModuleBase):
+    """A probabilistic actor for K seeds at once on a ``[K, N]`` env: the distribution's
+    parameters of every seed from one batched network (:func:`seed_batched_copy`), then each
+    seed's sample (and log-probability) drawn row by row from its own :class:`SeedStream`.
+    Rows marked in ``frozen`` (stopped seeds) act with zeros.
+
+    Args:
+        actors: the K seeds' ``ProbabilisticActor`` (parameter module, then probabilistic module).
+        streams: K :class:`SeedStream`.
+    """
+
+    def __init__(self, actors: Sequence[TensorDictModuleBase], streams):
+        super().__init__()
+        nets = [actor.module[0] for actor in actors]
+        self.__dict__["_nets"] = nets  # the seeds' own parameter modules (not submodules)
+        self._names = [name for name, _ in nets[0].named_parameters()]
+        with torch.no_grad():  # buffers refreshed from the seeds' parameters at every call
+            self._stack = stack_parameters(nets, self._names).clone()
+        self.net = seed_batched_copy(nets[0], self._stack)
+        self.sample = actors[0].module[-1]  # no parameters: the same for every seed
+        self.streams = list(streams)
+        self.frozen = torch.zeros(len(self.streams), dtype=torch.bool)
+        self.in_keys = list(actors[0].in_keys)
+        self.out_keys = list(dict.fromkeys([*self.net.out_keys, *self.sample.out_keys]))
+
+    @torch.no_grad()
+    def refresh(self) -> None:
+        """Copy the seeds' current parameters into the batched network."""
+        tensors = [dict(net.named_parameters()) for net in self._nets]
+        for name in self._names:
+            torch.stack([t[name] for t in tensors], out=self._stack.get(tuple(name.split("."))))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes the actor's outputs (``action``, its log-probability, the parameters)."""
+        self.refresh()
+        self.net(tensordict)
+        rows = []
+        for k, stream in enumerate(self.streams):
+            with stream:
+                rows.append(self.sample(tensordict[k].select(*self.sample.in_keys)))
+        out = torch.stack(rows)
+        if self.frozen.any():
+            action = out.get("action")
+            out.set(
+                "action", torch.where(self.frozen.view(-1, *(1,) * (action.dim() - 1)), 0.0, action)
+            )
+        return tensordict.update(out.exclude(*self.sample.in_keys))
 
 
 __all__ = [
+    "PackPolicy",
     "RowLinear",
-    "clip_grad_norm_per_seed_",
+    "SeedStream",
     "seed_batched_copy",
-    "leaves_in_order",
     "stack_parameters",
     "vmap_over_seeds",
 ]

@@ -91,7 +91,13 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
         ) from None
     if cfg.seeds > 1 and spec.signal == Signal.rnd:
         raise ConfigError(
-            "variant 'rnd' cannot be packed (seeds > 1): TorchRL's RNDTransform and RNDLoss "
-            "hold one target and one predictor network, not one per seed; run seeds=1"
+            "variant 'rnd' cannot be packed (seeds > 1): TorchRL's RNDTransform holds one "
+            "target and one predictor network and pools its statistics over the env's whole "
+            "batch, and RNDLoss reduces to one mean over it, not one per seed; run seeds=1"
+        )
+    if cfg.seeds > 1 and cfg.logger.backend.value == "wandb":
+        raise ConfigError(
+            "logger.backend=wandb cannot be packed (seeds > 1): W&B keeps one run per "
+            "process; use csv or tensorboard (one log per seed), or seeds=1"
         )
     return cfg

@@ -6,17 +6,23 @@ K independent runs share one process and pay its per-call overheads once:
   its env, with a normaliser and a reward scaler per row;
 * each seed's actor, critic, variance network and loss built exactly as its single run
   builds them (same initial weights, same value estimator, noise generator and running
-  statistics), their parameters stacked on a leading seed axis
-  (:func:`~torchrl_varcur.modules.stacked.stack_parameters`);
-* the policy and the loss run for all seeds at once under ``torch.vmap``; each seed's loss is
-  its own mean over its own minibatch and the sum over seeds is differentiated, so each
-  seed's gradient is its own. Adam (elementwise) and gradient-norm clipping (per seed and
-  network) keep the seeds apart; so do the per-seed minibatch shuffles and advantage
-  z-scoring (each seed's value estimator runs on its own rollout).
+  statistics) and kept as its own tensors;
+* the policy (batched matrix products) and the loss (``torch.vmap``) run for all seeds at
+  once on their parameters stacked on a leading seed axis
+  (:func:`~torchrl_varcur.modules.stacked.stack_parameters`); each seed's loss is its own
+  mean over its own minibatch and the sum over seeds is differentiated, so each seed's
+  gradient is its own. Adam (one fused step, tensor by tensor) and gradient-norm clipping
+  (``clip_grad_norm_`` per seed and network, as the single run) keep the seeds apart; so do
+  the per-seed minibatch shuffles and advantage z-scoring (each seed's value estimator runs
+  on its own rollout).
 
-What the seeds share: torch's global random stream (the actions' draws and the shuffles),
-seeded with the pack's first seed. So a packed seed is not bitwise its single run; given
-the same rollout, its estimates, losses and update are (to float tolerance, tested).
+Each seed draws its actions and shuffles from its own random stream
+(:class:`~torchrl_varcur.modules.stacked.SeedStream`), seeded as its single run seeds
+torch's: no number of one seed depends on another's data or on the pack it is in, and a
+packed seed follows its single run up to the float rounding of the batched arithmetic
+(tested over whole cycles). Shared: the process, the wall clock (each seed's ``fps`` and
+``time_*`` columns are the pack's), and a failure of the env itself (a diverged physics
+copy raises for the whole pack, as it would for a single run).
 
 Each seed writes the run directory ``<job dir>/seed=<s>/`` a single run would write, its
 ``checkpoints/last.pt`` included (a single run's format: ``examples/evaluate.py`` reads it).
@@ -24,7 +30,8 @@ The pack's own checkpoint, ``<job dir>/checkpoints/pack.pt``, is written first a
 checkpoint, atomically: a resume (``resume=true`` on the job directory) restarts from it, so
 a kill between two seeds' files cannot leave the pack at two cycles. A seed whose rollout,
 loss or parameters go non-finite stops alone: its directory gets ``error.txt`` and keeps its
-last good checkpoint; its rows of the stack are frozen, and the other seeds go on.
+last good checkpoint; its parameters return to their last finite values and take no more
+steps, it acts with zeros, and the other seeds go on.
 """
 
 from __future__ import annotations
@@ -41,9 +48,8 @@ from torchrl.collectors import Collector
 
 from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.modules.stacked import (
-    clip_grad_norm_per_seed_,
-    leaves_in_order,
-    seed_batched_copy,
+    PackPolicy,
+    SeedStream,
     stack_parameters,
     vmap_over_seeds,
 )
@@ -68,16 +74,20 @@ from torchrl_varcur.trainers.ppo import (
     _progress,
     build_modules,
     deterministic_rollout,
+    env_options,
     evaluation_row,
     library_versions,
+    make_eval_env,
     train_cycle,
 )
 from torchrl_varcur.trainers.run_dir import (
     CHECKPOINT,
     RunDirState,
     check_run_dir,
+    clear_error,
     config_differences,
     has_record,
+    is_complete,
     read_record_config,
     read_summary,
     write_error,
@@ -132,11 +142,22 @@ class PackMember(PPOTrainer):
         self.actor, self.critic, self.loss = build_modules(
             cfg, self.spec, pack.in_features, pack.env.action_spec[0]
         )
-        self.optim = None
+        self.optim = None  # the pack's, over every seed's tensors
+        self.clip_groups = [list(m.parameters()) for m in self.networks]
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
         self.stopped: str | None = None  # the error that stopped this seed
+        # Its own random stream (actions, shuffles), seeded as its single run seeds torch's.
+        self.stream = SeedStream(cfg.seed)
+
+    def _state(self) -> dict:
+        state = super()._state()
+        state["torch_rng"] = self.stream.state  # this seed's stream is its run's stream
+        # Own copies: row views would save the whole stack (every seed's) into this file.
+        return torch.utils._pytree.tree_map(
+            lambda x: x.clone() if isinstance(x, torch.Tensor) else x, state
+        )
 
     def config_yaml(self) -> str:
         """The single run's ``config.yaml`` plus ``pack``: the pack's seeds and this one's index."""
@@ -175,64 +196,47 @@ class PackedPPOTrainer:
         self.status, self.state, states = self._check_dirs(seed_cfgs)
         ppo = cfg.ppo
         torch.set_num_threads(cfg.torch_threads)
+        options = env_options(cfg, ppo.reward_scaling)
         self.env = make_transformed_env(
-            cfg.env.name.value,
-            cfg.num_envs,
-            None,
-            pack=self.seeds,
-            **self._env_kwargs(reward_scaling=ppo.reward_scaling),
+            cfg.env.name.value, cfg.num_envs, None, pack=self.seeds, **options
         )
-        self.eval_env = PPOTrainer.make_eval_env(
-            self, cfg.eval_episodes, None, pack=[s + _EVAL_SEED_OFFSET for s in self.seeds]
+        self.eval_env = make_eval_env(
+            cfg, cfg.eval_episodes, None, pack=[s + _EVAL_SEED_OFFSET for s in self.seeds]
         )
-        # One seed's transforms, for the shapes of a single run's checkpoint.
-        self._single_transform = make_transformed_env(
-            cfg.env.name.value, 1, 0, **self._env_kwargs(reward_scaling=ppo.reward_scaling)
-        ).transform
+        # The shapes of one seed's env-transform state, as a single run's checkpoint has it.
+        template = make_transformed_env(cfg.env.name.value, 1, 0, **{**options, "num_threads": 1})
+        self._single_shapes = {k: v.shape for k, v in template.transform.state_dict().items()}
+        template.close()
         self.in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
         self.members = [
             PackMember(self, k, seed_cfg, state)
             for k, (seed_cfg, state) in enumerate(zip(seed_cfgs, states, strict=True))
         ]
         losses = [m.loss for m in self.members]
-        self.params, self.names = stack_parameters(losses)
-        self.leaves = leaves_in_order(self.params, self.names)
-        # The policy of every seed at once, on the [K, N] env (batched matrix products).
-        self.policy = seed_batched_copy(self.members[0].actor, self.params.get("actor_network"))
-        self.optim = torch.optim.Adam(self.leaves, lr=ppo.lr, eps=ppo.adam_eps, fused=True)
-        # Clip groups per network, as the single run's, each row on its own.
-        loss0 = losses[0]
-        tensor_of = dict(loss0.named_parameters())
-        self.clip_groups = []
-        for network in self.members[0].networks:
-            ids = {id(p) for p in network.parameters()}
-            self.clip_groups.append(
-                [
-                    leaf
-                    for name, leaf in zip(self.names, self.leaves, strict=True)
-                    if id(tensor_of[name]) in ids
-                ]
-            )
+        _check_shared_buffers(losses)
+        self.names = [name for name, _ in losses[0].named_parameters()]
+        # The policy of every seed at once on the [K, N] env, each sampling from its stream.
+        self.policy = PackPolicy([m.actor for m in self.members], [m.stream for m in self.members])
+        # One Adam over every seed's own tensors: the fused step treats each tensor alone, so
+        # each seed's is its single run's step (state and arithmetic).
+        self.optim = torch.optim.Adam(
+            [p for loss in losses for p in loss.parameters()],
+            lr=ppo.lr,
+            eps=ppo.adam_eps,
+            fused=True,
+        )
         # The loss of every seed at once: TorchRL's loss on one seed's minibatch, its terms
         # reduced to that seed's mean (reduction="none" + mean: the single run's "mean").
+        self._losses = losses
+        loss0 = losses[0]
         loss0.reduction = "none"
         loss0.analytic_entropy_unchecked = True  # no data-dependent branch under vmap
-        self._loss_step = vmap_over_seeds(loss0, self._one_seed_loss)
+        # randomness="error": the update draws nothing (the streams are the seeds' own).
+        self._loss_step = vmap_over_seeds(loss0, self._one_seed_loss, randomness="error")
         self.cycle, self.wall_time = 0, 0.0
+        self._cycle_start = None  # the parameters at the update's start, during it
 
     # ---- construction ------------------------------------------------------------------
-    def _env_kwargs(self, *, reward_scaling: bool) -> dict:
-        cfg = self.cfg
-        return {
-            "obs_norm": cfg.ppo.obs_norm,
-            "reward_scaling": reward_scaling,
-            "gamma": cfg.ppo.gamma,
-            "num_threads": cfg.env.num_threads,
-            "obs_norm_every_step": cfg.ppo.obs_norm_every_step,
-            "obs_norm_raw_reset": cfg.ppo.obs_norm_raw_reset,
-            "task_kwargs": cfg.env.task_kwargs(),
-        }
-
     def config_dict(self) -> dict:
         """The pack's config as plain values (``seed`` is its first seed)."""
         return OmegaConf.to_container(OmegaConf.structured(self.cfg), enum_to_str=True)
@@ -245,9 +249,16 @@ class PackedPPOTrainer:
         for seed_cfg in seed_cfgs:
             config = OmegaConf.to_container(OmegaConf.structured(seed_cfg), enum_to_str=True)
             run_dir = seed_run_dir(self.job_dir, seed_cfg.seed)
-            state = check_run_dir(run_dir, config, resume)
+            # A seed with no record yet (a pack killed while writing its seeds' configs) is
+            # fresh, whatever the attempt's resume.
+            state = check_run_dir(run_dir, config, resume and has_record(run_dir))
             states.append(RunDirState(state.status))  # the pack's checkpoint is the state
         if not self.pack_path.is_file():
+            if resume and not any(has_record(seed_run_dir(self.job_dir, s)) for s in self.seeds):
+                raise ConfigError(
+                    f"resume=true, but {self.job_dir} holds no pack ({PACK_CHECKPOINT}, the "
+                    "seeds' records): nothing to resume; check the path, or drop resume"
+                )
             if any(s.status != "fresh" for s in states):
                 raise ConfigError(
                     f"{self.job_dir} holds seeds' checkpoints but no pack checkpoint "
@@ -269,8 +280,14 @@ class PackedPPOTrainer:
                 f"cannot resume the pack in {self.job_dir}: it was trained with another config "
                 f"({'; '.join(differences)})"
             )
-        if int(state["cycle"]) >= int(cfg.cycles):
+        finished = all(
+            saved["stopped"] is not None or is_complete(seed_run_dir(self.job_dir, s))
+            for s, saved in zip(self.seeds, state["members"], strict=True)
+        )
+        if int(state["cycle"]) >= int(cfg.cycles) and finished:
             return "complete", state, states
+        # (A pack killed after its last checkpoint, before every seed's summary, resumes at
+        # its end: the seeds' checkpoints and summaries are written then.)
         return "resume", state, states
 
     @property
@@ -290,10 +307,9 @@ class PackedPPOTrainer:
         cfg = self.cfg
         if self.status == "complete":
             log.info("%s: the pack is complete, nothing to train", self.job_dir)
-            return [read_summary(m.run_dir) for m in self.members if m.run_dir.exists()]
+            summaries = [read_summary(m.run_dir) for m in self.members]
+            return [summary for summary in summaries if summary is not None]
         state = self.state
-        if state is None:
-            torch.manual_seed(self.seeds[0])  # the pack's shared stream: actions, shuffles
         collector = Collector(
             self.env,
             self.policy,
@@ -311,6 +327,7 @@ class PackedPPOTrainer:
                 record = read_record_config(member.run_dir) or {}
                 member.overrides = record.get("overrides", member.overrides)
             atomic_write_text(member.run_dir / "config.yaml", member.config_yaml())
+            clear_error(member.run_dir)  # a previous attempt's failure, not this one's
             member.logger = member._make_logger(state and state["members"][member.index])
         progress = _progress(cfg, self.cycle)
         started = time.perf_counter() - self.wall_time
@@ -349,6 +366,8 @@ class PackedPPOTrainer:
             collector.shutdown()
         if not self.live:
             raise NonFiniteError(f"every seed of the pack in {self.job_dir} stopped")
+        if state is not None and state["cycle"] == cfg.cycles:
+            self.save_checkpoint()  # resumed at the end: the seeds' files may predate it
         return [member._finish() for member in self.live]
 
     def _check_finite_rollout(self, rollout: TensorDictBase) -> None:
@@ -387,15 +406,23 @@ class PackedPPOTrainer:
         loss0 = self.members[0].loss
         data = rollout.reshape(num_seeds, -1).select(*loss0.in_keys, strict=False)
         n = data.shape[1]
-        before = [leaf.detach().clone() for leaf in self.leaves]
+        # Each seed's parameters at the update's start: its last finite values.
+        self._cycle_start = [
+            [p.detach().clone() for p in m.loss.parameters()] for m in self.members
+        ]
         history = []
         rows = torch.arange(num_seeds)[:, None]
         for _ in range(ppo.epochs):
-            # Each seed its own permutation (from the pack's stream): one gather per epoch.
-            order = torch.stack([torch.randperm(n) for _ in range(num_seeds)])
+            # Each seed its own permutation, from its own stream: one gather per epoch.
+            order = []
+            for member in self.members:
+                with member.stream:
+                    order.append(torch.randperm(n))
+            order = torch.stack(order)
             shuffled = data[rows, order]
             for batch in shuffled.split(ppo.minibatch_size, dim=1):
-                terms = self._loss_step(self.params, batch)
+                params = stack_parameters(self._losses, self.names)
+                terms = self._loss_step(params, batch)
                 loss_keys = [k for k in terms.keys() if k.startswith("loss_")]
                 total = sum(terms.get(k) for k in loss_keys)
                 finite = torch.isfinite(total)
@@ -403,22 +430,23 @@ class PackedPPOTrainer:
                     self._stop_nonfinite_losses(terms, loss_keys, finite)
                 self.optim.zero_grad(set_to_none=True)
                 total.sum().backward()  # rows do not mix: each seed's gradient is its own
-                if ppo.max_grad_norm is not None:
-                    clip_grad_norm_per_seed_(self.clip_groups, ppo.max_grad_norm)
+                for member in self.members:
+                    if member.stopped is not None:  # Adam leaves a tensor without grad alone
+                        for p in member.loss.parameters():
+                            p.grad = None
+                    elif ppo.max_grad_norm is not None:  # as its single run clips
+                        for group in member.clip_groups:
+                            torch.nn.utils.clip_grad_norm_(group, ppo.max_grad_norm)
                 self.optim.step()
-                self._freeze_stopped()
                 history.append(terms.detach())
         for member in self.live:
-            k = member.index
-            for name, leaf in zip(self.names, self.leaves, strict=True):
-                if not torch.isfinite(leaf[k]).all():
-                    with torch.no_grad():  # back to this cycle's start: the last finite values
-                        for saved, target in zip(before, self.leaves, strict=True):
-                            target[k] = saved[k]
-                    self.stop(
-                        member, NonFiniteError(member._nonfinite_message(f"parameter {name!r}"))
-                    )
+            for name, p in member.loss.named_parameters():
+                if not torch.isfinite(p).all():
+                    self._restore_cycle_start(member)
+                    message = member._nonfinite_message(f"parameter {name!r}")
+                    self.stop(member, NonFiniteError(message))
                     break
+        self._cycle_start = None
         # Each term's mean over the minibatches, per seed (as the single run logs it).
         terms = torch.stack(history)  # [minibatches, K]
         count = len(history)
@@ -439,22 +467,23 @@ class PackedPPOTrainer:
                 self.stop(member, NonFiniteError(message))
 
     def stop(self, member: PackMember, err: NonFiniteError) -> None:
-        """Stop one seed: ``error.txt`` in its directory (its last good checkpoint stays), its
-        rows of the stack frozen from now on; the other seeds go on."""
+        """Stop one seed: ``error.txt`` in its directory (its last good checkpoint stays); its
+        parameters go back to their last finite values and take no more steps, and it acts
+        with zeros; the other seeds go on."""
         if member.stopped is not None:
             return
         log.warning("seed %d stopped: %s", member.cfg.seed, err)
         member.stopped = str(err)
         write_error(member.run_dir, err)
-        k = member.index
-        member.frozen = [leaf[k].detach().clone() for leaf in self.leaves]
+        if self._cycle_start is not None:
+            self._restore_cycle_start(member)
+        self.policy.frozen[member.index] = True
 
     @torch.no_grad()
-    def _freeze_stopped(self) -> None:
-        for member in self.members:
-            if member.stopped is not None:
-                for leaf, saved in zip(self.leaves, member.frozen, strict=True):
-                    leaf[member.index] = saved
+    def _restore_cycle_start(self, member: PackMember) -> None:
+        saved = self._cycle_start[member.index]
+        for p, value in zip(member.loss.parameters(), saved, strict=True):
+            p.copy_(value)
 
     def evaluate(self) -> list[dict[str, float]]:
         """Every seed's deterministic policy on its own ``eval_episodes`` fresh episodes."""
@@ -465,24 +494,24 @@ class PackedPPOTrainer:
     def member_state(self, k: int) -> dict:
         """Seed ``k``'s optimizer, env-transform and env random states in a single run's format."""
         optim = self.optim.state_dict()
+        size = len(self.names)  # seed k's tensors are the optimizer's k*size .. k*size+size-1
         state = {
-            i: {name: (v[k] if name != "step" else v) for name, v in s.items()}
-            for i, s in optim["state"].items()
+            i: optim["state"][k * size + i] for i in range(size) if k * size + i in optim["state"]
         }
-        single = self._single_transform.state_dict()
+        groups = [{**group, "params": list(range(size))} for group in optim["param_groups"]]
         transform = {}
         for key, value in self.env.transform.state_dict().items():
-            if value.shape == single[key].shape:  # not per seed (clip bounds, ...)
+            single = self._single_shapes[key]
+            if value.shape == single:  # not per seed (clip bounds, ...)
                 transform[key] = value
-            else:
+            else:  # per seed: row k, in a single run's shape (the running returns: [N, 1])
                 row = value[k]
-                same = row.numel() == single[key].numel()
-                transform[key] = row.reshape(single[key].shape) if same else row
+                transform[key] = row.reshape(single) if row.numel() == single.numel() else row
         n, e = self.cfg.num_envs, self.cfg.eval_episodes
         env_random = self.env.base_env.get_random_state()
         eval_random = self.eval_env.base_env.get_random_state()
         return {
-            "optimizer": {"state": state, "param_groups": optim["param_groups"]},
+            "optimizer": {"state": state, "param_groups": groups},
             "env_transform": transform,
             "env_random": env_random[k * n : (k + 1) * n],
             "eval_random": eval_random[k * e : (k + 1) * e],
@@ -501,6 +530,7 @@ class PackedPPOTrainer:
                     if m.logger is not None and hasattr(m.logger, "state_dict")
                     else None,
                     "stopped": m.stopped,
+                    "stream": m.stream.state,
                 }
                 for m in self.members
             ],
@@ -527,14 +557,31 @@ class PackedPPOTrainer:
             member.frames = saved["frames"]
             member.cycle, member.wall_time = state["cycle"], state["wall_time"]
             member.stopped = saved["stopped"]
+            member.stream.state = saved["stream"]
             if member.stopped is not None:
-                member.frozen = [leaf[member.index].detach().clone() for leaf in self.leaves]
+                self.policy.frozen[member.index] = True
         self.optim.load_state_dict(state["optimizer"])
         self.env.transform.load_state_dict(state["env_transform"])
         self.env.base_env.set_random_state(state["env_random"])
         self.eval_env.base_env.set_random_state(state["eval_random"])
         torch.set_rng_state(state["torch_rng"])
         self.cycle, self.wall_time = state["cycle"], state["wall_time"]
+
+
+def _check_shared_buffers(losses) -> None:
+    """The vmapped update swaps in each seed's parameters only: every buffer its forward
+    reads (coefficients, clip bounds) must be the same for all seeds. Per-seed state lives in
+    the value estimators (running statistics, the noise generator), which run per seed."""
+    first = {
+        k: v for k, v in losses[0].state_dict().items() if not k.startswith("_value_estimator.")
+    }
+    names = {n for n, _ in losses[0].named_parameters()}
+    for loss in losses[1:]:
+        state = loss.state_dict()
+        for key, value in first.items():
+            if key not in names and isinstance(value, torch.Tensor):
+                if not torch.equal(state[key], value):
+                    raise ValueError(f"the seeds' losses differ in buffer {key!r}: cannot pack")
 
 
 __all__ = ["PackMember", "PackedPPOTrainer", "has_pack_record", "pack_seeds", "seed_run_dir"]

@@ -30,6 +30,7 @@ from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.objectives import ClipPPOVarianceLoss, realise
 from torchrl_varcur.objectives.variants import Signal
 from torchrl_varcur.trainers.checkpoint import (
+    CheckpointError,
     atomic_torch_save,
     atomic_write_json,
     atomic_write_text,
@@ -75,6 +76,34 @@ def train_cycle(trainer, batches) -> tuple[TensorDictBase, dict, tuple[float, fl
     losses = trainer.optimise(rollout)
     t3 = time.perf_counter()
     return rollout, losses, (t1 - t0, t2 - t1, t3 - t2)
+
+
+def env_options(cfg: TrainConfig, reward_scaling: bool) -> dict:
+    """:func:`make_transformed_env`'s options for a config's env (training's scales rewards)."""
+    ppo = cfg.ppo
+    return {
+        "obs_norm": ppo.obs_norm,
+        "reward_scaling": reward_scaling,
+        "gamma": ppo.gamma,
+        "num_threads": cfg.env.num_threads,
+        "obs_norm_every_step": ppo.obs_norm_every_step,
+        "obs_norm_raw_reset": ppo.obs_norm_raw_reset,
+        "task_kwargs": cfg.env.task_kwargs(),
+    }
+
+
+def make_eval_env(cfg: TrainConfig, num_episodes: int, seed: int | None, pack=None):
+    """An evaluation env: training's transforms but no reward scaling, its normaliser frozen
+    (it follows training's statistics, never its own episodes); ``pack``: a pack's,
+    ``[K, num_episodes]`` (:func:`make_transformed_env`)."""
+    env = make_transformed_env(
+        cfg.env.name.value, num_episodes, seed, pack=pack, **env_options(cfg, False)
+    )
+    norm = find_transform(env, RunningObservationNorm)
+    if norm is not None:
+        norm.frozen = True
+    env.reset()  # initialises its normaliser, loaded from training's at each evaluation
+    return env
 
 
 def deterministic_rollout(env, train_env, policy, eval_action: str, callback=None):
@@ -203,16 +232,7 @@ class PPOTrainer:
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         self.env = make_transformed_env(
-            cfg.env.name.value,
-            cfg.num_envs,
-            cfg.seed,
-            obs_norm=ppo.obs_norm,
-            reward_scaling=ppo.reward_scaling,
-            gamma=ppo.gamma,
-            num_threads=cfg.env.num_threads,
-            obs_norm_every_step=ppo.obs_norm_every_step,
-            obs_norm_raw_reset=ppo.obs_norm_raw_reset,
-            task_kwargs=cfg.env.task_kwargs(),
+            cfg.env.name.value, cfg.num_envs, cfg.seed, **env_options(cfg, ppo.reward_scaling)
         )
         self.eval_env = self.make_eval_env(cfg.eval_episodes, cfg.seed + _EVAL_SEED_OFFSET)
         in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
@@ -248,33 +268,20 @@ class PPOTrainer:
         """A trainer restored from ``checkpoints/last.pt`` (its run directory is the parent's parent)."""
         path = pathlib.Path(path)
         state = load_checkpoint(path)  # a clear error for a missing or corrupt file
+        if "members" in state:
+            raise CheckpointError(
+                f"{path} is a pack's checkpoint (seeds={len(state['members'])}): load one "
+                "seed's own, <job dir>/seed=<s>/checkpoints/last.pt, or resume the pack with "
+                "resume=true on its job directory"
+            )
         cfg = dict(state["config"], resume=True)
         trainer = cls(cfg, path.parent.parent, run_state=RunDirState("resume", state))
         trainer._restore(state)
         return trainer
 
     def make_eval_env(self, num_episodes: int, seed: int | None, pack=None):
-        """An evaluation env: same transforms as training's but no reward scaling (``pack``:
-        a pack's, ``[K, num_episodes]``, see :func:`make_transformed_env`)."""
-        cfg = self.cfg
-        env = make_transformed_env(
-            cfg.env.name.value,
-            num_episodes,
-            seed,
-            pack=pack,
-            obs_norm=cfg.ppo.obs_norm,
-            reward_scaling=False,
-            gamma=cfg.ppo.gamma,
-            num_threads=cfg.env.num_threads,
-            obs_norm_every_step=cfg.ppo.obs_norm_every_step,
-            obs_norm_raw_reset=cfg.ppo.obs_norm_raw_reset,
-            task_kwargs=cfg.env.task_kwargs(),
-        )
-        norm = find_transform(env, RunningObservationNorm)
-        if norm is not None:
-            norm.frozen = True  # it follows training's statistics, never its own episodes
-        env.reset()  # initialises its normaliser, loaded from training's at each evaluation
-        return env
+        """An evaluation env of this run's config (:func:`make_eval_env`)."""
+        return make_eval_env(self.cfg, num_episodes, seed, pack=pack)
 
     @property
     def networks(self) -> list[torch.nn.Module]:

@@ -101,9 +101,18 @@ def _neutral(key: str) -> bool:
     return any(key == k or (k.endswith(".") and key.startswith(k)) for k in NUMBER_NEUTRAL_KEYS)
 
 
+# Keys added to the config after runs were recorded without them, with the value those runs
+# had: a record lacking the key had that value (``seeds``: a single run).
+ADDED_KEYS = {"seeds": 1}
+
+
 def config_differences(old: dict, new: dict) -> list[str]:
-    """``key: old -> new`` for every number-changing key on which two configs differ."""
+    """``key: old -> new`` for every number-changing key on which two configs differ (a key
+    of :data:`ADDED_KEYS` absent from either reads as its value there)."""
     a, b = _flatten(old), _flatten(new)
+    for key, value in ADDED_KEYS.items():
+        a.setdefault(key, value)
+        b.setdefault(key, value)
     return [
         f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}"
         for key in sorted(set(a) | set(b))

@@ -143,17 +143,28 @@ def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
             torch.testing.assert_close(p.grad, grads[name], rtol=1e-5, atol=1e-7)
 
 
-def test_batched_policy_is_each_seeds_actor_on_its_row(tmp_path):
-    pack = PackedPPOTrainer(make_cfg("seed=4", "seeds=3"), tmp_path)
+@pytest.mark.parametrize("policy", ["beta", "tanh_normal"])
+def test_pack_policy_is_each_seeds_actor_drawing_from_its_own_stream(policy, tmp_path):
+    pack = PackedPPOTrainer(make_cfg("seed=4", "seeds=3", f"ppo.policy={policy}"), tmp_path)
     td = pack.env.reset()
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        out = pack.policy(td.clone())
-        for member in pack.members:
-            alone = member.actor(td[member.index].clone())
-            for key in ("alpha", "beta", "action", "action_log_prob"):
+    states = [m.stream.state for m in pack.members]
+    keys = ("action", "action_log_prob")
+    with torch.no_grad():
+        out = pack.policy(td.clone())  # sampled: each row from its seed's stream
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            mean = pack.policy(td.clone())
+        for member, state in zip(pack.members, states, strict=True):
+            k = member.index
+            torch.set_rng_state(state)  # the stream as its single run holds it
+            alone = member.actor(td[k].clone())
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                alone_mean = member.actor(td[k].clone())
+            for key in keys:
+                torch.testing.assert_close(out.get(key)[k], alone.get(key), rtol=1e-5, atol=1e-5)
                 torch.testing.assert_close(
-                    out.get(key)[member.index], alone.get(key), rtol=1e-6, atol=1e-6
+                    mean.get(key)[k], alone_mean.get(key), rtol=1e-6, atol=1e-6
                 )
+            assert torch.equal(member.stream.state, torch.get_rng_state())  # drew as many
     with pytest.raises(ValueError, match="nn.Linear parameters only"):
         seed_batched_copy(torch.nn.LayerNorm(3), TensorDict({}, [3]))
 

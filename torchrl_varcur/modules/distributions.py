@@ -13,7 +13,8 @@ class ScaledBeta(D.Distribution):
     """``low + (high - low) * Beta(alpha, beta)``, independent over the last dimension.
 
     ``log_prob`` and ``entropy`` include the ``-log(high - low)`` Jacobian and sum over the
-    action dimensions; the deterministic action is the mean, ``mode`` the density's peak. Values on the bounds are
+    action dimensions; with ``generators`` (one per row of the leading batch dimension), row
+    ``k`` is sampled from ``generators[k]`` (a pack of seeds, each from its own stream); the deterministic action is the mean, ``mode`` the density's peak. Values on the bounds are
     moved ``1e-6`` inside before ``log_prob`` so that a sampled boundary action stays finite.
 
     Examples:
@@ -26,12 +27,24 @@ class ScaledBeta(D.Distribution):
     has_rsample = True
 
     def __init__(
-        self, alpha: torch.Tensor, beta: torch.Tensor, low=-1.0, high=1.0, validate_args=None
+        self,
+        alpha: torch.Tensor,
+        beta: torch.Tensor,
+        low=-1.0,
+        high=1.0,
+        validate_args=None,
+        generators=None,
     ):
         # Written out rather than wrapping torch's Beta (a Dirichlet over a stacked pair):
         # the policy builds one per env step and per minibatch, and the wrapper's checks and
         # stacking cost more than the arithmetic.
         self.alpha, self.beta = alpha, beta
+        # A pack of seeds (spec section 12): row k of the batch draws from generators[k].
+        self.generators = None if generators is None else list(generators)
+        if self.generators is not None and alpha.shape[0] != len(self.generators):
+            raise ValueError(
+                f"{len(self.generators)} generators for a batch of {alpha.shape[0]} rows"
+            )
         self.low = torch.as_tensor(low, dtype=alpha.dtype, device=alpha.device)
         self.width = torch.as_tensor(high, dtype=alpha.dtype, device=alpha.device) - self.low
         super().__init__(alpha.shape[:-1], alpha.shape[-1:], validate_args=False)
@@ -47,9 +60,20 @@ class ScaledBeta(D.Distribution):
         """``X = G_a / (G_a + G_b)`` with ``G ~ Gamma(alpha | beta, 1)``, reparameterised
         through torch's implicit Gamma gradient."""
         shape = self._extended_shape(sample_shape)
-        g_a = torch._standard_gamma(self.alpha.expand(shape))
-        g_b = torch._standard_gamma(self.beta.expand(shape))
-        return self._scale(g_a / (g_a + g_b))
+        if self.generators is None:
+            g_a = torch._standard_gamma(self.alpha.expand(shape))
+            g_b = torch._standard_gamma(self.beta.expand(shape))
+            return self._scale(g_a / (g_a + g_b))
+        if len(sample_shape):
+            raise ValueError("a ScaledBeta with per-row generators samples one value per row")
+        # Row by row, alpha's then beta's draws from the row's own generator: the order a
+        # distribution of that row alone draws them from its stream.
+        rows = []
+        for alpha, beta, generator in zip(self.alpha, self.beta, self.generators, strict=True):
+            g_a = torch._standard_gamma(alpha, generator=generator)
+            g_b = torch._standard_gamma(beta, generator=generator)
+            rows.append(g_a / (g_a + g_b))
+        return self._scale(torch.stack(rows))
 
     def sample(self, sample_shape=_NO_SAMPLE_SHAPE) -> torch.Tensor:
         with torch.no_grad():

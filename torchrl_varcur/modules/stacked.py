@@ -23,6 +23,7 @@ seed; a batched MLP under one loss on ``[K, B]`` data would pool those over the 
 from __future__ import annotations
 
 import copy
+import inspect
 from collections.abc import Callable, Sequence
 
 import torch
@@ -104,28 +105,35 @@ def seed_batched_copy(module: nn.Module, params: TensorDictBase) -> nn.Module:
 
 
 class SeedStream:
-    """One seed's own random stream in a process whose draws use torch's global generator:
-    ``with stream:`` swaps its state in, and out again on exit (1-2 microseconds), so that a
-    seed's draws (actions, shuffles) follow its single run's stream and no other seed's.
+    """One seed's own random stream: a ``torch.Generator`` seeded as ``torch.manual_seed(seed)``
+    seeds torch's global one (the same sequence), so that a seed's draws (actions, shuffles)
+    follow its single run's stream and no other seed's. Draws that cannot take a generator
+    run under ``with stream:``, which swaps the global state for the stream's and back.
 
     Args:
-        seed: seeds the stream as ``torch.manual_seed(seed)`` seeds the global one.
+        seed: the seed.
     """
 
     def __init__(self, seed: int):
-        outer = torch.get_rng_state()
-        torch.manual_seed(seed)
-        self.state = torch.get_rng_state()
-        torch.set_rng_state(outer)
+        self.generator = torch.Generator().manual_seed(int(seed))
         self._outer = None
+
+    @property
+    def state(self) -> torch.Tensor:
+        """The stream's state (``torch.get_rng_state``'s format)."""
+        return self.generator.get_state()
+
+    @state.setter
+    def state(self, value: torch.Tensor) -> None:
+        self.generator.set_state(value)
 
     def __enter__(self) -> SeedStream:
         self._outer = torch.get_rng_state()
-        torch.set_rng_state(self.state)
+        torch.set_rng_state(self.generator.get_state())
         return self
 
     def __exit__(self, *exc) -> None:
-        self.state = torch.get_rng_state()
+        self.generator.set_state(torch.get_rng_state())
         torch.set_rng_state(self._outer)
 
 
@@ -148,8 +156,17 @@ class PackPolicy(TensorDictModuleBase):
         with torch.no_grad():  # buffers refreshed from the seeds' parameters at every call
             self._stack = stack_parameters(nets, self._names).clone()
         self.net = seed_batched_copy(nets[0], self._stack)
-        self.sample = actors[0].module[-1]  # no parameters: the same for every seed
         self.streams = list(streams)
+        # The probabilistic module has no parameters: one for every seed. A distribution that
+        # takes per-row generators (ScaledBeta) samples every seed in one call; others draw
+        # row by row under each seed's stream.
+        self.sample = copy.deepcopy(actors[0].module[-1])
+        kwargs = self.sample.distribution_kwargs
+        self._per_row_generators = (
+            "generators" in inspect.signature(self.sample.distribution_class).parameters
+        )
+        if self._per_row_generators:
+            kwargs["generators"] = [stream.generator for stream in self.streams]
         self.frozen = torch.zeros(len(self.streams), dtype=torch.bool)
         self.in_keys = list(actors[0].in_keys)
         self.out_keys = list(dict.fromkeys([*self.net.out_keys, *self.sample.out_keys]))
@@ -165,11 +182,14 @@ class PackPolicy(TensorDictModuleBase):
         """Writes the actor's outputs (``action``, its log-probability, the parameters)."""
         self.refresh()
         self.net(tensordict)
-        rows = []
-        for k, stream in enumerate(self.streams):
-            with stream:
-                rows.append(self.sample(tensordict[k].select(*self.sample.in_keys)))
-        out = torch.stack(rows)
+        if self._per_row_generators:
+            out = self.sample(tensordict.select(*self.sample.in_keys))
+        else:
+            rows = []
+            for k, stream in enumerate(self.streams):
+                with stream:
+                    rows.append(self.sample(tensordict[k].select(*self.sample.in_keys)))
+            out = torch.stack(rows)
         if self.frozen.any():
             action = out.get("action")
             out.set(

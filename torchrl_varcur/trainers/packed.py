@@ -414,11 +414,9 @@ class PackedPPOTrainer:
         rows = torch.arange(num_seeds)[:, None]
         for _ in range(ppo.epochs):
             # Each seed its own permutation, from its own stream: one gather per epoch.
-            order = []
-            for member in self.members:
-                with member.stream:
-                    order.append(torch.randperm(n))
-            order = torch.stack(order)
+            order = torch.stack(
+                [torch.randperm(n, generator=m.stream.generator) for m in self.members]
+            )
             shuffled = data[rows, order]
             for batch in shuffled.split(ppo.minibatch_size, dim=1):
                 params = stack_parameters(self._losses, self.names)

@@ -306,16 +306,28 @@ def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_
     assert (done_dir / "metrics.csv").read_text() == metrics
 
 
+def _job_without_a_run(sweep, task: list[str], job: dict) -> pathlib.Path:
+    """A sweep asking for ``task`` (``variant=original,tv`` and ``job``'s values), in which
+    only the ``original`` job started, and wrote Hydra's files but no run record."""
+    overrides = [f"{k}={v}" for k, v in job.items()]
+    (sweep / "multirun.yaml").write_text(
+        f"hydra:\n  overrides:\n    task: {task + overrides}\n  launcher: {{}}\n"
+        "ppo: {name: fast}\ncycles: 2\nnum_envs: 4\n"
+    )
+    job_dir = sweep / ",".join(sorted([*overrides, "variant=original"]))
+    (job_dir / ".hydra").mkdir(parents=True)
+    (job_dir / ".hydra" / "overrides.yaml").write_text(
+        "".join(f"- {o}\n" for o in ["variant=original", *overrides])
+    )
+    (job_dir / ".hydra" / "config.yaml").write_text(
+        "variant: {name: original}\nform: {name: effective}\nenv: {name: PandaReachDense}\n"
+        + "".join(f"{k}: {v}\n" for k, v in job.items())
+    )
+    return job_dir
+
+
 def test_missing_and_incomplete_runs_are_listed(tmp_path):
-    (tmp_path / "multirun.yaml").write_text(
-        "hydra:\n  overrides:\n    task: ['variant=original,tv', 'seed=0']\n  launcher: {}\nppo: {name: fast}\ncycles: 2\nnum_envs: 4\n"
-    )
-    job = tmp_path / "seed=0,variant=original"
-    (job / ".hydra").mkdir(parents=True)
-    (job / ".hydra" / "overrides.yaml").write_text("- variant=original\n- seed=0\n")
-    (job / ".hydra" / "config.yaml").write_text(
-        "variant: {name: original}\nform: {name: effective}\nenv: {name: PandaReachDense}\nseed: 0\n"
-    )
+    _job_without_a_run(tmp_path, ["variant=original,tv"], {"seed": 0})
     runs, _ = collect_runs(tmp_path)
     assert dict(zip(runs.variant, runs.status, strict=True)) == {
         "original": "incomplete",
@@ -325,17 +337,7 @@ def test_missing_and_incomplete_runs_are_listed(tmp_path):
 
 def test_a_pack_job_without_runs_is_listed_as_its_seeds(tmp_path):
     # A pack (seeds=3) refused before any seed wrote a record, and a pack never started.
-    (tmp_path / "multirun.yaml").write_text(
-        "hydra:\n  overrides:\n    task: ['variant=original,tv', 'seed=4', 'seeds=3']\n"
-        "  launcher: {}\nppo: {name: fast}\ncycles: 2\nnum_envs: 4\n"
-    )
-    job = tmp_path / "seed=4,seeds=3,variant=original"
-    (job / ".hydra").mkdir(parents=True)
-    (job / ".hydra" / "overrides.yaml").write_text("- variant=original\n- seed=4\n- seeds=3\n")
-    (job / ".hydra" / "config.yaml").write_text(
-        "variant: {name: original}\nform: {name: effective}\nenv: {name: PandaReachDense}\n"
-        "seed: 4\nseeds: 3\n"
-    )
+    job = _job_without_a_run(tmp_path, ["variant=original,tv"], {"seed": 4, "seeds": 3})
     (job / "error.txt").write_text("ConfigError: refused\n")
     runs, _ = collect_runs(tmp_path)
     got = sorted(zip(runs.variant, runs.seed.astype(int), runs.status, strict=True))

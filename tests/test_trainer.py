@@ -363,7 +363,7 @@ def test_field_baselines_resume_exactly(overrides, tmp_path):
     def crash_at_cycle_2(rollout):
         if cut.cycle == 2:
             raise RuntimeError("interrupted")
-        estimate(rollout)
+        return estimate(rollout)
 
     cut.estimate = crash_at_cycle_2
     with pytest.raises(RuntimeError, match="interrupted"):

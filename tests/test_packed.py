@@ -15,6 +15,7 @@ difference in a near-zero gradient moves a weight by at most about lr x 1e-3).
 import dataclasses
 import json
 import math
+import shutil
 import subprocess
 import sys
 
@@ -475,6 +476,20 @@ def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
     before = metrics.read_text()
     subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)  # complete: skipped
     assert metrics.read_text() == before
+
+
+def test_overlapping_packs_give_duplicates_not_second_observations(tmp_path):
+    # seed=0,1 seeds=2 would train seed 1 twice, bit for bit the same: one observation.
+    PackedPPOTrainer(make_cfg("seed=0", "seeds=2"), tmp_path / "a").fit()
+    shutil.copytree(seed_run_dir(tmp_path / "a", 1), seed_run_dir(tmp_path / "b", 1))
+    runs, curves = collect_runs(tmp_path)
+    assert sorted(zip(runs.run_dir, runs.status, strict=True)) == [
+        ("a/seed=0", "complete"),
+        ("a/seed=1", "complete"),
+        ("b/seed=1", "duplicate"),
+    ]
+    assert "a/seed=1" in runs.set_index("run_dir").loc["b/seed=1", "error"]
+    assert set(curves[curves.run_dir == "b/seed=1"].status) == {"duplicate"}
 
 
 def test_pack_config_errors_come_before_any_env(tmp_path):

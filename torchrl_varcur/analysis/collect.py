@@ -1,7 +1,9 @@
 """Collect a Hydra sweep into tidy tables: one row per run, and per-cycle learning curves.
 
-Every job the sweep asked for appears (a pack's job, ``seeds=K``, as its K runs), with a status: ``complete`` (a complete
-``summary.json``), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``summary.json``),
+Every job the sweep asked for appears (a pack's job, ``seeds=K``, as its K runs), with a
+status: ``complete`` (a complete ``summary.json``), ``duplicate`` (complete, but the same env,
+variant, form and seed as a run listed before it, e.g. from overlapping packs: not a second
+observation), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``summary.json``),
 ``incomplete`` (started, none of these), or ``missing`` (asked for in ``multirun.yaml``,
 never started). Nothing is dropped silently. A run is described by its own record
 (``config.yaml`` with what it realised, and ``summary.json``); Hydra's ``.hydra/`` is read
@@ -129,7 +131,7 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
     sweep_dir = pathlib.Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"no sweep directory at {sweep_dir}")
-    rows, curves, seen = [], [], set()
+    rows, curves, seen, complete = [], [], set(), {}
     for run_dir in _run_dirs(sweep_dir):
         try:
             record = read_record_config(run_dir)
@@ -160,6 +162,14 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
                     {k: summary[k] for k in RUN_COLUMNS if k in summary and k not in row},
                     status="complete",
                 )
+                identity = (row["env"], row["variant"], row["form"], row["seed"])
+                if identity in complete:  # e.g. overlapping packs: not a new observation
+                    row.update(
+                        status="duplicate",
+                        error=f"the same env, variant, form and seed as {complete[identity]}",
+                    )
+                else:
+                    complete[identity] = row["run_dir"]
             elif error is not None:
                 row.update(status="failed", error=error)
             else:

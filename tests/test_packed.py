@@ -1,9 +1,9 @@
 """Packs of seeds (spec section 12) against their single runs, and against themselves.
 
-References: the single run of each seed (its env, initial weights, value estimator, loss and
-Adam step), the committed record of a run made before packing existed, each module run
-alone (for the vmapped loss), ``torch.nn.utils.clip_grad_norm_`` per row, an uninterrupted
-pack (for kill and resume), and a pack whose other seed's rollout was perturbed.
+References: the single run of each seed (its env, initial weights, value estimator, loss,
+clipping and Adam step, its random stream), the committed record of a run made before
+packing existed, each module run alone (for the vmapped loss), an uninterrupted pack (for
+kill and resume), and packs whose other seeds differ or whose rollout was perturbed.
 
 Tolerances: a packed seed's update runs TorchRL's loss under ``torch.vmap``, whose batched
 kernels may sum in another order than the single run's; where the test asserts closeness
@@ -388,6 +388,13 @@ def test_a_pack_killed_after_its_last_checkpoint_finishes_its_seeds_on_resume(tm
     assert load_checkpoint(run / "checkpoints" / "last.pt")["cycle"] == 2
     again = PackedPPOTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
     assert again.run_state.status == "complete" and len(again.fit()) == 2
+    with pytest.raises(ConfigError, match="cannot be extended"):
+        PackedPPOTrainer(make_cfg(*cfg, "resume=true", "cycles=3"), tmp_path)
+    for s in (0, 1):  # killed again at the end, before any seed's files: the pack's rule
+        (seed_run_dir(tmp_path, s) / "summary.json").unlink()
+        (seed_run_dir(tmp_path, s) / "checkpoints" / "last.pt").unlink()
+    with pytest.raises(ConfigError, match="cannot change it there"):
+        PackedPPOTrainer(make_cfg(*cfg, "resume=true", "cycles=3"), tmp_path)
     with pytest.raises(CheckpointError, match="a pack's checkpoint"):
         PPOTrainer.from_checkpoint(tmp_path / "checkpoints" / "pack.pt")
 
@@ -482,11 +489,16 @@ def test_overlapping_packs_give_duplicates_not_second_observations(tmp_path):
     # seed=0,1 seeds=2 would train seed 1 twice, bit for bit the same: one observation.
     PackedPPOTrainer(make_cfg("seed=0", "seeds=2"), tmp_path / "a").fit()
     shutil.copytree(seed_run_dir(tmp_path / "a", 1), seed_run_dir(tmp_path / "b", 1))
+    other = seed_run_dir(tmp_path / "c", 1)  # the same seed with another config is a run
+    shutil.copytree(seed_run_dir(tmp_path / "a", 1), other)
+    config = (other / "config.yaml").read_text()
+    (other / "config.yaml").write_text(config.replace("cycles: 2\n", "cycles: 3\n"))
     runs, curves = collect_runs(tmp_path)
     assert sorted(zip(runs.run_dir, runs.status, strict=True)) == [
         ("a/seed=0", "complete"),
         ("a/seed=1", "complete"),
         ("b/seed=1", "duplicate"),
+        ("c/seed=1", "complete"),
     ]
     assert "a/seed=1" in runs.set_index("run_dir").loc["b/seed=1", "error"]
     assert set(curves[curves.run_dir == "b/seed=1"].status) == {"duplicate"}
@@ -497,6 +509,10 @@ def test_pack_config_errors_come_before_any_env(tmp_path):
         PackedPPOTrainer(make_cfg("seeds=0"), tmp_path)
     with pytest.raises(ConfigError, match="'rnd' cannot be packed"):
         PackedPPOTrainer(make_cfg("variant=rnd", "seeds=2"), tmp_path)
+    with pytest.raises(ConfigError, match="entropy bonus with ppo.policy=tanh_normal"):
+        PackedPPOTrainer(
+            make_cfg("variant=original_entropy", "ppo.policy=tanh_normal", "seeds=2"), tmp_path
+        )
     with pytest.raises(ConfigError, match="wandb cannot be packed"):
         PackedPPOTrainer(make_cfg("logger=wandb", "seeds=2"), tmp_path)
     with pytest.raises(ConfigError, match="nothing to resume"):

@@ -1,9 +1,9 @@
 """Collect a Hydra sweep into tidy tables: one row per run, and per-cycle learning curves.
 
 Every job the sweep asked for appears (a pack's job, ``seeds=K``, as its K runs), with a
-status: ``complete`` (a complete ``summary.json``), ``duplicate`` (complete, but the same env,
-variant, form and seed as a run listed before it, e.g. from overlapping packs: not a second
-observation), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``summary.json``),
+status: ``complete`` (a complete ``summary.json``), ``duplicate`` (complete, but the same
+number-changing config and seed as a run listed before it, e.g. from overlapping packs: not
+a second observation), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``summary.json``),
 ``incomplete`` (started, none of these), or ``missing`` (asked for in ``multirun.yaml``,
 never started). Nothing is dropped silently. A run is described by its own record
 (``config.yaml`` with what it realised, and ``summary.json``); Hydra's ``.hydra/`` is read
@@ -24,6 +24,7 @@ from torchrl_varcur.trainers.run_dir import (
     read_error,
     read_record_config,
     read_summary,
+    run_identity,
 )
 from torchrl_varcur.trainers.schema import env_label
 
@@ -162,11 +163,11 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
                     {k: summary[k] for k in RUN_COLUMNS if k in summary and k not in row},
                     status="complete",
                 )
-                identity = (row["env"], row["variant"], row["form"], row["seed"])
+                identity = run_identity(record)
                 if identity in complete:  # e.g. overlapping packs: not a new observation
                     row.update(
                         status="duplicate",
-                        error=f"the same env, variant, form and seed as {complete[identity]}",
+                        error=f"the same config and seed as {complete[identity]}",
                     )
                 else:
                     complete[identity] = row["run_dir"]

@@ -212,7 +212,7 @@ def reading(tables: dict[str, pd.DataFrame]) -> list[str]:
         f"The sweep has {len(runs)} runs: "
         + ", ".join(
             f"{counts.get(s, 0)} {s}"
-            for s in ("complete", "failed", "corrupt", "incomplete", "missing")
+            for s in ("complete", "duplicate", "failed", "corrupt", "incomplete", "missing")
             if counts.get(s, 0) or s in ("complete", "failed")
         )
         + "."

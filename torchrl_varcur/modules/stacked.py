@@ -1,8 +1,8 @@
 """K copies of a module run as one: parameters stacked on a leading seed axis.
 
-TorchRL's ensemble recipe (``TensorDict.from_modules`` and ``torch.vmap``, as its ensemble
-losses and tensordict's ``EnsembleModule`` use it), kept to what a pack of seeds needs (spec
-section 12). Each seed keeps its own modules and their own ``nn.Parameter`` tensors, so its
+TorchRL's ensemble recipe (stacked parameters in a ``TensorDict``, swapped into one module
+with ``to_module`` under ``torch.vmap``, as its ensemble losses and tensordict's
+``EnsembleModule`` do), kept to what a pack of seeds needs (spec section 12). Each seed keeps its own modules and their own ``nn.Parameter`` tensors, so its
 optimizer state, gradient clipping and checkpoint are its single run's; only the calls are
 batched:
 
@@ -61,8 +61,8 @@ def vmap_over_seeds(
 
 class RowLinear(nn.Module):
     """``nn.Linear`` for K seeds at once: row ``k`` of ``x [K, ..., in]`` through
-    ``x W_k^T + b_k`` (one ``torch.baddbmm``), with ``W [K, out, in]`` and ``b [K, out]`` the
-    stack's own leaves (held, not registered: the stack's owner has them)."""
+    ``x W_k^T + b_k`` (one ``torch.baddbmm``), with ``W [K, out, in]`` and ``b [K, out]``
+    stacked weights (held, not registered: :class:`PackPolicy` refreshes them)."""
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor | None):
         super().__init__()
@@ -140,7 +140,9 @@ class SeedStream:
 class PackPolicy(TensorDictModuleBase):
     """A probabilistic actor for K seeds at once on a ``[K, N]`` env: the distribution's
     parameters of every seed from one batched network (:func:`seed_batched_copy`), then each
-    seed's sample (and log-probability) drawn row by row from its own :class:`SeedStream`.
+    seed's sample drawn from its own :class:`SeedStream`: in one call where the distribution
+    takes per-row generators (:class:`~torchrl_varcur.modules.distributions.ScaledBeta`),
+    else row by row with the global stream swapped for the seed's.
     Rows marked in ``frozen`` (stopped seeds) act with zeros.
 
     Args:

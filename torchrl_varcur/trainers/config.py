@@ -95,6 +95,12 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
             "target and one predictor network and pools its statistics over the env's whole "
             "batch, and RNDLoss reduces to one mean over it, not one per seed; run seeds=1"
         )
+    if cfg.seeds > 1 and spec.entropy_coeff > 0 and ppo.policy.value != "beta":
+        raise ConfigError(
+            f"an entropy bonus with ppo.policy={ppo.policy.value} cannot be packed (seeds > 1): "
+            "its entropy has no closed form, and ClipPPOLoss's sampled estimate would draw "
+            "from one stream for every seed inside the vmapped update; use the beta policy"
+        )
     if cfg.seeds > 1 and cfg.logger.backend.value == "wandb":
         raise ConfigError(
             "logger.backend=wandb cannot be packed (seeds > 1): W&B keeps one run per "

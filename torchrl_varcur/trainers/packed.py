@@ -154,7 +154,7 @@ class PackMember(PPOTrainer):
     def _state(self) -> dict:
         state = super()._state()
         state["torch_rng"] = self.stream.state  # this seed's stream is its run's stream
-        # Own copies: row views would save the whole stack (every seed's) into this file.
+        # Own copies: the env-transform rows are views, which would save every seed's.
         return torch.utils._pytree.tree_map(
             lambda x: x.clone() if isinstance(x, torch.Tensor) else x, state
         )
@@ -280,6 +280,12 @@ class PackedPPOTrainer:
                 f"cannot resume the pack in {self.job_dir}: it was trained with another config "
                 f"({'; '.join(differences)})"
             )
+        done, old, new = int(state["cycle"]), int(state["config"]["cycles"]), int(cfg.cycles)
+        if new != old and done >= min(old, new):  # as check_run_dir rules for a single run
+            raise ConfigError(
+                f"the pack in {self.job_dir} is a run of {old} cycles checkpointed at cycle "
+                f"{done}: cycles={new} cannot change it there; start a new pack"
+            )
         finished = all(
             saved["stopped"] is not None or is_complete(seed_run_dir(self.job_dir, s))
             for s, saved in zip(self.seeds, state["members"], strict=True)
@@ -304,12 +310,19 @@ class PackedPPOTrainer:
     def fit(self) -> list[dict]:
         """Train every seed ``cfg.cycles`` cycles (from the pack's checkpoint when resuming);
         returns the summaries of the seeds that finished."""
-        cfg = self.cfg
         if self.status == "complete":
             log.info("%s: the pack is complete, nothing to train", self.job_dir)
             summaries = [read_summary(m.run_dir) for m in self.members]
             return [summary for summary in summaries if summary is not None]
-        state = self.state
+        try:
+            return self._fit()
+        except BaseException as err:  # the pack failed: every training seed records why
+            for member in self.live:
+                write_error(member.run_dir, err)
+            raise
+
+    def _fit(self) -> list[dict]:
+        cfg, state = self.cfg, self.state
         collector = Collector(
             self.env,
             self.policy,
@@ -357,16 +370,12 @@ class PackedPPOTrainer:
                 if final or self.cycle % cfg.checkpoint_every == 0:
                     self.save_checkpoint()
                 progress.update(1)
-        except BaseException as err:
-            for member in self.live:  # the pack failed: every training seed records why
-                write_error(member.run_dir, err)
-            raise
         finally:
             progress.close()
             collector.shutdown()
         if not self.live:
             raise NonFiniteError(f"every seed of the pack in {self.job_dir} stopped")
-        if state is not None and state["cycle"] == cfg.cycles:
+        if state is not None and state["cycle"] >= cfg.cycles:
             self.save_checkpoint()  # resumed at the end: the seeds' files may predate it
         return [member._finish() for member in self.live]
 
@@ -550,7 +559,7 @@ class PackedPPOTrainer:
 
     def _restore(self, state: dict) -> None:
         for member, saved in zip(self.members, state["members"], strict=True):
-            member.loss.load_state_dict(saved["loss"])  # into the stack's rows (views)
+            member.loss.load_state_dict(saved["loss"])
             member.metrics = MetricsTable(saved["metrics"])
             member.frames = saved["frames"]
             member.cycle, member.wall_time = state["cycle"], state["wall_time"]

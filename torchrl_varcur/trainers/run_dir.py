@@ -120,6 +120,20 @@ def config_differences(old: dict, new: dict) -> list[str]:
     ]
 
 
+def run_identity(record: dict) -> tuple:
+    """What makes a run's numbers: its config's number-changing keys (``cycles`` included),
+    less ``seeds`` (a seed packed or alone is the same run to the analysis), as a tuple."""
+    config = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
+    flat = _flatten(config)
+    return tuple(
+        sorted(
+            (k, repr(v))
+            for k, v in flat.items()
+            if (not _neutral(k) or k == "cycles") and k not in ADDED_KEYS
+        )
+    )
+
+
 @dataclasses.dataclass
 class RunDirState:
     """What an attempt found: ``fresh``, ``resume`` (with the checkpoint) or ``complete``."""

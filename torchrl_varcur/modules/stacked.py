@@ -155,7 +155,7 @@ class PackPolicy(TensorDictModuleBase):
         nets = [actor.module[0] for actor in actors]
         self.__dict__["_nets"] = nets  # the seeds' own parameter modules (not submodules)
         self._names = [name for name, _ in nets[0].named_parameters()]
-        with torch.no_grad():  # buffers refreshed from the seeds' parameters at every call
+        with torch.no_grad():  # a copy, refreshed from the seeds' parameters (refresh)
             self._stack = stack_parameters(nets, self._names).clone()
         self.net = seed_batched_copy(nets[0], self._stack)
         self.streams = list(streams)
@@ -175,14 +175,14 @@ class PackPolicy(TensorDictModuleBase):
 
     @torch.no_grad()
     def refresh(self) -> None:
-        """Copy the seeds' current parameters into the batched network."""
+        """Copy the seeds' current parameters into the batched network: call it whenever they
+        change (the pack does, after each update and each restore), not at every step."""
         tensors = [dict(net.named_parameters()) for net in self._nets]
         for name in self._names:
             torch.stack([t[name] for t in tensors], out=self._stack.get(tuple(name.split("."))))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Writes the actor's outputs (``action``, its log-probability, the parameters)."""
-        self.refresh()
         self.net(tensordict)
         if self._per_row_generators:
             out = self.sample(tensordict.select(*self.sample.in_keys))

@@ -44,7 +44,6 @@ import time
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 
 from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.modules.stacked import (
@@ -77,6 +76,7 @@ from torchrl_varcur.trainers.ppo import (
     env_options,
     evaluation_row,
     library_versions,
+    make_collector,
     make_eval_env,
     train_cycle,
 )
@@ -323,15 +323,8 @@ class PackedPPOTrainer:
 
     def _fit(self) -> list[dict]:
         cfg, state = self.cfg, self.state
-        collector = Collector(
-            self.env,
-            self.policy,
-            frames_per_batch=len(self.seeds) * cfg.ppo.frames_per_cycle,
-            total_frames=-1,
-            reset_at_each_iter=cfg.ppo.reset_per_cycle,
-            auto_register_policy_transforms=False,
-            track_traj_ids=False,
-        )
+        frames = len(self.seeds) * cfg.ppo.frames_per_cycle
+        collector = make_collector(cfg, self.env, self.policy, frames)
         if state is not None:
             self._restore(state)
             log.info("resumed the pack %s at cycle %d", self.job_dir, self.cycle)
@@ -454,6 +447,7 @@ class PackedPPOTrainer:
                     self.stop(member, NonFiniteError(message))
                     break
         self._cycle_start = None
+        self.policy.refresh()  # the next rollout's policy: the parameters just updated
         # Each term's mean over the minibatches, per seed (as the single run logs it).
         terms = torch.stack(history)  # [minibatches, K]
         count = len(history)
@@ -573,6 +567,7 @@ class PackedPPOTrainer:
         self.eval_env.base_env.set_random_state(state["eval_random"])
         torch.set_rng_state(state["torch_rng"])
         self.cycle, self.wall_time = state["cycle"], state["wall_time"]
+        self.policy.refresh()
 
 
 def _check_shared_buffers(losses) -> None:

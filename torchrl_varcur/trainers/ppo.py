@@ -62,6 +62,21 @@ log = logging.getLogger(__name__)
 _EVAL_SEED_OFFSET = 1_000_003
 
 
+def make_collector(cfg: TrainConfig, env, policy, frames_per_batch: int) -> Collector:
+    """TorchRL's ``Collector`` of a trainer: endless, ``frames_per_batch`` per rollout, reset
+    per cycle as the config says."""
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=-1,
+        reset_at_each_iter=cfg.ppo.reset_per_cycle,
+        auto_register_policy_transforms=False,
+        # Nothing reads ("collector", "traj_ids"): not tracking them saves ~3% of a rollout.
+        track_traj_ids=False,
+    )
+
+
 def train_cycle(trainer, batches) -> tuple[TensorDictBase, dict, tuple[float, float, float]]:
     """One cycle of a trainer (a run or a pack): collect, check, update the normaliser,
     estimate, optimise. Returns the estimated rollout, the losses and the seconds spent
@@ -307,16 +322,7 @@ class PPOTrainer:
             # Sampling draws from torch's global stream: seed it here, so that a trainer's
             # run does not depend on what ran in this process since its construction.
             torch.manual_seed(cfg.seed)
-        collector = Collector(
-            self.env,
-            self.actor,
-            frames_per_batch=self.frames_per_cycle,
-            total_frames=-1,
-            reset_at_each_iter=cfg.ppo.reset_per_cycle,
-            auto_register_policy_transforms=False,
-            # Nothing reads ("collector", "traj_ids"): not tracking them saves ~3% of a rollout.
-            track_traj_ids=False,
-        )
+        collector = make_collector(cfg, self.env, self.actor, self.frames_per_cycle)
         # Restore after the collector's own first reset, so the next cycle starts exactly
         # where the checkpointed run would have.
         if state is not None:

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
+from tests.test_trainer import same_summary
 from torchrl_varcur.analysis import (
     analyze,
     collect_runs,
@@ -249,8 +250,8 @@ def test_sweep_through_a_launcher_produces_a_complete_report(launcher, tmp_path)
         "profiles.csv",
         "boxes_PandaReachDense.png",
         "curves_PandaReachDense.png",
-        "iqm.png",
-        "profiles.png",
+        "iqm_PandaReachDense.png",
+        "profiles_PandaReachDense.png",
     ):
         assert (tmp_path / "analysis" / name).is_file(), name
     # The answer first: headline figures and the summary table before the folded full tables.
@@ -300,9 +301,7 @@ def test_failing_job_does_not_spoil_the_sweep_and_rerun_skips_complete_runs(tmp_
     (done_dir / "summary.json").unlink()
     _sweep(tmp_path, [], ["variant=original", "seed=0,-1"])
     resumed = json.loads((done_dir / "summary.json").read_text())
-    assert {k: v for k, v in resumed.items() if k not in ("wall_time", "fps")} == {
-        k: v for k, v in before.items() if k not in ("wall_time", "fps")
-    }
+    same_summary(resumed, before)
     assert (done_dir / "metrics.csv").read_text() == metrics
 
 

@@ -1,4 +1,6 @@
-"""Our robust aggregates against rliable's own implementation (run in its side environment)."""
+"""Our robust aggregates against rliable's own implementation (run in its side environment).
+
+rliable aggregates over tasks (its scores are normalised): our ``pool_envs=True``."""
 
 import json
 import os
@@ -57,7 +59,7 @@ def _close_interval(ours, theirs, width):
 
 def test_iqm_and_its_stratified_bootstrap_ci(reference_and_data):
     ref, data, _ = reference_and_data
-    ours = iqm_table(data, "score", reps=4000).set_index("variant")
+    ours = iqm_table(data, "score", reps=4000, pool_envs=True).set_index("variant")
     for variant, value in ref["iqm"].items():
         assert ours.loc[variant, "iqm"] == pytest.approx(value, rel=1e-12)
         low, high = ref["iqm_ci"][variant]
@@ -68,14 +70,16 @@ def test_iqm_and_its_stratified_bootstrap_ci(reference_and_data):
 
 def test_probability_of_improvement(reference_and_data):
     ref, data, _ = reference_and_data
-    ours = improvement_table(data, "score", "original", reps=200).set_index("variant")
+    ours = improvement_table(data, "score", "original", reps=200, pool_envs=True).set_index(
+        "variant"
+    )
     for variant, value in ref["improvement"].items():
         assert ours.loc[variant, "p_improvement"] == pytest.approx(value, rel=1e-12)
 
 
 def test_performance_profile(reference_and_data):
     ref, data, taus = reference_and_data
-    ours = performance_profile(data, "score", taus, reps=4000)
+    ours = performance_profile(data, "score", taus, reps=4000, pool_envs=True)
     for variant, curve in ref["profile"].items():
         mine = ours[ours.variant == variant].sort_values("tau")
         np.testing.assert_allclose(mine.fraction.to_numpy(), curve, rtol=0, atol=1e-12)

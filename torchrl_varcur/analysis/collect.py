@@ -8,6 +8,19 @@ a second observation), ``failed`` (``error.txt``), ``corrupt`` (an unreadable ``
 never started). Nothing is dropped silently. A run is described by its own record
 (``config.yaml`` with what it realised, and ``summary.json``); Hydra's ``.hydra/`` is read
 only for a job that failed before writing one.
+
+Runs are grouped by their realised configuration (:func:`label_groups`): two runs are one
+group only if every number-changing key but the seed agrees. A key that splits a group is
+named in its label, so the statistics never pool two configurations as one:
+
+* the variant's and its form's keys (``variant.*``, ``form.*`` but the form's name) split
+  the *variant* where its runs differ in them: ``evad[variant.variance_coeff=0.3]``;
+* every other number-changing key (the form's name, ``ppo.*``, ``cycles``, ``num_envs``,
+  ...) splits the *env* where any of its runs differ in it: ``PandaReachDense[ppo.lr=0.001]``
+  is a setting of its own, analysed apart like another task, with its own ``original``.
+
+``env_name`` keeps the unsplit env label, ``variant_name`` the variant's name in the table
+(``tv`` for ``tv[variance_coeff=0.3]``), ``split_by`` the keys that split.
 """
 
 from __future__ import annotations
@@ -20,7 +33,9 @@ from omegaconf import OmegaConf
 from torchrl_varcur.trainers.metrics import read_metrics
 from torchrl_varcur.trainers.run_dir import (
     CONFIG,
+    DERIVED_KEYS,
     SummaryError,
+    number_changing_config,
     read_error,
     read_record_config,
     read_summary,
@@ -42,9 +57,16 @@ RUN_COLUMNS = [
     "final_eval_trapped",
     "final_eval_touch_rate",
     "final_eval_cube_moved",
+    "variance_coeff",
+    "entropy_coeff",
     "frames",
     "wall_time",
     "error",
+    "env_name",
+    "variant_name",
+    "split_by",
+    "commit",
+    "cpu",
 ]
 METRICS = ("best_reward", "best_iteration", "final_eval_success")
 
@@ -104,18 +126,48 @@ def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
         return {
             "env": env_label(record["env"]["name"], record["env"]),
             "variant": realised["variant"],
+            "variant_name": record["variant"]["name"],
             "form": realised["form"],
             "seed": record["seed"],
+            "_config": number_changing_config(record),
         }
     cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")  # failed before any record
     env = OmegaConf.to_container(cfg.env) if "env" in cfg else {}
+    plain = {k: v for k, v in OmegaConf.to_container(cfg).items() if k not in DERIVED_KEYS}
     return {
         "env": env_label(OmegaConf.select(cfg, "env.name"), env),
         "variant": OmegaConf.select(cfg, "variant.name"),
         "form": OmegaConf.select(cfg, "form.name"),
         "seed": OmegaConf.select(cfg, "seed"),
         "seeds": OmegaConf.select(cfg, "seeds", default=1),
+        "_config": number_changing_config(plain),
     }
+
+
+#: The realised strengths a run's row carries: c3 (RND: ``c_int``) and c2.
+STRENGTHS = ("variance_coeff", "entropy_coeff")
+
+#: What a record made before runs recorded their provenance says of its code and machine.
+UNRECORDED = "unrecorded"
+
+
+def made_by(summary: dict) -> dict:
+    """``commit`` and ``cpu`` of a run, from its summary's ``provenance`` (one per attempt;
+    attempts that differ are joined with ``+``): the commit's first 12 digits with
+    ``-dirty`` where its tree was not clean, and the CPU model with torch's SIMD level."""
+    attempts = summary.get("provenance") or []
+    if not attempts:
+        return {"commit": UNRECORDED, "cpu": UNRECORDED}
+
+    def commit(a):
+        sha = str(a.get("commit", UNRECORDED))
+        return sha[:12] + ("-dirty" if a.get("dirty") else "")
+
+    def cpu(a):
+        return f"{a.get('cpu', UNRECORDED)} ({a.get('cpu_capability', '?')})"
+
+    join = lambda values: "+".join(dict.fromkeys(values))  # noqa: E731 (order kept, once each)
+    return {"commit": join(map(commit, attempts)), "cpu": join(map(cpu, attempts))}
 
 
 def _per_seed(row: dict, seeds) -> list[dict]:
@@ -127,11 +179,27 @@ def _per_seed(row: dict, seeds) -> list[dict]:
     return [dict(row, seed=first + k) for k in range(seeds)]
 
 
+def _sweeps(sweep_dir: pathlib.Path) -> list[pathlib.Path]:
+    """The Hydra sweeps in ``sweep_dir``: itself, or each directory below it holding a
+    ``multirun.yaml`` (a study's parts, merged); deepest first."""
+    roots = {p.parent for p in sweep_dir.rglob("multirun.yaml")} | {sweep_dir}
+    return sorted(roots, key=lambda p: len(p.parts), reverse=True)
+
+
+def _sweep_of(run_dir: pathlib.Path, sweeps: list[pathlib.Path]) -> pathlib.Path:
+    return next(s for s in sweeps if s == run_dir or s in run_dir.parents)
+
+
 def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """``(runs, curves)``: one row per job, and ``metrics.csv`` rows of the runs that have one."""
+    """``(runs, curves)``: one row per job, and ``metrics.csv`` rows of the runs that have one.
+
+    ``sweep_dir`` is a Hydra sweep, or a directory of several (each with its
+    ``multirun.yaml``: a study's parts), which are merged; each sweep's missing jobs are
+    its own."""
     sweep_dir = pathlib.Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"no sweep directory at {sweep_dir}")
+    sweeps = _sweeps(sweep_dir)
     rows, curves, seen, complete = [], [], set(), {}
     for run_dir in _run_dirs(sweep_dir):
         try:
@@ -147,7 +215,7 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
             continue
         job = _job_overrides(run_dir, record)
         if job is not None:
-            seen.add(job)
+            seen.add((_sweep_of(run_dir, sweeps), job))
         row = {"run_dir": str(run_dir.relative_to(sweep_dir)), **_describe(run_dir, record)}
         # A pack's job that failed before any of its seeds wrote a record: K failed runs.
         seeds = row.pop("seeds", 1)
@@ -159,8 +227,11 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
             error = read_error(run_dir)
             if summary is not None and summary.get("complete"):
                 # The record's labels stand (the env's includes changed decoy keys).
+                realised = summary.get("realised") or {}
                 row.update(
                     {k: summary[k] for k in RUN_COLUMNS if k in summary and k not in row},
+                    **{k: realised[k] for k in STRENGTHS if k in realised},
+                    **made_by(summary),
                     status="complete",
                 )
                 identity = run_identity(record)
@@ -178,28 +249,103 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
         rows.extend(_per_seed(row, seeds))
         if (run_dir / "metrics.csv").is_file():
             for m in read_metrics(run_dir / "metrics.csv"):
-                curves.append(
-                    {
-                        "run_dir": row["run_dir"],
-                        "env": row["env"],
-                        "variant": row["variant"],
-                        "seed": row["seed"],
-                        "status": row["status"],
-                        **m,
-                    }
-                )
-    for job in expected_jobs(sweep_dir) or []:
-        if job not in seen:
+                curves.append({"run_dir": row["run_dir"], "seed": row["seed"], **m})
+    for sweep, job in ((s, j) for s in sweeps for j in expected_jobs(s) or []):
+        if (sweep, job) not in seen:
             row = {
-                "run_dir": ",".join(job),
+                "run_dir": str((sweep / ",".join(job)).relative_to(sweep_dir)),
                 "env": _override_value(job, "env"),
                 "variant": _override_value(job, "variant"),
                 "seed": _override_value(job, "seed"),
                 "status": "missing",
             }
             rows.extend(_per_seed(row, _override_value(job, "seeds")))
+    label_groups(rows)
     runs = pd.DataFrame(rows).reindex(columns=RUN_COLUMNS)
-    return runs, pd.DataFrame(curves)
+    labels = runs.drop_duplicates("run_dir").set_index("run_dir")
+    curves = pd.DataFrame(curves)
+    if len(curves):
+        at = labels.loc[curves.run_dir]
+        curves.insert(1, "env", at.env.to_numpy())
+        curves.insert(2, "variant", at.variant.to_numpy())
+        curves.insert(4, "status", at.status.to_numpy())
+    return runs, curves
+
+
+#: Config keys that say what a variant computes: where one variant's runs differ in them,
+#: they split its label. Every other number-changing key splits the env (a setting).
+VARIANT_KEYS = ("variant.", "form.")
+#: Labels themselves, or keys already in the label (the env's decoy keys: :func:`env_label`).
+LABEL_KEYS = ("variant.name", "env.", "seed")
+
+
+def _key_kind(key: str) -> str | None:
+    if key == "form.name":
+        return "setting"
+    if any(key == k or (k.endswith(".") and key.startswith(k)) for k in LABEL_KEYS):
+        return None
+    return "variant" if key.startswith(VARIANT_KEYS) else "setting"
+
+
+def _fmt_value(value) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_fmt_value(v) for v in value) + "]"
+    return str(value)
+
+
+def _with_keys(label: str, items: list[str]) -> str:
+    if not items:
+        return label
+    if label.endswith("]"):  # env_label's own keys: one bracket
+        return f"{label[:-1]},{','.join(items)}]"
+    return f"{label}[{','.join(items)}]"
+
+
+def label_groups(rows: list[dict]) -> None:
+    """Relabel ``rows`` (dicts with ``env``, ``variant`` and, where a config is known,
+    ``_config``: its number-changing keys) by their realised configuration, in place.
+
+    Within each env, the setting keys (:func:`_key_kind`) on which any two runs differ are
+    appended to the env label; then, within each (setting, variant), the variant's keys on
+    which its runs differ are appended to the variant label. ``env_name`` keeps the env
+    label as it was, ``variant_name`` the variant's name (its label where none is given),
+    ``split_by`` the keys named.
+    """
+    for row in rows:
+        row["env_name"] = row.get("env")
+        row.setdefault("variant_name", row.get("variant"))
+        row["split_by"] = ""
+
+    def differing(members, kind):
+        configs = [r["_config"] for r in members if r.get("_config") is not None]
+        keys = sorted({k for c in configs for k in c if _key_kind(k) == kind})
+        absent = object()
+        return [k for k in keys if len({repr(c.get(k, absent)) for c in configs}) > 1]
+
+    def apply(members, kind, column):
+        keys = differing(members, kind)
+        for r in members:
+            if keys and r.get("_config") is not None:
+                items = [f"{k}={_fmt_value(r['_config'].get(k, '<absent>'))}" for k in keys]
+                r[column] = _with_keys(r[column], items)
+                r["split_by"] = ",".join(filter(None, [r["split_by"], *keys]))
+
+    by_env: dict = {}
+    for r in rows:
+        by_env.setdefault(r.get("env"), []).append(r)
+    for members in by_env.values():
+        apply(members, "setting", "env")
+    by_variant: dict = {}
+    for r in rows:
+        by_variant.setdefault((r.get("env"), r.get("variant")), []).append(r)
+    for members in by_variant.values():
+        apply(members, "variant", "variant")
+    for r in rows:
+        r.pop("_config", None)
 
 
 #: What a committed study keeps of each run: its record, not its checkpoint or logs.

@@ -13,8 +13,21 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats as sps  # noqa: E402
 
+#: Line styles after the 10 colours are used up: series i is colour i % 10, style i // 10.
+LINE_STYLES = ("-", "--", ":", "-.")
 
-def _save(fig, out_dir: pathlib.Path, name: str) -> str:
+
+def series_style(i: int) -> dict:
+    """The i-th series' colour and line style: distinct for up to 40 series (13 variants
+    outrun a 10-colour palette)."""
+    return {
+        "color": plt.get_cmap("tab10")(i % 10),
+        "linestyle": LINE_STYLES[(i // 10) % len(LINE_STYLES)],
+    }
+
+
+def save_figure(fig, out_dir: pathlib.Path, name: str) -> str:
+    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` in ``out_dir``; returns the PNG's name."""
     for ext in ("png", "svg"):
         fig.savefig(out_dir / f"{name}.{ext}", dpi=100, bbox_inches="tight")
     plt.close(fig)
@@ -30,11 +43,12 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
         return names
     for env, d in curves[curves[value].notna()].groupby("env", sort=True):
         fig, ax = plt.subplots(figsize=(8, 4.5))
-        for variant, dv in d.groupby("variant", sort=True):
+        for i, (variant, dv) in enumerate(d.groupby("variant", sort=True)):
             g = dv.groupby("frames")[value]
             mean, sem, n = g.mean(), g.sem(), g.count()
             half = sps.t.ppf(0.975, (n - 1).clip(lower=1)) * sem.fillna(0)
-            line = ax.plot(mean.index, mean, label=f"{variant} ({int(n.max())})", lw=1.4)[0]
+            label = f"{variant} ({int(n.max())})"
+            line = ax.plot(mean.index, mean, label=label, lw=1.4, **series_style(i))[0]
             ax.fill_between(
                 mean.index, mean - half, mean + half, color=line.get_color(), alpha=0.15, lw=0
             )
@@ -45,7 +59,7 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
         )
         ax.legend(fontsize=7, ncol=2, title="variant (runs)", title_fontsize=7)
         suffix = "" if value == "cycle_reward" else f"_{value}"
-        names.append(_save(fig, out_dir, f"curves_{env}{suffix}"))
+        names.append(save_figure(fig, out_dir, f"curves_{env}{suffix}"))
     return names
 
 
@@ -70,53 +84,60 @@ def box_plots(runs: pd.DataFrame, out_dir, metrics=("best_reward", "best_iterati
             ax.set(title=f"{env}: {metric}", ylabel=metric)
             plt.setp(ax.get_xticklabels(), rotation=45, ha="right")
 
-        names.append(_save(fig, out_dir, f"boxes_{env}"))
+        names.append(save_figure(fig, out_dir, f"boxes_{env}"))
     return names
 
 
 def iqm_plot(iqm: pd.DataFrame, out_dir) -> list[str]:
-    """IQM with 95% stratified bootstrap CIs per variant, one panel per metric."""
+    """Per env: IQM with 95% bootstrap CIs per variant, one panel per metric (``iqm_<env>.png``)."""
     out_dir = pathlib.Path(out_dir)
-    metrics = list(iqm.metric.unique())
-    if not metrics:
-        return []
-    variants = sorted(iqm.variant.unique())
-    fig, axes = plt.subplots(
-        1,
-        len(metrics),
-        figsize=(4 * len(metrics) + 1.5, 0.4 * len(variants) + 1.5),
-        squeeze=False,
-        sharey=True,
-    )
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        d = iqm[iqm.metric == metric].set_index("variant").reindex(variants)
-        y = np.arange(len(d))
-        ax.errorbar(d.iqm, y, xerr=[d.iqm - d.ci_low, d.ci_high - d.iqm], fmt="o", capsize=3)
-        ax.set(title=f"IQM of {metric} (95% CI)", xlabel=metric)
-        ax.grid(axis="x", alpha=0.3)
-    axes[0][0].set_yticks(np.arange(len(variants)), variants)
-    fig.tight_layout()
-    return [_save(fig, out_dir, "iqm")]
+    names = []
+    for env, e in iqm.groupby("env", sort=True):
+        metrics = list(e.metric.unique())
+        variants = sorted(e.variant.unique())
+        fig, axes = plt.subplots(
+            1,
+            len(metrics),
+            figsize=(4 * len(metrics) + 1.5, 0.4 * len(variants) + 1.5),
+            squeeze=False,
+            sharey=True,
+        )
+        for ax, metric in zip(axes[0], metrics, strict=True):
+            d = e[e.metric == metric].set_index("variant").reindex(variants)
+            y = np.arange(len(d))
+            ax.errorbar(d.iqm, y, xerr=[d.iqm - d.ci_low, d.ci_high - d.iqm], fmt="o", capsize=3)
+            ax.set(title=f"IQM of {metric} (95% CI)", xlabel=metric)
+            ax.grid(axis="x", alpha=0.3)
+        axes[0][0].set_yticks(np.arange(len(variants)), variants)
+        fig.suptitle(env)
+        fig.tight_layout()
+        names.append(save_figure(fig, out_dir, f"iqm_{env}"))
+    return names
 
 
 def performance_profile_plot(profiles: pd.DataFrame, out_dir) -> list[str]:
-    """rliable's performance profiles: fraction of runs above each threshold, 95% CI bands."""
-    if not len(profiles):
-        return []
+    """Per env: rliable's performance profiles, the fraction of runs above each threshold with
+    95% CI bands (``profiles_<env>.png``)."""
     out_dir = pathlib.Path(out_dir)
-    metric = profiles.metric.iloc[0]
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for variant, d in profiles.groupby("variant", sort=True):
-        d = d.sort_values("tau")
-        line = ax.plot(d.tau, d.fraction, label=variant, lw=1.4, drawstyle="steps-post")[0]
-        ax.fill_between(
-            d.tau, d.ci_low, d.ci_high, color=line.get_color(), alpha=0.15, lw=0, step="post"
+    names = []
+    for env, e in profiles.groupby("env", sort=True) if len(profiles) else []:
+        metric = e.metric.iloc[0]
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        for i, (variant, d) in enumerate(e.groupby("variant", sort=True)):
+            d = d.sort_values("tau")
+            style = series_style(i)
+            line = ax.plot(
+                d.tau, d.fraction, label=variant, lw=1.4, drawstyle="steps-post", **style
+            )[0]
+            ax.fill_between(
+                d.tau, d.ci_low, d.ci_high, color=line.get_color(), alpha=0.15, lw=0, step="post"
+            )
+        ax.set(
+            xlabel=f"{metric} threshold tau",
+            ylabel=f"fraction of runs with {metric} > tau",
+            title=f"{env}: performance profiles (95% CI)",
+            ylim=(-0.02, 1.02),
         )
-    ax.set(
-        xlabel=f"{metric} threshold tau",
-        ylabel=f"fraction of runs with {metric} > tau",
-        title="Performance profiles (95% CI)",
-        ylim=(-0.02, 1.02),
-    )
-    ax.legend(fontsize=7, ncol=2)
-    return [_save(fig, out_dir, "profiles")]
+        ax.legend(fontsize=7, ncol=2)
+        names.append(save_figure(fig, out_dir, f"profiles_{env}"))
+    return names

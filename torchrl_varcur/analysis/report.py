@@ -9,16 +9,15 @@ each also a CSV file beside the report.
 
 from __future__ import annotations
 
-import html
 import math
 import pathlib
-import re
 import warnings
 
 import pandas as pd
 from omegaconf import OmegaConf
 
 from torchrl_varcur.analysis.collect import METRICS, collect_runs
+from torchrl_varcur.analysis.document import fmt_table, write_report
 from torchrl_varcur.analysis.figures import (
     box_plots,
     iqm_plot,
@@ -57,8 +56,7 @@ def analyze(sweep_dir, out_dir=None, *, bootstrap_reps: int = 2000) -> dict[str,
         warnings.simplefilter("ignore", RuntimeWarning)
         tables, figures = _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps)
     blocks = _report_blocks(sweep_dir, tables, figures)
-    atomic_write_text(out_dir / "report.md", _markdown(blocks))
-    atomic_write_text(out_dir / "report.html", _html(blocks))
+    write_report(blocks, out_dir, "Sweep report")
     return tables
 
 
@@ -102,6 +100,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
             gh,
             ["env", "metric", "group1", "group2", "meandiff", "p_adj", "lower", "upper", "reject"],
         ),
+        # Per env: raw scores of different tasks are not on one scale (rliable normalises).
         "iqm": pd.concat([iqm_table(done, m, bootstrap_reps) for m in METRICS], ignore_index=True)
         if len(done)
         else pd.DataFrame(),
@@ -120,6 +119,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
         if len(done)
         else pd.DataFrame(),
     }
+    tables["groups"] = group_table(runs)
     tables["summary"] = summary_table(done, tables["iqm"], tables["tukey"])
     tables["signals"] = signal_table(curves, done, REFERENCE)
     tables["outcomes"] = outcome_table(done, REFERENCE) if len(done) else pd.DataFrame()
@@ -144,7 +144,7 @@ def summary_table(done: pd.DataFrame, iqm: pd.DataFrame, tukey: pd.DataFrame) ->
     for (env, variant), d in done.groupby(["env", "variant"], sort=True):
         for metric in METRICS:
             ref = done[(done.env == env) & (done.variant == REFERENCE)][metric]
-            row = iqm[(iqm.variant == variant) & (iqm.metric == metric)]
+            row = iqm[(iqm.env == env) & (iqm.variant == variant) & (iqm.metric == metric)]
             pair = tukey[
                 (tukey.env == env)
                 & (tukey.metric == metric)
@@ -170,6 +170,23 @@ def summary_table(done: pd.DataFrame, iqm: pd.DataFrame, tukey: pd.DataFrame) ->
                 }
             )
     return pd.DataFrame(rows)
+
+
+def group_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """The groups the statistics compare, where the realised configuration split an env or
+    a variant (:func:`~torchrl_varcur.analysis.collect.label_groups`): one row per group
+    with its unsplit names, the keys that split it and its number of runs."""
+    columns = ["env_name", "variant_name", "env", "variant", "split_by", "runs"]
+    split = runs[runs.split_by.fillna("") != ""] if len(runs) else runs
+    if not len(split):
+        return pd.DataFrame(columns=columns)
+    table = (
+        split.groupby(["env_name", "variant_name", "env", "variant", "split_by"], sort=True)
+        .size()
+        .rename("runs")
+        .reset_index()
+    )
+    return table[columns]
 
 
 def _frame(rows, columns) -> pd.DataFrame:
@@ -217,6 +234,17 @@ def reading(tables: dict[str, pd.DataFrame]) -> list[str]:
         )
         + "."
     ]
+    parts += provenance_reading(runs)
+    groups = tables.get("groups", pd.DataFrame())
+    for (env, variant), d in (
+        groups.groupby(["env_name", "variant_name"], sort=True) if len(groups) else []
+    ):
+        keys = sorted({k for keys in d.split_by for k in keys.split(",")})
+        parts.append(
+            f"The runs of {variant} on {env} differ in {', '.join(keys)}: they are "
+            f"{len(d)} groups ({', '.join(f'{r.variant} on {r.env}' for r in d.itertuples())}), "
+            "never pooled."
+        )
     for row in tables["anova"].itertuples():
         where = f"On {row.env}, {row.metric}"
         if row.df_between < 1:
@@ -259,6 +287,27 @@ def reading(tables: dict[str, pd.DataFrame]) -> list[str]:
             f"{int(df.max())}); the thesis' tables had about 9,600 residual degrees of freedom "
             "for a few hundred runs: pseudo-replication, which overstates significance."
         )
+    return parts
+
+
+def provenance_reading(runs: pd.DataFrame) -> list[str]:
+    """Which commits and CPUs the complete runs came from, with a warning where one sweep
+    mixes them: numbers repeat bit for bit only with the same code on the same CPU type."""
+    done = runs[runs.status == "complete"]
+    if not len(done) or "commit" not in done:
+        return []
+    parts = []
+    for column, what in (("commit", "commits"), ("cpu", "CPUs")):
+        counts = done[column].fillna("unrecorded").value_counts()
+        listed = ", ".join(f"{value} ({n} runs)" for value, n in counts.items())
+        if len(counts) == 1:
+            parts.append(f"Every complete run came from one {what[:-1]}: {listed}.")
+        else:
+            parts.append(
+                f"Warning: the runs come from {len(counts)} {what}: {listed}. Runs repeat bit "
+                "for bit only with the same code on the same CPU type; across them they agree "
+                "statistically."
+            )
     return parts
 
 
@@ -318,12 +367,17 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         ("table", _summary_display(tables["summary"])),
         ("list", reading(tables)),
         ("h3", "Runs that solved the task (and ended trapped), against original (Fisher)"),
-        ("table", _fmt_table(tables["outcomes"].dropna(axis=1, how="all"))),
+        ("table", fmt_table(tables["outcomes"].dropna(axis=1, how="all"))),
         ("h3", "The signal over training (mean variance_bonus_mean) and the cost (wall time)"),
-        ("table", _fmt_table(tables["signals"])),
+        ("table", fmt_table(tables["signals"])),
         ("h2", "Runs"),
         ("table", cells.reset_index()),
     ]
+    if len(tables["groups"]):
+        blocks += [
+            ("h3", "Groups split by a number-changing key (analysed apart)"),
+            ("table", tables["groups"]),
+        ]
     if len(bad):
         blocks += [("h3", "Failed, corrupt, incomplete and missing runs"), ("table", bad)]
     blocks += [("h2", "Full tables")]
@@ -336,76 +390,3 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
 def _significant(pairs: pd.DataFrame) -> pd.DataFrame:
     """The rows of a pairwise table whose test rejects (the empty table as it is)."""
     return pairs[pairs.reject.astype(bool)] if len(pairs) else pairs
-
-
-def _fmt_table(df: pd.DataFrame) -> pd.DataFrame:
-    return df.map(lambda v: f"{v:.4g}" if isinstance(v, float) else v) if len(df) else df
-
-
-def _markdown(blocks) -> str:
-    out = []
-    for kind, content in blocks:
-        if kind in ("h1", "h2", "h3"):
-            out.append(f"{'#' * int(kind[1])} {content}\n")
-        elif kind == "p":
-            out.append(f"{content}\n")
-        elif kind == "list":
-            out.append("\n".join(f"* {c}" for c in content) + "\n")
-        elif kind == "table":
-            out.append(_md_table(content) + "\n")
-        elif kind == "details":
-            title, csv, table = content
-            out.append(
-                f"<details><summary>{title} ({csv})</summary>\n\n{_md_table(table)}\n\n</details>\n"
-            )
-        elif kind == "img":
-            out.append(f"![{content}]({content})\n")
-    return "\n".join(out)
-
-
-def _md_table(table: pd.DataFrame) -> str:
-    return _fmt_table(table).to_markdown(index=False) if len(table) else "(none)"
-
-
-def _inline(text: str) -> str:
-    """HTML-escaped text with Markdown's `code` spans as <code>."""
-    return re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text))
-
-
-def _html_table(table: pd.DataFrame) -> str:
-    return _fmt_table(table).to_html(index=False, border=0) if len(table) else "<p>(none)</p>"
-
-
-def _html(blocks) -> str:
-    body = []
-    for kind, content in blocks:
-        if kind in ("h1", "h2", "h3"):
-            body.append(f"<{kind}>{html.escape(content)}</{kind}>")
-        elif kind == "p":
-            body.append(f"<p>{_inline(content)}</p>")
-        elif kind == "list":
-            body.append("<ul>" + "".join(f"<li>{_inline(c)}</li>" for c in content) + "</ul>")
-        elif kind == "table":
-            body.append(_html_table(content))
-        elif kind == "details":
-            title, csv, table = content
-            body.append(
-                f"<details><summary>{html.escape(title)} "
-                f'(<a href="{html.escape(csv)}">{html.escape(csv)}</a>)</summary>'
-                f"{_html_table(table)}</details>"
-            )
-        elif kind == "img":
-            body.append(f'<img src="{html.escape(content)}" alt="{html.escape(content)}">')
-    style = (
-        "body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4;color:#222}"
-        "table{border-collapse:collapse;font-size:13px;margin:0.5em 0}"
-        "td,th{padding:3px 8px;border:1px solid #ccc;text-align:right}"
-        "th{background:#f3f3f3} td:first-child,td:nth-child(2){text-align:left}"
-        "img{max-width:100%;display:block;margin:0.5em 0}"
-        "details{margin:0.4em 0} summary{cursor:pointer;font-weight:600}"
-        "code{background:#f3f3f3;padding:0 3px}"
-    )
-    return (
-        "<!doctype html><html><head><meta charset='utf-8'><title>Sweep report</title>"
-        f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"
-    )

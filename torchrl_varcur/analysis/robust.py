@@ -1,9 +1,16 @@
 """Robust aggregates of rliable (Agarwal et al., 2021), computed here.
 
-Interquartile mean (IQM) with 95% stratified bootstrap confidence intervals (runs are
-resampled with replacement within each environment), the probability of improvement
-``P(X > Y) + P(X = Y) / 2`` of a variant over a reference, averaged over environments, and
-performance profiles (the fraction of runs scoring above each threshold).
+Interquartile mean (IQM) with 95% bootstrap confidence intervals, the probability of
+improvement ``P(X > Y) + P(X = Y) / 2`` of a variant over a reference, and performance
+profiles (the fraction of runs scoring above each threshold).
+
+Every aggregate is **per env** by default (one row per env and variant): raw scores of
+different tasks are on different scales, and pooling them would let the task with the
+widest range decide. ``pool_envs=True`` gives rliable's aggregate over tasks (runs
+resampled within each env, the stratified bootstrap; the probability of improvement and
+the profile averaged over envs), labelled ``env = POOLED``: meaningful only for scores
+normalised to a common scale, as rliable assumes (e.g. a success rate in [0, 1] on every
+task).
 
 rliable itself is not a dependency: its release pins ``arch==7.2``, which needs
 ``pandas < 3``. ``tests/test_rliable_reference.py`` checks these functions against
@@ -22,9 +29,18 @@ def iqm(x: np.ndarray) -> float:
     return float(sps.trim_mean(np.asarray(x, float), 0.25))
 
 
-def _strata(data: pd.DataFrame, value: str, variant: str) -> list[np.ndarray]:
-    d = data[data.variant == variant].dropna(subset=[value])
-    return [g[value].to_numpy(float) for _, g in d.groupby("env", sort=True)]
+#: The ``env`` label of an aggregate pooled over envs (``pool_envs=True``).
+POOLED = "all envs (pooled)"
+
+
+def _cells(data: pd.DataFrame, value: str, pool_envs: bool):
+    """``(env label, variant, strata)`` per aggregate: one stratum per env; per env, each env
+    alone."""
+    d = data.dropna(subset=[value])
+    scopes = [(POOLED, d)] if pool_envs else list(d.groupby("env", sort=True))
+    for env, scope in scopes:
+        for variant, v in scope.groupby("variant", sort=True):
+            yield env, variant, [g[value].to_numpy(float) for _, g in v.groupby("env", sort=True)]
 
 
 def stratified_bootstrap_ci(
@@ -38,17 +54,18 @@ def stratified_bootstrap_ci(
     return float(np.percentile(boot, tail)), float(np.percentile(boot, 100 - tail))
 
 
-def iqm_table(data: pd.DataFrame, value: str, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """Per variant: IQM of ``value`` over all runs and envs, with a stratified bootstrap 95% CI."""
+def iqm_table(
+    data: pd.DataFrame, value: str, reps: int = 2000, seed: int = 0, *, pool_envs: bool = False
+) -> pd.DataFrame:
+    """Per env and variant: IQM of ``value`` over the runs, with a bootstrap 95% CI (pooled
+    over envs with ``pool_envs``: rliable's stratified bootstrap)."""
     rng = np.random.default_rng(seed)
     rows = []
-    for variant in sorted(data.variant.unique()):
-        strata = _strata(data, value, variant)
-        if not strata:
-            continue
+    for env, variant, strata in _cells(data, value, pool_envs):
         low, high = stratified_bootstrap_ci(strata, iqm, reps, rng)
         rows.append(
             {
+                "env": env,
                 "variant": variant,
                 "metric": value,
                 "iqm": iqm(np.concatenate(strata)),
@@ -67,53 +84,70 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def improvement_table(
-    data: pd.DataFrame, value: str, reference: str = "original", reps: int = 2000, seed: int = 0
+    data: pd.DataFrame,
+    value: str,
+    reference: str = "original",
+    reps: int = 2000,
+    seed: int = 0,
+    *,
+    pool_envs: bool = False,
 ) -> pd.DataFrame:
-    """Per variant: probability of improvement over ``reference`` (mean over envs), bootstrap 95% CI."""
+    """Per env and variant: probability of improvement over ``reference`` in that env, with a
+    bootstrap 95% CI (with ``pool_envs``, rliable's mean over envs)."""
     rng = np.random.default_rng(seed)
-    envs = sorted(data.env.unique())
+    d = data.dropna(subset=[value])
+    scopes = [(POOLED, d)] if pool_envs else list(d.groupby("env", sort=True))
     rows = []
-    for variant in sorted(set(data.variant) - {reference}):
-        pairs = []
-        for env in envs:
-            d = data[data.env == env].dropna(subset=[value])
-            x, y = (
-                d[d.variant == variant][value].to_numpy(float),
-                d[d.variant == reference][value].to_numpy(float),
-            )
-            if len(x) and len(y):
-                pairs.append((x, y))
-        if not pairs:
-            continue
-        point = float(np.mean([probability_of_improvement(x, y) for x, y in pairs]))
-        boot = np.empty(reps)
-        for b in range(reps):
-            boot[b] = np.mean(
-                [
-                    probability_of_improvement(
-                        x[rng.integers(0, len(x), len(x))], y[rng.integers(0, len(y), len(y))]
-                    )
-                    for x, y in pairs
-                ]
-            )
-        rows.append(
-            {
-                "variant": variant,
-                "metric": value,
-                "reference": reference,
-                "p_improvement": point,
-                "ci_low": float(np.percentile(boot, 2.5)),
-                "ci_high": float(np.percentile(boot, 97.5)),
-            }
+    for scope_env, scope in scopes:
+        for variant in sorted(set(scope.variant) - {reference}):
+            pairs = []
+            for _, e in scope.groupby("env", sort=True):
+                x = e[e.variant == variant][value].to_numpy(float)
+                y = e[e.variant == reference][value].to_numpy(float)
+                if len(x) and len(y):
+                    pairs.append((x, y))
+            if pairs:
+                rows.append(
+                    _improvement_row(pairs, reps, rng)
+                    | {
+                        "env": scope_env,
+                        "variant": variant,
+                        "metric": value,
+                        "reference": reference,
+                    }
+                )
+    return pd.DataFrame(rows).reindex(
+        columns=["env", "variant", "metric", "reference", "p_improvement", "ci_low", "ci_high"]
+    )
+
+
+def _improvement_row(pairs, reps: int, rng: np.random.Generator) -> dict:
+    """rliable's probability of improvement averaged over ``pairs`` of (variant, reference)
+    scores, one pair per env, with a percentile bootstrap 95% CI."""
+    point = float(np.mean([probability_of_improvement(x, y) for x, y in pairs]))
+    boot = np.empty(reps)
+    for b in range(reps):
+        boot[b] = np.mean(
+            [
+                probability_of_improvement(
+                    x[rng.integers(0, len(x), len(x))], y[rng.integers(0, len(y), len(y))]
+                )
+                for x, y in pairs
+            ]
         )
-    return pd.DataFrame(rows)
+    return {
+        "p_improvement": point,
+        "ci_low": float(np.percentile(boot, 2.5)),
+        "ci_high": float(np.percentile(boot, 97.5)),
+    }
 
 
 def performance_profile(
-    data: pd.DataFrame, value: str, taus, reps: int = 2000, seed: int = 0
+    data: pd.DataFrame, value: str, taus, reps: int = 2000, seed: int = 0, *, pool_envs=False
 ) -> pd.DataFrame:
-    """Per variant and threshold ``tau``: the fraction of runs with ``value > tau`` (averaged
-    over environments, as rliable's run-score distribution), with a stratified bootstrap 95% CI."""
+    """Per env, variant and threshold ``tau``: the fraction of runs with ``value > tau``, with
+    a bootstrap 95% CI (with ``pool_envs``, rliable's run-score distribution: averaged over
+    envs, resampled within each)."""
     rng = np.random.default_rng(seed)
     taus = np.asarray(taus, float)
 
@@ -121,10 +155,7 @@ def performance_profile(
         return np.mean([(s[:, None] > taus[None, :]).mean(0) for s in strata], axis=0)
 
     rows = []
-    for variant in sorted(data.variant.unique()):
-        strata = _strata(data, value, variant)
-        if not strata:
-            continue
+    for env, variant, strata in _cells(data, value, pool_envs):
         point = fraction_above(strata)
         boot = np.stack(
             [
@@ -135,6 +166,7 @@ def performance_profile(
         low, high = np.percentile(boot, [2.5, 97.5], axis=0)
         rows += [
             {
+                "env": env,
                 "variant": variant,
                 "metric": value,
                 "tau": float(t),

@@ -120,18 +120,20 @@ def config_differences(old: dict, new: dict) -> list[str]:
     ]
 
 
-def run_identity(record: dict) -> tuple:
-    """What makes a run's numbers: its config's number-changing keys (``cycles`` included),
-    less ``seeds`` (a seed packed or alone is the same run to the analysis), as a tuple."""
+def number_changing_config(record: dict) -> dict:
+    """A record's config as flat ``key: value`` pairs of the keys that change its numbers
+    (``cycles`` included, ``seeds`` not: a seed packed or alone is the same run)."""
     config = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
-    flat = _flatten(config)
-    return tuple(
-        sorted(
-            (k, repr(v))
-            for k, v in flat.items()
-            if (not _neutral(k) or k == "cycles") and k not in ADDED_KEYS
-        )
-    )
+    return {
+        k: v
+        for k, v in _flatten(config).items()
+        if (not _neutral(k) or k == "cycles") and k not in ADDED_KEYS
+    }
+
+
+def run_identity(record: dict) -> tuple:
+    """What makes a run's numbers (:func:`number_changing_config`), as a sorted tuple."""
+    return tuple(sorted((k, repr(v)) for k, v in number_changing_config(record).items()))
 
 
 @dataclasses.dataclass

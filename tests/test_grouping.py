@@ -1,0 +1,140 @@
+"""The analysis groups runs by their realised configuration, and keeps envs apart.
+
+A hand-built sweep (records written from a committed run's, no training): two envs, two
+learning rates, ``original`` and ``tv``, two seeds each, plus ``evad`` at two strengths on
+one env. Every statistic is checked against means computed here from the scores written.
+"""
+
+import json
+import pathlib
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from torchrl_varcur.analysis import analyze, collect_runs
+from torchrl_varcur.analysis.robust import POOLED, iqm_table
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+STUDY = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
+ENVS = ("PandaReachDense", "PandaPushDense")
+LRS = (1e-3, 3e-4)
+
+
+def _score(env: str, variant: str, lr: float, seed: int) -> float:
+    # Each factor moves the score a lot, so that pooling any two groups shows in the means.
+    base = {"PandaReachDense": 0.8, "PandaPushDense": 0.1}[env]
+    return base + (0.1 if variant == "tv" else 0.0) - (0.3 if lr == 3e-4 else 0.0) + 0.01 * seed
+
+
+def _write_run(sweep, env, variant, lr, seed, score, coeff=None) -> None:
+    src = STUDY / f"env=panda_reach,seed=0,variant={variant}"
+    config = yaml.safe_load((src / "config.yaml").read_text())
+    summary = json.loads((src / "summary.json").read_text())
+    config["env"]["name"] = summary["env"] = env
+    config["ppo"]["lr"] = lr
+    config["seed"] = summary["seed"] = seed
+    name = f"env={env},ppo.lr={lr},seed={seed},variant={variant}"
+    if coeff is not None:
+        config["variant"]["variance_coeff"] = coeff
+        name += f",variant.variance_coeff={coeff}"
+    config["overrides"] = name.split(",")
+    summary.update(final_eval_success=score, best_reward=-10 + score, best_iteration=30)
+    run = sweep / name
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(config))
+    (run / "summary.json").write_text(json.dumps(summary))
+    shutil.copy(src / "metrics.csv", run / "metrics.csv")
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    sweep = tmp_path_factory.mktemp("sweep")
+    for env in ENVS:
+        for variant in ("original", "tv"):
+            for lr in LRS:
+                for seed in (0, 1):
+                    _write_run(sweep, env, variant, lr, seed, _score(env, variant, lr, seed))
+    for coeff, shift in ((0.06, 0.0), (0.3, 0.05)):
+        for seed in (0, 1):
+            score = _score("PandaReachDense", "original", 1e-3, seed) + shift
+            _write_run(sweep, "PandaReachDense", "evad", 1e-3, seed, score, coeff)
+    return sweep
+
+
+def test_a_setting_key_splits_the_env_and_a_variant_key_splits_the_variant(sweep):
+    runs, curves = collect_runs(sweep)
+    assert len(runs) == 20 and (runs.status == "complete").all()
+    groups = runs.groupby(["env", "variant"]).size().to_dict()
+    for env in ENVS:
+        for lr in ("0.001", "0.0003"):
+            for variant in ("original", "tv"):
+                assert groups[(f"{env}[ppo.lr={lr}]", variant)] == 2
+    assert groups[("PandaReachDense[ppo.lr=0.001]", "evad[variant.variance_coeff=0.06]")] == 2
+    assert groups[("PandaReachDense[ppo.lr=0.001]", "evad[variant.variance_coeff=0.3]")] == 2
+    assert set(runs.env_name) == set(ENVS)
+    evad = runs[runs.variant_name == "evad"]
+    assert set(evad.split_by) == {"ppo.lr,variant.variance_coeff"}
+    assert set(runs[runs.variant_name == "tv"].split_by) == {"ppo.lr"}
+    # The curves carry the same labels as their runs.
+    labels = runs.set_index("run_dir")
+    for column in ("env", "variant"):
+        assert (curves[column].to_numpy() == labels.loc[curves.run_dir, column].to_numpy()).all()
+
+
+def test_every_statistic_is_per_setting_and_env(sweep, tmp_path):
+    tables = analyze(sweep, tmp_path, bootstrap_reps=50)
+    done = tables["runs"]
+    iqm = tables["iqm"]
+    iqm = iqm[iqm.metric == "final_eval_success"].set_index(["env", "variant"])
+    summary = tables["summary"]
+    summary = summary[summary.metric == "final_eval_success"].set_index(["env", "variant"])
+    for env in ENVS:
+        for lr, label in zip(LRS, ("0.001", "0.0003"), strict=True):
+            setting = f"{env}[ppo.lr={label}]"
+            for variant in ("original", "tv"):
+                expected = np.mean([_score(env, variant, lr, s) for s in (0, 1)])
+                # Two runs: the IQM trims nothing; a pooled IQM would mix envs or rates.
+                assert iqm.loc[(setting, variant), "iqm"] == pytest.approx(expected)
+                assert iqm.loc[(setting, variant), "runs"] == 2
+                assert summary.loc[(setting, variant), "runs"] == 2
+            diff = summary.loc[(setting, "tv"), "diff_vs_original"]
+            assert diff == pytest.approx(0.1)
+    anova = tables["anova"]
+    assert len(anova) == 4 * 3  # four settings, three metrics
+    by_setting = anova.set_index(["env", "metric"])
+    assert by_setting.loc[("PandaPushDense[ppo.lr=0.001]", "best_reward"), "df_within"] == 2
+    # original, tv and the two evad groups: 8 runs, 4 groups.
+    assert by_setting.loc[("PandaReachDense[ppo.lr=0.001]", "best_reward"), "df_within"] == 4
+    improvement = tables["improvement"].set_index(["env", "variant", "metric"])
+    key = ("PandaPushDense[ppo.lr=0.0003]", "tv", "final_eval_success")
+    assert improvement.loc[key, "p_improvement"] == 1.0  # 0.1 better on both seeds
+    outcomes = tables["outcomes"]
+    assert set(outcomes.env) == set(done.env)
+    profiles = tables["profiles"]
+    assert set(profiles.env) == set(done.env)
+    groups = tables["groups"]
+    assert len(groups) == 4 * 2 + 2  # every group was split by the rate; evad by its strength
+    text = (tmp_path / "report.md").read_text()
+    assert "The runs of evad on PandaReachDense differ in ppo.lr, variant.variance_coeff" in text
+    for env in ENVS:
+        assert (tmp_path / f"iqm_{env}[ppo.lr=0.001].png").is_file()
+        assert (tmp_path / f"profiles_{env}[ppo.lr=0.0003].png").is_file()
+
+
+def test_pooling_envs_is_an_explicit_choice():
+    data = pd.DataFrame(
+        {
+            "env": ["A"] * 4 + ["B"] * 4,
+            "variant": ["v"] * 8,
+            "score": [0.0, 0.1, 0.2, 0.3, 10.0, 10.1, 10.2, 10.3],
+        }
+    )
+    per_env = iqm_table(data, "score", reps=20).set_index("env")
+    assert per_env.loc["A", "iqm"] == pytest.approx(0.15)
+    assert per_env.loc["B", "iqm"] == pytest.approx(10.15)
+    pooled = iqm_table(data, "score", reps=20, pool_envs=True)
+    assert list(pooled.env) == [POOLED]
+    assert pooled.iqm.iloc[0] == pytest.approx(np.mean([0.2, 0.3, 10.0, 10.1]))

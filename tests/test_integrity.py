@@ -14,7 +14,7 @@ from torchrl_varcur.trainers import ConfigError, PPOTrainer
 from torchrl_varcur.trainers.checkpoint import RunDirError
 from torchrl_varcur.trainers.metrics import read_metrics
 
-from .test_trainer import ROOT, SMALL, comparable, make_cfg, same_numbers
+from .test_trainer import ATTEMPT_KEYS, ROOT, SMALL, comparable, make_cfg, same_numbers
 
 
 @pytest.fixture
@@ -102,7 +102,7 @@ def test_a_run_that_died_before_its_first_checkpoint_starts_again(finished, tmp_
         PPOTrainer(make_cfg("variant=tv", "seed=3"), run)  # another run's record
     summary = PPOTrainer(make_cfg("variant=tv", "seed=2"), run).fit()
     assert summary == json.loads((finished / "summary.json").read_text()) | {
-        k: summary[k] for k in ("wall_time", "fps")
+        k: summary[k] for k in ATTEMPT_KEYS
     }
 
 

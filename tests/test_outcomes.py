@@ -76,3 +76,28 @@ def test_only_the_task_s_outcomes_and_nan_without_a_complete_episode():
     cut["next", "done"] = torch.ones_like(cut["next", "done"])
     out = episode_outcomes(cut)
     assert not math.isnan(out["success"]) and math.isnan(out["touch_rate"])
+
+
+def test_signal_by_place_against_a_loop_over_steps():
+    from torchrl_varcur.trainers.outcomes import signal_by_place
+
+    td = rollout(seed=3)
+    assert signal_by_place(td) == {}  # no signal: nothing to report
+    td["variance_bonus"] = torch.rand(td.shape, generator=torch.Generator().manual_seed(1))
+    got = signal_by_place(td)
+    places = {"decoy": [], "goal": [], "elsewhere": []}
+    N, T = td.shape
+    for n in range(N):
+        for t in range(T):
+            b = float(td["variance_bonus"][n, t])
+            if td["next", "trapped"][n, t, 0]:  # at the decoy (it wins over the goal)
+                places["decoy"].append(b)
+            elif td["next", "success"][n, t, 0]:
+                places["goal"].append(b)
+            else:
+                places["elsewhere"].append(b)
+    for place, values in places.items():
+        assert len(values) > 0
+        assert math.isclose(got[f"variance_bonus_{place}"], np.mean(values), rel_tol=1e-12)
+    del td["next", "trapped"]  # a task without a decoy
+    assert signal_by_place(td) == {}

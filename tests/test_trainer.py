@@ -46,6 +46,17 @@ def comparable(rows):
     ]
 
 
+#: What differs between two attempts at the same numbers: the clock and the attempts' provenance.
+ATTEMPT_KEYS = ("wall_time", "fps", "provenance")
+
+
+def same_summary(a: dict, b: dict) -> None:
+    """Two summaries agree on everything but :data:`ATTEMPT_KEYS`."""
+    assert {k: v for k, v in a.items() if k not in ATTEMPT_KEYS} == {
+        k: v for k, v in b.items() if k not in ATTEMPT_KEYS
+    }
+
+
 def same_numbers(a, b):
     assert a.keys() == b.keys()
     for k in a:
@@ -175,10 +186,7 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
 
     resumed = PPOTrainer(make_cfg(*overrides, "resume=true"), run_dir)
     summary = resumed.fit()
-    drop = {"wall_time", "fps"}
-    assert {k: v for k, v in summary.items() if k not in drop} == {
-        k: v for k, v in ref_summary.items() if k not in drop
-    }
+    same_summary(summary, ref_summary)
     for a, b in zip(
         comparable(read_metrics(run_dir / "metrics.csv")),
         comparable(reference.metrics.rows),

@@ -58,3 +58,27 @@ def episode_outcomes(rollout: TensorDictBase, prefix: str = "") -> dict[str, flo
 
 def _mean(x: torch.Tensor) -> float:
     return x.mean().item() if x.numel() else math.nan
+
+
+#: The rollout entry holding the signal the loss adds (sigma_hat, after ``bonus_norm``).
+SIGNAL_KEY = "variance_bonus"
+
+
+def signal_by_place(rollout: TensorDictBase) -> dict[str, float]:
+    """Where the signal points, on the decoy tasks: the mean ``variance_bonus`` of the steps
+    that end within the threshold of the decoy (``("next", "trapped")``, as
+    ``variance_bonus_decoy``), of the goal (``("next", "success")``, ``variance_bonus_goal``)
+    and everywhere else (``variance_bonus_elsewhere``); NaN where no step is there. Empty
+    without a signal or a decoy."""
+    keys = rollout.keys(True)
+    if SIGNAL_KEY not in keys or ("next", "trapped") not in keys:
+        return {}
+    bonus = rollout.get(SIGNAL_KEY).reshape(rollout.shape)
+    trapped = rollout.get(("next", "trapped"))[..., 0]
+    success = rollout.get(("next", "success"))[..., 0] & ~trapped
+    elsewhere = ~(trapped | success)
+    return {
+        f"{SIGNAL_KEY}_decoy": _mean(bonus[trapped].double()),
+        f"{SIGNAL_KEY}_goal": _mean(bonus[success].double()),
+        f"{SIGNAL_KEY}_elsewhere": _mean(bonus[elsewhere].double()),
+    }

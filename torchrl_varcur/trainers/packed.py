@@ -80,6 +80,7 @@ from torchrl_varcur.trainers.ppo import (
     make_eval_env,
     train_cycle,
 )
+from torchrl_varcur.trainers.provenance import provenance
 from torchrl_varcur.trainers.run_dir import (
     CHECKPOINT,
     RunDirState,
@@ -147,6 +148,7 @@ class PackMember(PPOTrainer):
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
+        self.attempts: list[dict] = []
         self.stopped: str | None = None  # the error that stopped this seed
         # Its own random stream (actions, shuffles), seeded as its single run seeds torch's.
         self.stream = SeedStream(cfg.seed)
@@ -333,6 +335,7 @@ class PackedPPOTrainer:
                 record = read_record_config(member.run_dir) or {}
                 member.overrides = record.get("overrides", member.overrides)
             atomic_write_text(member.run_dir / "config.yaml", member.config_yaml())
+            member.attempts.append(provenance(member.cfg, self.cycle))
             clear_error(member.run_dir)  # a previous attempt's failure, not this one's
             member.logger = member._make_logger(state and state["members"][member.index])
         progress = _progress(cfg, self.cycle)
@@ -532,6 +535,7 @@ class PackedPPOTrainer:
                     else None,
                     "stopped": m.stopped,
                     "stream": m.stream.state,
+                    "attempts": m.attempts,
                 }
                 for m in self.members
             ],
@@ -558,6 +562,7 @@ class PackedPPOTrainer:
             member.frames = saved["frames"]
             member.cycle, member.wall_time = state["cycle"], state["wall_time"]
             member.stopped = saved["stopped"]
+            member.attempts = list(saved.get("attempts", []))
             member.stream.state = saved["stream"]
             if member.stopped is not None:
                 self.policy.frozen[member.index] = True

@@ -45,7 +45,8 @@ from torchrl_varcur.trainers.env_factory import (
     make_transformed_env,
 )
 from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
-from torchrl_varcur.trainers.outcomes import episode_outcomes
+from torchrl_varcur.trainers.outcomes import episode_outcomes, signal_by_place
+from torchrl_varcur.trainers.provenance import provenance
 from torchrl_varcur.trainers.run_dir import (
     RunDirState,
     check_run_dir,
@@ -277,6 +278,7 @@ class PPOTrainer:
         self.metrics = MetricsTable()
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
+        self.attempts: list[dict] = []  # provenance() of each attempt that trained the run
 
     @classmethod
     def from_checkpoint(cls, path) -> PPOTrainer:
@@ -328,6 +330,7 @@ class PPOTrainer:
         if state is not None:
             self._restore(state)
             log.info("resumed %s at cycle %d (%d frames)", self.run_dir, self.cycle, self.frames)
+        self.attempts.append(provenance(cfg, self.cycle))
         self.logger = self._make_logger(state)
         progress = _progress(cfg, self.cycle)
         started = time.perf_counter() - self.wall_time
@@ -451,6 +454,7 @@ class PPOTrainer:
         # The completed episodes' outcomes (Push: touch_rate, cube_moved, spec section 11).
         names = {"success": "cycle_success", "trapped": "cycle_trapped"}
         row.update({names.get(k, k): v for k, v in episode_outcomes(rollout).items()})
+        row.update(signal_by_place(rollout))  # decoy tasks: the signal at decoy, goal, elsewhere
         row.update(losses)
         for key in self.eval_keys:
             row.setdefault(key, math.nan)
@@ -470,6 +474,7 @@ class PPOTrainer:
             else None,
             "config": self.config_dict(),
             "versions": library_versions(),
+            "attempts": self.attempts,
         }
 
     def _env_and_optimizer_state(self) -> dict:
@@ -509,6 +514,7 @@ class PPOTrainer:
             state["frames"],
             state["wall_time"],
         )
+        self.attempts = list(state.get("attempts", []))  # none in records made before them
 
     def _make_logger(self, state):
         backend = self.cfg.logger.backend.value
@@ -566,6 +572,7 @@ class PPOTrainer:
             "best_iteration": best_iteration,
             **final_eval,  # final_eval_return, final_eval_success, and the task's outcomes
             "versions": library_versions(),
+            "provenance": self.attempts,  # the code and machine of every attempt
         }
         plot_learning_curve(
             self.metrics.rows,

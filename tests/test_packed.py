@@ -32,6 +32,7 @@ from tests.test_trainer import (
     kill_when_written,
     make_cfg,
     same_numbers,
+    same_summary,
 )
 from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.envs.batched import PandaBatchEnv
@@ -304,9 +305,19 @@ def test_perturbing_one_seeds_rollout_leaves_the_other_seeds_update_bitwise(tmp_
     )
 
 
+#: How far a run made on another CPU may be from a committed record over its first 5
+#: cycles. Measured against the record (made on the developers' AVX-512 machine): on an
+#: AMD EPYC with AVX2, and here with ATEN_CPU_CAPABILITY=default, the episodes' returns and
+#: counts were equal and the losses and diagnostics within 2.6e-5 relative, but for
+#: variance_term_mean (a mean of terms near zero: 2.6e-4 relative, 4e-8 absolute beyond
+#: 1e-4 relative). The tolerance is about 4x that; later cycles amplify the difference.
+CROSS_CPU = {"rel": 1e-3, "abs": 1e-6}
+
+
 def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
     # Today's trainer, seeds=1, on the committed study's config: its first 5 cycles
-    # (evaluation at cycle 5) equal the record written before packing existed.
+    # (evaluation at cycle 5) follow the record written before packing existed, on the
+    # developers' CPU; on any other CPU to CROSS_CPU (float kernels differ, see above).
     record_dir = RESULTS / "env=panda_reach,seed=0,variant=evad"
     record = read_record_config(record_dir)
     cfg = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
@@ -315,7 +326,9 @@ def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
     trainer.fit()
     committed = read_metrics(record_dir / "metrics.csv")[:5]
     for a, b in zip(comparable(trainer.metrics.rows), comparable(committed), strict=True):
-        same_numbers(a, {k: b[k] for k in a})
+        assert a.keys() <= b.keys()
+        for key, value in a.items():
+            assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
     with pytest.raises(ConfigError, match="seeds=1 is PPOTrainer"):
         PackedPPOTrainer(make_cfg("seeds=1"), tmp_path / "p")
 
@@ -348,11 +361,8 @@ def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
     assert 1 <= load_checkpoint(ckpt)["cycle"] < 6
     resumed = PackedPPOTrainer(make_cfg(*overrides, "resume=true"), job)
     summaries = resumed.fit()
-    drop = {"wall_time", "fps"}
     for a, b in zip(summaries, ref, strict=True):
-        assert {k: v for k, v in a.items() if k not in drop} == {
-            k: v for k, v in b.items() if k not in drop
-        }
+        same_summary(a, b)
     for s in (2, 3):
         rows = [
             comparable(read_metrics(seed_run_dir(d, s) / "metrics.csv"))
@@ -381,10 +391,7 @@ def test_a_pack_killed_after_its_last_checkpoint_finishes_its_seeds_on_resume(tm
     assert pack.run_state.status == "resume"
     summaries = pack.fit()
     assert [s["seed"] for s in summaries] == [0, 1]
-    drop = {"wall_time", "fps"}
-    assert {
-        k: v for k, v in json.loads((run / "summary.json").read_text()).items() if k not in drop
-    } == {k: v for k, v in json.loads(before).items() if k not in drop}
+    same_summary(json.loads((run / "summary.json").read_text()), json.loads(before))
     assert load_checkpoint(run / "checkpoints" / "last.pt")["cycle"] == 2
     again = PackedPPOTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
     assert again.run_state.status == "complete" and len(again.fit()) == 2

@@ -364,6 +364,60 @@ def test_bonus_and_advantage_shapes_must_match():
     loss = ClipPPOVarianceLoss(actor, critic, variance_estimator=TrueVarianceEstimator(), **KW)
     with pytest.raises(ValueError, match="must match"):
         loss(td)
+    for division in ("none", "signed", "abs", "signed_batch_mean"):  # the public function too
+        with pytest.raises(ValueError, match="must match"):
+            variance_term(td["variance_bonus"], td["advantage"], division)
+
+
+def test_a_bare_loss_uses_the_bonus_its_batch_carries():
+    # No estimator: a variance_bonus computed elsewhere is read from the batch, as TorchRL's
+    # losses read their inputs; the reference is ClipPPOLoss on A + c3 * sigma_hat.
+    actor, critic = make_actor_critic()
+    td = make_rollout(actor, critic).reshape(-1)
+    bonus = torch.rand(td["advantage"].shape, generator=torch.Generator().manual_seed(4))
+    kw = {**KW, "normalize_advantage": False}
+    loss = ClipPPOVarianceLoss(actor, critic, variance_coeff=0.3, placement="advantage", **kw)
+    shifted = td.clone()
+    shifted["advantage"] = td["advantage"] + 0.3 * bonus
+    params = list(actor.parameters()) + list(critic.parameters())
+    g_ref, out_ref = grads(ClipPPOLoss(actor, critic, **kw), shifted, params)
+    td["variance_bonus"] = bonus
+    g_ours, out_ours = grads(loss, td, params)
+    assert torch.equal(out_ours["loss_objective"], out_ref["loss_objective"])
+    for a, b in zip(g_ref, g_ours, strict=True):
+        assert torch.equal(a, b)
+    assert out_ours["variance_bonus_mean"] == pytest.approx(bonus.mean().item())
+    # Without a bonus in the batch, it is ClipPPOLoss.
+    del td["variance_bonus"]
+    _, out_plain = grads(loss, td, params)
+    _, out_clip = grads(ClipPPOLoss(actor, critic, **kw), td, params)
+    assert torch.equal(out_plain["loss_objective"], out_clip["loss_objective"])
+
+
+@pytest.mark.parametrize("make", ["coeff_zero", "original"])
+def test_without_a_signal_terminated_is_gae_s_business(make):
+    # TorchRL's GAE reads done where terminated is missing; ClipPPOLoss accepts such a batch.
+    actor, critic = make_actor_critic()
+    td = make_rollout(actor)
+    del td["next", "terminated"]
+    if make == "original":
+        ours = ClipPPOVarianceLoss.from_variant("original", actor, critic, **KW)
+    else:
+        ours = ClipPPOVarianceLoss(actor, critic, variance_coeff=0.0, **KW)
+    ours.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    plain = ClipPPOLoss(actor, critic, **KW)
+    plain.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    a, b = td.clone(), td.clone()
+    ours.value_estimator(a)
+    plain.value_estimator(b)
+    assert torch.equal(a["advantage"], b["advantage"])
+    assert torch.equal(
+        ours(a.reshape(-1))["loss_objective"], plain(b.reshape(-1))["loss_objective"]
+    )
+    # A signal tells a time limit from a termination: it needs the flag.
+    tv = variant_loss("tv", actor, critic, **KW)
+    with pytest.raises(KeyError, match="which the variance signal needs"):
+        tv.value_estimator(td.clone())
 
 
 # ---- ClipPPOLoss's whole contract: swapping the class name loses nothing --------------------

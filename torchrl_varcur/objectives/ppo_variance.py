@@ -66,7 +66,9 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
     """Clipped PPO with a reward-variance bonus ``sigma_hat`` (thesis eq. 6 and 12).
 
     A drop-in for ``ClipPPOLoss``: the same arguments, defaults, keys, reductions and call
-    styles. Without a ``variance_estimator`` it computes exactly what ``ClipPPOLoss`` does.
+    styles. Without a ``variance_estimator`` it uses a ``variance_bonus`` the batch carries
+    (sigma_hat computed elsewhere, at ``variance_coeff`` and ``placement``), and computes
+    exactly what ``ClipPPOLoss`` does for a batch without one.
 
     Args:
         actor_network, critic_network: as for ``ClipPPOLoss``.
@@ -391,23 +393,19 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             advantage, tensordict, update_norm=update_norm
         )
         bonus = tensordict.get(self.tensor_keys.variance_bonus, None)
-        if self.placement != "advantage" or bonus is None or self.variance_estimator is None:
+        if self.placement != "advantage" or bonus is None:
             return advantage
         return advantage + self.variance_coeff * self._term(bonus, advantage)[0]
 
     def _term(self, bonus: torch.Tensor, advantage: torch.Tensor):
-        if bonus.shape != advantage.shape:
-            raise ValueError(
-                f"variance_bonus has shape {tuple(bonus.shape)} where the advantage has "
-                f"{tuple(advantage.shape)}: they must match (no broadcasting)"
-            )
         return variance_term(bonus, advantage, self.division, self.eps)
 
     def _bonus(self, tensordict: TensorDictBase) -> torch.Tensor | None:
         keys = self.tensor_keys
-        if self.variance_estimator is None:
-            return None
         bonus = tensordict.get(keys.variance_bonus, None)
+        if self.variance_estimator is None:
+            # A loss read its inputs from the tensordict: a bonus computed elsewhere is used.
+            return None if bonus is None else bonus.detach()
         if bonus is None:
             raise KeyError(
                 f"{keys.variance_bonus!r} is missing while the advantage is given: compute "

@@ -212,14 +212,19 @@ class VarianceValueEstimator(TensorDictModuleBase):
         """Writes ``advantage``, ``value_target`` and ``variance_bonus`` (and the signal's
         targets) into ``tensordict``, in the order above; ``time_dim`` as for GAE."""
         keys = self.tensor_keys
-        if ("next", keys.terminated) not in tensordict.keys(True) and not (
-            self.truncation_as_termination
+        signal = self.variance_estimator
+        if (
+            signal is not None
+            and ("next", keys.terminated) not in tensordict.keys(True)
+            and not self.truncation_as_termination
         ):
-            # TorchRL's estimators would read ``done`` instead: a time limit would then end
-            # the value bootstrap like a termination, silently.
+            # The signals' segments and targets tell a time limit from a termination; GAE
+            # would read ``done`` for both, silently. Without a signal this is GAE's call,
+            # as for TorchRL's own losses.
             raise KeyError(
-                f"the rollout has no {('next', keys.terminated)!r}: give the env's "
-                "terminated flags (or set_keys(terminated=...))"
+                f"the rollout has no {('next', keys.terminated)!r}, which the variance signal "
+                "needs (a time limit is not a termination): give the env's terminated flags "
+                "(or set_keys(terminated=...))"
             )
         rollout = tensordict
         if self.truncation_as_termination:
@@ -230,7 +235,6 @@ class VarianceValueEstimator(TensorDictModuleBase):
         inner_kwargs = {"params": params, "target_params": target_params}
         if time_dim is not None:
             inner_kwargs["time_dim"] = time_dim
-        signal = self.variance_estimator
         if signal is not None and self.placement == "reward":
             extrinsic_key = ("next", self._own_keys.reward_extrinsic)
             extrinsic = tensordict.get(extrinsic_key, None)

@@ -259,9 +259,16 @@ def variance_term(
     ``none``: ``sigma``; ``signed``: ``sigma / (sign(A) max(|A|, eps))``; ``abs``:
     ``sigma / max(|A|, eps)``; ``signed_batch_mean``: the scalar
     ``mean(sigma) / (sign(mean A) max(|mean A|, eps))`` broadcast to ``A``'s shape.
+    ``bonus`` and ``advantage`` must have the same shape: a ``[N]`` bonus against a
+    ``[N, 1]`` advantage would broadcast to ``[N, N]``.
     """
     if division not in DIVISIONS:
         raise ValueError(f"division must be one of {DIVISIONS}, got {division!r}")
+    if bonus.shape != advantage.shape:
+        raise ValueError(
+            f"variance_bonus has shape {tuple(bonus.shape)} where the advantage has "
+            f"{tuple(advantage.shape)}: they must match (no broadcasting)"
+        )
     bonus = bonus.detach()
     advantage = advantage.detach()
     if division == "none":

@@ -1,0 +1,112 @@
+"""Run, export and report a pre-registered study, one stage per command.
+
+    python examples/run_study.py plan=<study.yaml> stage=screening runs=<dir>     # train
+    python examples/run_study.py plan=<study.yaml> stage=confirmation runs=<dir>  # selected coefficients
+    python examples/run_study.py plan=<study.yaml> stage=sparse runs=<dir>
+    python examples/run_study.py plan=<study.yaml> stage=export runs=<dir>        # records -> beside the plan
+    python examples/run_study.py plan=<study.yaml> stage=report                   # from the committed records
+
+A training stage runs the plan's Hydra multiruns one after another (one sweep directory per
+variant under ``<runs>/<stage>/``) from a clean checkout of the plan's code (refused
+otherwise: ``git worktree add <dir> <plan commit>``); re-running it skips complete jobs and
+resumes interrupted ones, and a failed sweep does not stop the others. ``confirmation`` and
+``sparse`` run each variant at the coefficient the screening selected (written to
+``<runs>/selection.csv``). ``export`` copies every sweep's records (no checkpoints) to the
+plan's directory; ``report`` writes the study's report there from those records.
+``dry_run=true`` prints the commands.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import shlex
+import subprocess
+import sys
+
+from omegaconf import OmegaConf
+
+from torchrl_varcur.analysis.collect import collect_runs, export_records
+from torchrl_varcur.analysis.study import select_coefficients
+from torchrl_varcur.analysis.study_report import study_report
+from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
+from torchrl_varcur.trainers.checkpoint import atomic_write_text
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TRAINING = ("screening", "confirmation", "sparse")
+OPTIONS = {"plan", "stage", "runs", "dry_run"}
+
+
+def selected_coefficients(runs_root: pathlib.Path) -> dict[str, float]:
+    """The screening's selection (variant -> coefficient), written to ``selection.csv``."""
+    screening = runs_root / "screening"
+    if not screening.is_dir():
+        raise PlanError(f"no screening records in {screening}: run stage=screening first")
+    runs, _ = collect_runs(screening)
+    table = select_coefficients(runs)
+    atomic_write_text(runs_root / "selection.csv", table.to_csv(index=False))
+    picked = table[table.selected & table.coefficient.notna()]
+    return dict(zip(picked.variant_name, picked.coefficient.astype(float), strict=True))
+
+
+def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool) -> int:
+    if not dry_run:
+        check_checkout(ROOT, plan.code_commit)
+    selected = None if plan.stages[stage].get("grid") == "all" else selected_coefficients(runs_root)
+    failed = []
+    for sweep in plan.sweeps(stage, selected):
+        cmd = sweep.command(sys.executable, str(ROOT / "examples" / "train.py"), runs_root)
+        print("+", shlex.join(cmd), flush=True)
+        if not dry_run and subprocess.run(cmd, cwd=ROOT).returncode != 0:
+            failed.append(sweep.directory)  # its failed jobs wrote error.txt; go on
+    if failed:
+        print(f"sweeps with failed jobs: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def export(runs_root: pathlib.Path, out: pathlib.Path) -> None:
+    """Each sweep's records to ``out/<stage>/<variant>``, replacing an earlier export of it."""
+    import shutil
+
+    for stage in TRAINING:
+        for sweep in sorted(p for p in (runs_root / stage).glob("*") if p.is_dir()):
+            dst = out / stage / sweep.name
+            tmp = dst.with_name(dst.name + ".exporting")
+            shutil.rmtree(tmp, ignore_errors=True)
+            n = export_records(sweep, tmp)
+            shutil.rmtree(dst, ignore_errors=True)
+            tmp.rename(dst)
+            print(f"exported {n} runs to {dst}")
+    if (runs_root / "selection.csv").is_file():
+        shutil.copy2(runs_root / "selection.csv", out / "selection.csv")
+
+
+def main() -> int:
+    args = OmegaConf.from_cli()
+    unknown = set(args) - OPTIONS
+    if unknown or "plan" not in args or "stage" not in args:
+        sys.exit(f"error: unknown option(s) {sorted(unknown)}\n\n{__doc__}" if unknown else __doc__)
+    try:
+        plan_path = pathlib.Path(args.plan).resolve()
+        plan = StudyPlan.load(plan_path)
+        stage = str(args.stage)
+        if stage in ("report",):
+            study_report(plan_path.parent, plan_path.parent, plan.budget, title=plan.name)
+            print(f"wrote {plan_path.parent / 'report.md'}")
+            return 0
+        if "runs" not in args:
+            raise PlanError(f"stage={stage} needs runs=<directory of the study's sweeps>")
+        runs_root = pathlib.Path(args.runs).resolve()
+        if stage == "export":
+            export(runs_root, plan_path.parent)
+            return 0
+        if stage not in TRAINING or stage not in plan.stages:
+            raise PlanError(
+                f"unknown stage {stage!r}: {', '.join([*plan.stages, 'export', 'report'])}"
+            )
+        return train(plan, stage, runs_root, bool(args.get("dry_run", False)))
+    except (PlanError, FileNotFoundError, FileExistsError) as err:
+        sys.exit(f"error: {err}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""A study's statistics against hand computations: the selection rule, the paired exact
+McNemar test, Kaplan-Meier and the log-rank test, the signal by place, Wilson intervals."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from torchrl_varcur.analysis.study import (
+    frames_to_solve,
+    paired_mcnemar,
+    select_coefficients,
+    signal_places,
+    solved_fractions,
+    survival,
+)
+
+
+def _runs(spec):
+    """Rows of complete runs from ``{(variant, coefficient): [final success per seed]}``."""
+    rows = []
+    for (variant, coeff), values in spec.items():
+        for seed, s in enumerate(values):
+            c3 = coeff if variant not in ("original", "original_entropy") else 0.0
+            c2 = coeff if variant == "original_entropy" else 0.0
+            label = variant if coeff in (None, 0.06) else f"{variant}[{coeff}]"
+            rows.append(
+                {
+                    "run_dir": f"{label}/{seed}",
+                    "env": "D",
+                    "variant": label,
+                    "variant_name": variant,
+                    "seed": seed,
+                    "status": "complete",
+                    "final_eval_success": s,
+                    "variance_coeff": c3,
+                    "entropy_coeff": c2,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_the_selection_rule_takes_the_most_solved_and_breaks_ties_to_the_smaller():
+    screening = _runs(
+        {
+            ("original", None): [0, 1, 0],
+            ("evad", 0.06): [1, 0, 0],
+            ("evad", 0.3): [1, 1, 0],  # most solved
+            ("evad", 1.0): [0, 0, 0],
+            ("tdv", 0.06): [0, 0, 0],
+            ("tdv", 0.3): [1, 0, 0.6],  # tied with 1.0: the smaller wins
+            ("tdv", 1.0): [1, 1, 0],
+            ("original_entropy", 0.01): [0, 0, 0],  # all tied at 0: the smallest
+            ("original_entropy", 0.1): [0, 0, 0.4],
+        }
+    )
+    table = select_coefficients(screening)
+    picked = table[table.selected].set_index("variant_name").coefficient
+    assert picked["evad"] == 0.3
+    assert picked["tdv"] == 0.3
+    assert picked["original_entropy"] == 0.01
+    assert math.isnan(picked["original"])
+    assert table.selected.sum() == 4
+    counts = table.set_index(["variant_name", "coefficient"]).solved
+    assert counts[("tdv", 0.3)] == 2 and counts[("evad", 1.0)] == 0
+
+
+def _exact_mcnemar(b, c):
+    n = b + c
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def test_paired_mcnemar_is_the_binomial_test_on_discordant_seeds():
+    ref = [0, 0, 0, 0, 1, 0, 0, 0, 1, 0]
+    tv = [1, 1, 1, 0, 1, 1, 1, 0, 0, 1]  # tv only on 6 seeds, original only on 1
+    ev = [0, 1, 0, 0, 1, 0, 0, 0, 1, 0]  # ev only on 1, original only on 0
+    done = _runs({("original", None): ref, ("tv", 0.06): tv, ("ev", 0.06): ev})
+    table = paired_mcnemar(done).set_index("variant")
+    assert list(table.loc["tv", ["both", "variant_only", "reference_only", "neither"]]) == [
+        1,
+        6,
+        1,
+        2,
+    ]
+    assert table.loc["tv", "mcnemar_p"] == pytest.approx(_exact_mcnemar(6, 1), rel=1e-12)
+    assert table.loc["ev", "mcnemar_p"] == pytest.approx(_exact_mcnemar(1, 0), rel=1e-12)
+    p = sorted(table.mcnemar_p)
+    holm = [min(1, 2 * p[0]), max(min(1, 2 * p[0]), p[1])]
+    assert sorted(table.mcnemar_p_holm) == pytest.approx(holm)
+    # The pairing is by seed: shuffling tv's rows changes nothing.
+    shuffled = pd.concat([done[done.variant != "tv"], done[done.variant == "tv"].iloc[::-1]])
+    again = paired_mcnemar(shuffled).set_index("variant")
+    assert again.loc["tv", "mcnemar_p"] == table.loc["tv", "mcnemar_p"]
+
+
+def _naive_logrank(t1, e1, t2, e2):
+    """The log-rank statistic summed over the distinct event times, written out."""
+    times = sorted({t for t, e in zip(t1 + t2, e1 + e2, strict=True) if e})
+    o_minus_e, var = 0.0, 0.0
+    for t in times:
+        n1 = sum(x >= t for x in t1)
+        n2 = sum(x >= t for x in t2)
+        d1 = sum(x == t and e for x, e in zip(t1, e1, strict=True))
+        d2 = sum(x == t and e for x, e in zip(t2, e2, strict=True))
+        n, d = n1 + n2, d1 + d2
+        o_minus_e += d1 - d * n1 / n
+        if n > 1:
+            var += d * (n1 / n) * (n2 / n) * (n - d) / (n - 1)
+    chi2 = o_minus_e**2 / var
+    return chi2, sps.chi2.sf(chi2, 1)
+
+
+def test_frames_to_solve_kaplan_meier_and_log_rank_against_hand_computations():
+    budget = 60
+    # (variant, seed): evaluation successes at frames 10, 20, ..., 60.
+    evals = {
+        ("original", 0): [0, 0, 0, 0, 0, 0],
+        ("original", 1): [0, 0, 0, 0.6, 1, 1],  # solved at 40
+        ("original", 2): [0, 0, 0, 0, 0, 0.4],
+        ("original", 3): [0, 0, 0, 0, 0, 0.5],  # solved at 60 (>= 0.5)
+        ("evad", 0): [0, 0.5, 1, 1, 1, 1],  # 20
+        ("evad", 1): [0, 0, 0.7, 0.2, 1, 1],  # 30: the first time counts
+        ("evad", 2): [0, 0, 0, 0, 0, 0],
+        ("evad", 3): [1, 1, 1, 1, 1, 1],  # 10
+    }
+    curves, done = [], []
+    for (variant, seed), values in evals.items():
+        run = f"{variant}/{seed}"
+        done.append({"run_dir": run, "env": "D", "variant": variant, "seed": seed})
+        for i, s in enumerate(values):
+            curves.append({"run_dir": run, "frames": 10 * (i + 1), "eval_success": s})
+            curves.append({"run_dir": run, "frames": 10 * (i + 1) + 5, "eval_success": math.nan})
+    fts = frames_to_solve(pd.DataFrame(curves), pd.DataFrame(done), budget)
+    got = {(r.variant, r.seed): (r.frames, r.event) for r in fts.itertuples()}
+    assert got[("original", 1)] == (40, True) and got[("original", 3)] == (60, True)
+    assert got[("original", 0)] == (60, False) and got[("evad", 1)] == (30, True)
+    km, tests = survival(fts)
+    evad = km[km.variant == "evad"].set_index("frames").unsolved
+    # Kaplan-Meier by hand: 4 at risk; events at 10, 20, 30; one censored at 60.
+    assert evad[0] == 1.0
+    assert evad[10] == pytest.approx(3 / 4)
+    assert evad[20] == pytest.approx(3 / 4 * 2 / 3)
+    assert evad[30] == pytest.approx(3 / 4 * 2 / 3 * 1 / 2)
+    original = km[km.variant == "original"].set_index("frames").unsolved
+    assert original[40] == pytest.approx(3 / 4)
+    assert original[60] == pytest.approx(3 / 4 * 2 / 3)  # 3 at risk at 60, one event
+    t = {k: [got[(k, s)][0] for s in range(4)] for k in ("evad", "original")}
+    e = {k: [got[(k, s)][1] for s in range(4)] for k in ("evad", "original")}
+    chi2, p = _naive_logrank(t["evad"], e["evad"], t["original"], e["original"])
+    row = tests.set_index("variant").loc["evad"]
+    assert row.logrank_chi2 == pytest.approx(chi2, rel=1e-9)
+    assert row.logrank_p == pytest.approx(p, rel=1e-9)
+    assert row.solved == 3 and row.runs == 4
+
+
+def test_signal_places_and_wilson_intervals_by_hand():
+    curves = pd.DataFrame(
+        {
+            "run_dir": ["a", "a", "b", "b", "o", "o"],
+            "env": ["D"] * 6,
+            "variant": ["tv"] * 4 + ["original"] * 2,
+            "variance_bonus_mean": [1.0, 3.0, 2.0, 2.0, np.nan, np.nan],
+            "variance_bonus_decoy": [4.0, np.nan, 2.0, 4.0, np.nan, np.nan],
+            "variance_bonus_elsewhere": [1.0, 1.0, 2.0, 2.0, np.nan, np.nan],
+        }
+    )
+    done = pd.DataFrame({"run_dir": ["a", "b", "o"]})
+    table = signal_places(curves, done).set_index("variant")
+    assert list(table.index) == ["tv"]  # original has no signal
+    assert table.loc["tv", "signal_mean"] == pytest.approx(2.0)
+    assert table.loc["tv", "at_decoy"] == pytest.approx((4.0 + 3.0) / 2)  # NaN cycles skipped
+    assert table.loc["tv", "decoy_over_elsewhere"] == pytest.approx(3.5 / 1.5)
+    assert table.loc["tv", "runs"] == 2
+    runs = _runs({("original", None): [1, 0, 0, 0, 0, 0, 0, 0, 0, 0]})
+    row = solved_fractions(runs, "confirmation").iloc[0]
+    n, p, z = 10, 0.1, sps.norm.ppf(0.975)
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z / (1 + z**2 / n) * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+    assert (row.ci_low, row.ci_high) == pytest.approx((centre - half, centre + half))
+    assert row.solved == 1 and row.stage == "confirmation"
+
+
+def test_the_budget_is_the_shortest_length_whose_classes_hold_to_twice_it():
+    from torchrl_varcur.analysis.study import outcome_classes, stable_budget
+
+    # (success, trapped) at cycles 60, 120, 240, 480 for four runs.
+    history = {
+        "a": [(0.0, 1.0), (0.0, 1.0), (0.0, 1.0), (0.0, 1.0)],  # trapped throughout
+        "b": [(0.2, 0.0), (0.9, 0.0), (1.0, 0.0), (1.0, 0.0)],  # neither, then solved
+        "c": [(0.0, 0.3), (0.0, 0.6), (0.0, 1.0), (0.0, 1.0)],  # neither, then trapped
+        "d": [(0.0, 1.0), (0.0, 1.0), (0.0, 1.0), (0.8, 0.0)],  # escapes late
+    }
+    rows = []
+    for run, values in history.items():
+        for c, (s, t) in zip((60, 120, 240, 480), values, strict=True):
+            rows.append({"run_dir": run, "cycle": c - 1, "eval_success": s, "eval_trapped": t})
+            rows.append({"run_dir": run, "cycle": c - 2, "eval_success": np.nan})
+    classes = outcome_classes(pd.DataFrame(rows), (60, 120, 240, 480))
+    got = classes.set_index(["run_dir", "cycles"])["class"]
+    assert got[("b", 60)] == "neither" and got[("b", 120)] == "solved"
+    assert got[("c", 120)] == "trapped" and got[("d", 480)] == "solved"
+    table = stable_budget(classes).set_index("budget")
+    assert list(table.index) == [60, 120, 240]  # 480 has no 960
+    assert table.loc[60, "changed_class"] == 2 and not table.loc[60, "stable"]
+    assert table.loc[120, "changed_class"] == 0 and table.loc[120, "stable"]
+    assert table.loc[240, "trapped_to_solved"] == 1 and table.loc[240, "stable"]
+    assert not stable_budget(classes, max_changes=0).set_index("budget").loc[240, "stable"]

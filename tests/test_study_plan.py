@@ -1,0 +1,121 @@
+"""A study's plan: the sweeps each stage runs, its checks, and the checkout it runs from."""
+
+import pathlib
+import subprocess
+
+import pytest
+
+from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+PLAN = """
+name: test study
+code_commit: abc
+budget: 60
+common: [env=panda_reach_decoy, eval_every=10]
+variants:
+  original: {}
+  evad:
+    overrides: [variant=evad, form.bonus_norm=running_std]
+    grid_key: variant.variance_coeff
+    grid: [0.06, 0.3, 1.0]
+  rnd:
+    grid_key: variant.c_int
+    grid: [0.06, 0.3]
+    packed: false
+stages:
+  screening: {seeds: {first: 100, count: 10}, grid: all}
+  confirmation: {seeds: {first: 200, count: 20}}
+  sparse:
+    seeds: {first: 400, count: 10}
+    variants: [original, rnd]
+    overrides: [env=panda_reach_decoy_sparse]
+"""
+
+
+def _plan(tmp_path, text=PLAN) -> StudyPlan:
+    path = tmp_path / "study.yaml"
+    path.write_text(text)
+    return StudyPlan.load(path)
+
+
+def test_each_stage_becomes_one_multirun_per_variant(tmp_path):
+    plan = _plan(tmp_path)
+    screening = {s.variant: s for s in plan.sweeps("screening")}
+    assert list(screening) == ["original", "evad", "rnd"]
+    evad = screening["evad"]
+    assert evad.directory == "screening/evad"
+    assert evad.overrides == (
+        "env=panda_reach_decoy",
+        "eval_every=10",
+        "cycles=60",
+        "variant=evad",
+        "form.bonus_norm=running_std",
+        "variant.variance_coeff=0.06,0.3,1",
+        "seed=100",
+        "seeds=10",
+        "env.num_threads=2",
+    )
+    assert screening["original"].overrides[3] == "variant=original"  # the default override
+    rnd = screening["rnd"].overrides
+    assert "variant.c_int=0.06,0.3" in rnd and "seed=range(100,110)" in rnd
+    assert "hydra/launcher=joblib" in rnd and not any(o.startswith("seeds=") for o in rnd)
+    with pytest.raises(PlanError, match="selected coefficient of evad"):
+        plan.sweeps("confirmation")
+    confirmation = {s.variant: s for s in plan.sweeps("confirmation", {"evad": 0.3, "rnd": 1.0})}
+    assert "variant.variance_coeff=0.3" in confirmation["evad"].overrides
+    assert "seed=200" in confirmation["evad"].overrides
+    assert "seeds=20" in confirmation["evad"].overrides
+    sparse = plan.sweeps("sparse", {"evad": 0.3, "rnd": 1.0})
+    assert [s.variant for s in sparse] == ["original", "rnd"]
+    assert sparse[1].overrides[0] == "env=panda_reach_decoy_sparse"  # replaces the common one
+    assert "env=panda_reach_decoy" not in sparse[1].overrides
+    cmd = sparse[1].command("py", "train.py", "/runs")
+    assert cmd[:3] == ["py", "train.py", "-m"] and cmd[-1] == "hydra.sweep.dir=/runs/sparse/rnd"
+    with pytest.raises(PlanError, match="unknown stage"):
+        plan.sweeps("nope")
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (("budget: 60", "budget: 0"), "budget must be"),
+        (("grid: [0.06, 0.3, 1.0]", "grid: [0.06, -0.3]"), "negative"),
+        (("    grid_key: variant.c_int\n", ""), "needs both grid_key and grid"),
+        (("count: 20", "count: 0"), "seeds.count >= 1"),
+        (("variants: [original, rnd]", "variants: [original, tdv]"), "unknown variants"),
+        (("code_commit: abc\n", ""), "missing"),
+    ],
+)
+def test_a_bad_plan_is_refused_before_anything_runs(tmp_path, edit, message):
+    with pytest.raises(PlanError, match=message):
+        _plan(tmp_path, PLAN.replace(*edit))
+
+
+def test_the_study_runs_only_from_a_clean_checkout_of_its_code(tmp_path):
+    def git(*args):
+        return subprocess.run(
+            ["git", "-C", str(tmp_path), *args], check=True, capture_output=True, text=True
+        ).stdout.strip()
+
+    git("init", "-q")
+    git("config", "user.email", "t@t")
+    git("config", "user.name", "t")
+    (tmp_path / "torchrl_varcur").mkdir()
+    (tmp_path / "torchrl_varcur" / "a.py").write_text("x = 1\n")
+    git("add", ".")
+    git("commit", "-qm", "code")
+    code = git("rev-parse", "HEAD")
+    (tmp_path / "PLAN.md").write_text("plan\n")
+    git("add", ".")
+    git("commit", "-qm", "plan")  # a docs-only commit after the code's: still the code
+    check_checkout(tmp_path, code)
+    (tmp_path / "torchrl_varcur" / "a.py").write_text("x = 2\n")
+    with pytest.raises(PlanError, match="uncommitted changes"):
+        check_checkout(tmp_path, code)
+    git("commit", "-qam", "edit")
+    with pytest.raises(PlanError, match="torchrl_varcur/a.py differ"):
+        check_checkout(tmp_path, code)
+    with pytest.raises(PlanError, match="does not hold"):
+        check_checkout(tmp_path, "0" * 40)

@@ -1,0 +1,116 @@
+"""A study's report from hand-built records: the selection from screening, the tests on the
+confirmation only, and the answer stated in words."""
+
+import csv
+import json
+import pathlib
+
+import pytest
+import yaml
+
+from torchrl_varcur.analysis.study_report import study_report
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TEMPLATE = (
+    ROOT
+    / "docs/results/decoy_calibration/sweep/env.delta=0.05,env=panda_reach_decoy,seed=6,variant=original"
+)
+EVERY = 5  # the template evaluates every 5 cycles
+
+
+def _write(sweep, variant, seed, success_at, final, trapped, coeff=None, bonus=None):
+    """A complete run whose evaluation success is 0 before cycle ``success_at`` and ``final``
+    from there (None: never)."""
+    config = yaml.safe_load((TEMPLATE / "config.yaml").read_text())
+    summary = json.loads((TEMPLATE / "summary.json").read_text())
+    config["seed"] = summary["seed"] = seed
+    config["variant"]["name"] = variant
+    realised = dict(config["realised"], variant=variant)
+    if coeff is not None:
+        key = "entropy_coeff" if variant == "original_entropy" else "variance_coeff"
+        realised[key] = config["variant"][key] = coeff
+        realised["variant"] = f"{variant}[{key}={coeff}]"
+    config["realised"] = summary["realised"] = realised
+    summary.update(variant=realised["variant"], final_eval_success=final)
+    summary["final_eval_trapped"] = trapped
+    name = f"seed={seed},variant={variant}" + (f",c={coeff}" if coeff is not None else "")
+    run = sweep / name
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(config))
+    (run / "summary.json").write_text(json.dumps(summary))
+    with open(TEMPLATE / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        cycle = int(row["cycle"]) + 1
+        if row["eval_success"] != "nan":
+            reached = success_at is not None and cycle >= success_at
+            row["eval_success"] = str(final if reached else 0.0)
+        if bonus is not None:
+            row["variance_bonus_mean"], row["variance_bonus_decoy"] = "1.0", str(bonus)
+            row["variance_bonus_elsewhere"] = "1.0"
+    with open(run / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    # Screening, seeds 0-3: tv solves most at c3 = 0.3.
+    for seed in range(4):
+        _write(root / "screening" / "original", "original", seed, None, 0.0, 1.0)
+        for coeff, solved in ((0.06, seed < 1), (0.3, seed < 3)):
+            final = 1.0 if solved else 0.0
+            _write(root / "screening" / "tv", "tv", seed, 30 if solved else None, final, 0.0, coeff)
+    # Confirmation, seeds 10-19: original solves 1 of 10 (at cycle 50), tv (0.3) 8 of 10.
+    for seed in range(10, 20):
+        ok = seed == 10
+        _write(
+            root / "confirmation" / "original",
+            "original",
+            seed,
+            50 if ok else None,
+            1.0 if ok else 0.0,
+            0.0 if ok else 1.0,
+        )
+        ok = seed < 18
+        _write(
+            root / "confirmation" / "tv",
+            "tv",
+            seed,
+            20 if ok else None,
+            1.0 if ok else 0.2,
+            0.0 if ok else 1.0,
+            0.3,
+            bonus=3.0,
+        )
+    return root
+
+
+def test_the_report_confirms_on_fresh_seeds_and_says_so(records, tmp_path):
+    tables = study_report(records, tmp_path, budget=60, title="t")
+    selection = tables["selection"]
+    picked = selection[selection.selected].set_index("variant_name").coefficient
+    assert picked["tv"] == 0.3
+    outcomes = tables["outcomes"].set_index("variant")
+    assert outcomes.loc["original", "solved"] == 1
+    tv = outcomes.loc["tv[variance_coeff=0.3]"]
+    assert tv.solved == 8 and tv.runs == 10  # confirmation only: screening's seeds not counted
+    mc = tables["mcnemar"].set_index("variant").loc["tv[variance_coeff=0.3]"]
+    assert (mc.variant_only, mc.reference_only) == (7, 0)
+    fts = tables["frames_to_solve"].set_index(["variant", "seed"])
+    assert fts.loc[("original", 10), "frames"] == 50 * 2048
+    assert not fts.loc[("original", 11), "event"]
+    assert fts.loc[("original", 11), "frames"] == 60 * 2048  # censored at the budget
+    signals = tables["signals"].set_index("variant")
+    assert signals.loc["tv[variance_coeff=0.3]", "decoy_over_elsewhere"] == pytest.approx(3.0)
+    headline = tables["headline"]
+    assert list(headline.variant) == ["original", "tv (c3=0.3)"]
+    assert list(headline["screening solved"]) == ["0/4", "3/4"]
+    text = (tmp_path / "report.md").read_text()
+    assert "Plain PPO (original) solved 1 of 10 confirmation runs" in text
+    assert "Solved significantly more often than original" in text
+    assert "tv (c3=0.3) (8/10" in text
+    for name in ("solved.png", "survival.png", "signal_places.png", "report.html"):
+        assert (tmp_path / name).is_file(), name

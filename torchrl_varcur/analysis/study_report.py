@@ -1,0 +1,372 @@
+"""A pre-registered study's report: the answer first, from the confirmation runs only.
+
+``study_report(records, out_dir, budget)`` reads the study's records (``<records>/screening``,
+``<records>/confirmation`` and, if present, ``<records>/sparse``: each a directory of Hydra
+sweeps, merged) and writes the tables (CSV), the figures (PNG + SVG) and ``report.md`` /
+``report.html`` to ``out_dir``. Screening only picks each variant's coefficient
+(:func:`~torchrl_varcur.analysis.study.select_coefficients`); the tests are on the
+confirmation runs, which screening never saw; the sparse task is exploratory.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import warnings
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from torchrl_varcur.analysis.collect import collect_runs  # noqa: E402
+from torchrl_varcur.analysis.document import fmt_table, write_report  # noqa: E402
+from torchrl_varcur.analysis.figures import learning_curves, save_figure, series_style  # noqa: E402
+from torchrl_varcur.analysis.outcomes import outcome_table  # noqa: E402
+from torchrl_varcur.analysis.robust import improvement_table, iqm_table  # noqa: E402
+from torchrl_varcur.analysis.stats import ALPHA  # noqa: E402
+from torchrl_varcur.analysis.study import (  # noqa: E402
+    REFERENCE,
+    frames_to_solve,
+    paired_mcnemar,
+    select_coefficients,
+    signal_places,
+    solved_fractions,
+    strength,
+    survival,
+)
+from torchrl_varcur.trainers.checkpoint import atomic_write_text  # noqa: E402
+
+STAGES = ("screening", "confirmation", "sparse")
+
+
+def _display(runs: pd.DataFrame) -> pd.Series:
+    """``evad (c3=0.3)``, ``original_entropy (c2=0.03)``, ``rnd (c_int=1)``, ``original``."""
+    coeff = strength(runs)
+    name = np.where(
+        runs.variant_name == "original_entropy",
+        "c2",
+        np.where(runs.variant_name == "rnd", "c_int", "c3"),
+    )
+    return pd.Series(
+        [
+            v if math.isnan(c) else f"{v} ({n}={c:g})"
+            for v, c, n in zip(runs.variant_name, coeff, name, strict=True)
+        ],
+        index=runs.index,
+    )
+
+
+def _load(records: pathlib.Path, stage: str):
+    path = records / stage
+    if not path.is_dir():
+        return None, None
+    runs, curves = collect_runs(path)
+    runs["label"] = _display(runs)
+    return runs, curves
+
+
+def study_tables(records, budget: int) -> dict[str, pd.DataFrame]:
+    """Every table of the report (module docstring), keyed by its CSV name."""
+    records = pathlib.Path(records)
+    screening, _ = _load(records, "screening")
+    confirmation, curves = _load(records, "confirmation")
+    if screening is None or confirmation is None:
+        raise FileNotFoundError(f"{records} needs screening/ and confirmation/ records")
+    tables = {"screening_runs": screening, "confirmation_runs": confirmation}
+    tables["selection"] = select_coefficients(screening)
+    done = confirmation[confirmation.status == "complete"]
+    screened = screening[screening.status == "complete"]
+    chosen = tables["selection"][tables["selection"].selected]
+    keep = screened.assign(c=strength(screened)).merge(
+        chosen[["variant_name", "coefficient"]], on="variant_name"
+    )
+    keep = keep[(keep.c == keep.coefficient) | (keep.c.isna() & keep.coefficient.isna())]
+    tables["solved"] = pd.concat(
+        [solved_fractions(keep, "screening"), solved_fractions(done, "confirmation")],
+        ignore_index=True,
+    )
+    tables["outcomes"] = outcome_table(done, REFERENCE)
+    tables["mcnemar"] = paired_mcnemar(done)
+    tables["iqm"] = iqm_table(done, "final_eval_success")
+    tables["improvement"] = improvement_table(done, "final_eval_success", REFERENCE)
+    budget_frames = int(done.frames.max()) if len(done) else 0
+    tables["frames_to_solve"] = frames_to_solve(curves, done, budget_frames)
+    tables["survival"], tables["logrank"] = survival(tables["frames_to_solve"])
+    tables["signals"] = signal_places(curves, done)
+    tables["headline"] = headline_table(tables, done)
+    sparse, sparse_curves = _load(records, "sparse")
+    if sparse is not None:
+        sdone = sparse[sparse.status == "complete"]
+        tables["sparse_runs"] = sparse
+        tables["sparse_outcomes"] = outcome_table(sdone, REFERENCE)
+        tables["sparse_mcnemar"] = paired_mcnemar(sdone)
+    tables["budget"] = pd.DataFrame([{"cycles": budget, "frames": budget_frames}])
+    return tables
+
+
+def headline_table(tables: dict, done: pd.DataFrame) -> pd.DataFrame:
+    """One row per confirmed variant: its coefficient, screening and confirmation counts, the
+    tests against original (Holm-adjusted) and the IQM of final success."""
+    labels = done.drop_duplicates("variant").set_index("variant").label
+    rows = []
+    out = tables["outcomes"].set_index("variant")
+    mc = tables["mcnemar"].set_index("variant") if len(tables["mcnemar"]) else None
+    lr = tables["logrank"].set_index("variant") if len(tables["logrank"]) else None
+    iqm = tables["iqm"].set_index("variant")
+    pi = tables["improvement"].set_index("variant") if len(tables["improvement"]) else None
+    screen = tables["solved"][tables["solved"].stage == "screening"].set_index("variant_name")
+    for variant in out.index:
+        o, name = out.loc[variant], done[done.variant == variant].variant_name.iloc[0]
+        s = screen.loc[name] if name in screen.index else None
+        rows.append(
+            {
+                "variant": labels[variant],
+                "screening solved": f"{int(s.solved)}/{int(s.runs)}" if s is not None else "",
+                "solved": f"{int(o.solved)}/{int(o.runs)}",
+                "trapped": f"{int(o.trapped)}/{int(o.runs)}" if "trapped" in o else "",
+                "Fisher p (Holm)": o.fisher_p_holm,
+                "McNemar p (Holm)": mc.loc[variant, "mcnemar_p_holm"]
+                if mc is not None and variant in mc.index
+                else math.nan,
+                "log-rank p (Holm)": lr.loc[variant, "logrank_p_holm"]
+                if lr is not None and variant in lr.index
+                else math.nan,
+                "IQM final success [95% CI]": f"{iqm.loc[variant, 'iqm']:.2f} "
+                f"[{iqm.loc[variant, 'ci_low']:.2f}, {iqm.loc[variant, 'ci_high']:.2f}]",
+                "P(better than original) [95% CI]": f"{pi.loc[variant, 'p_improvement']:.2f} "
+                f"[{pi.loc[variant, 'ci_low']:.2f}, {pi.loc[variant, 'ci_high']:.2f}]"
+                if pi is not None and variant in pi.index
+                else "",
+                "_solved": int(o.solved),
+            }
+        )
+    table = pd.DataFrame(rows)
+    # original first, then by solved runs (most first).
+    order = (table.variant != REFERENCE).astype(int) * 1000 - table._solved
+    return table.loc[order.sort_values(kind="stable").index].drop(columns="_solved")
+
+
+def answer(tables: dict) -> list[str]:
+    """The answer in sentences, generated from the confirmation's tests."""
+    out = tables["outcomes"]
+    conf = tables["confirmation_runs"]
+    labels = conf.drop_duplicates("variant").set_index("variant").label
+    ref = out[out.variant == REFERENCE]
+    parts = []
+    if not len(ref):
+        return ["The confirmation has no original runs: nothing to compare with."]
+    ref = ref.iloc[0]
+    parts.append(
+        f"Plain PPO (original) solved {int(ref.solved)} of {int(ref.runs)} confirmation runs"
+        + (f" and ended trapped at the decoy in {int(ref.trapped)}." if "trapped" in ref else ".")
+    )
+    others = out[out.variant != REFERENCE]
+    better = others[(others.fisher_p_holm < ALPHA) & (others.solved_frac > ref.solved_frac)]
+    worse = others[(others.fisher_p_holm < ALPHA) & (others.solved_frac < ref.solved_frac)]
+    mc = tables["mcnemar"]
+    paired = mc[mc.mcnemar_p_holm < ALPHA] if len(mc) else mc
+
+    def name(v):
+        return labels.get(v, v)
+
+    if len(better):
+        parts.append(
+            "Solved significantly more often than original (Fisher's exact test, Holm-adjusted "
+            f"over {len(others)} variants, alpha {ALPHA}): "
+            + ", ".join(
+                f"{name(r.variant)} ({r.solved}/{r.runs}, p = {r.fisher_p_holm:.3g})"
+                for r in better.itertuples()
+            )
+            + "."
+        )
+    else:
+        top = others.sort_values("solved", ascending=False).head(3)
+        parts.append(
+            f"No variant solved significantly more runs than original (Fisher's exact test, "
+            f"Holm-adjusted over {len(others)} variants, alpha {ALPHA}); the most solved: "
+            + ", ".join(
+                f"{name(r.variant)} {r.solved}/{r.runs} (adjusted p = {r.fisher_p_holm:.2g})"
+                for r in top.itertuples()
+            )
+            + "."
+        )
+    if len(worse):
+        parts.append(
+            "Significantly fewer: "
+            + ", ".join(f"{name(r.variant)} ({r.solved}/{r.runs})" for r in worse.itertuples())
+            + "."
+        )
+    parts.append(
+        "Paired by seed (exact McNemar, Holm-adjusted): "
+        + (
+            ", ".join(
+                f"{name(r.variant)} differs from original (solved where original did not on "
+                f"{r.variant_only} seeds, the reverse on {r.reference_only}; p = "
+                f"{r.mcnemar_p_holm:.3g})"
+                for r in paired.itertuples()
+            )
+            if len(paired)
+            else "no variant differs from original"
+        )
+        + "."
+    )
+    return parts
+
+
+def _solved_plot(solved: pd.DataFrame, out_dir) -> str:
+    """Solved fraction per variant with Wilson 95% CIs, screening (selected coefficient) and
+    confirmation side by side; original's confirmation fraction as a dashed line."""
+    conf = solved[solved.stage == "confirmation"].sort_values("fraction")
+    names = list(conf.variant_name)
+    labels = dict(zip(conf.variant_name, conf.label, strict=True))
+    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 1.6))
+    for offset, stage, marker in ((0.17, "screening", "s"), (-0.17, "confirmation", "o")):
+        d = solved[solved.stage == stage].set_index("variant_name").reindex(names)
+        y = np.arange(len(names)) + offset
+        ax.errorbar(
+            d.fraction,
+            y,
+            xerr=[d.fraction - d.ci_low, d.ci_high - d.fraction],
+            fmt=marker,
+            capsize=3,
+            label=f"{stage} ({int(d.runs.max()) if d.runs.notna().any() else 0} seeds)",
+            color="tab:gray" if stage == "screening" else "tab:blue",
+        )
+    ref = conf[conf.variant_name == REFERENCE]
+    if len(ref):
+        ax.axvline(ref.fraction.iloc[0], ls="--", color="tab:red", lw=1, label="original")
+    ax.set_yticks(np.arange(len(names)), [labels[n] for n in names])
+    ax.set(xlim=(-0.02, 1.02), xlabel="fraction of runs solved (final success >= 0.5), 95% CI")
+    ax.set_title("Runs that escaped the decoy and solved the task")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(axis="x", alpha=0.3)
+    return save_figure(fig, pathlib.Path(out_dir), "solved")
+
+
+def _survival_plot(km: pd.DataFrame, labels: dict, out_dir) -> str:
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, (variant, d) in enumerate(km.groupby("variant", sort=True)):
+        ax.step(
+            d.frames,
+            1 - d.unsolved,
+            where="post",
+            label=labels.get(variant, variant),
+            lw=1.4,
+            **series_style(i),
+        )
+    ax.set(
+        xlabel="frames",
+        ylabel="fraction of runs solved (Kaplan-Meier)",
+        title="Frames to the first evaluation with success >= 0.5 (censored at the budget)",
+        ylim=(-0.02, 1.02),
+    )
+    ax.legend(fontsize=7, ncol=2)
+    return save_figure(fig, pathlib.Path(out_dir), "survival")
+
+
+def _signal_plot(signals: pd.DataFrame, labels: dict, out_dir) -> str | None:
+    if not len(signals):
+        return None
+    d = signals.assign(label=signals.variant.map(lambda v: labels.get(v, v))).sort_values("label")
+    places = [p for p in ("at_decoy", "at_goal", "elsewhere") if p in d and d[p].notna().any()]
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(d) + 1.6))
+    y = np.arange(len(d))
+    width = 0.8 / max(len(places), 1)
+    for i, place in enumerate(places):
+        ax.barh(
+            y + (i - (len(places) - 1) / 2) * width,
+            d[place],
+            height=width,
+            label=place.replace("_", " "),
+            color=series_style(i)["color"],
+        )
+    ax.set_yticks(y, d.label)
+    ax.set(
+        xlabel="mean signal over training (variance_bonus, after bonus_norm)",
+        title="Where the signal is large: steps ending at the decoy, at the goal, elsewhere",
+    )
+    ax.legend(fontsize=8)
+    return save_figure(fig, pathlib.Path(out_dir), "signal_places")
+
+
+def study_report(records, out_dir, budget: int, title: str = "Study report") -> dict:
+    """Write the study's tables, figures and report (module docstring); returns the tables."""
+    out_dir = pathlib.Path(out_dir)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        tables = study_tables(records, budget)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, table in tables.items():
+        atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
+    conf = tables["confirmation_runs"]
+    labels = conf.drop_duplicates("variant").set_index("variant").label.to_dict()
+    solved = tables["solved"].assign(
+        label=lambda d: d.variant_name.map(
+            conf.drop_duplicates("variant_name").set_index("variant_name").label
+        )
+    )
+    figures = [_solved_plot(solved, out_dir), _survival_plot(tables["survival"], labels, out_dir)]
+    signal = _signal_plot(tables["signals"], labels, out_dir)
+    _, curves = collect_runs(pathlib.Path(records) / "confirmation")
+    curves = curves[curves.status == "complete"].assign(
+        variant=lambda c: c.variant.map(lambda v: labels.get(v, v))
+    )
+    extra = []
+    for value in ("cycle_success", "cycle_trapped"):
+        extra += learning_curves(curves, out_dir, value)
+    blocks = [
+        ("h1", title),
+        ("h2", "Answer"),
+        ("list", answer(tables)),
+        ("img", figures[0]),
+        ("table", tables["headline"]),
+        (
+            "p",
+            "Confirmation runs only (seeds that screening never saw). Solved: final evaluation "
+            "success >= 0.5 over 32 episodes; trapped: final trapped rate >= 0.5. P(better): "
+            "rliable's probability of improvement on final success.",
+        ),
+        ("h2", "How fast: frames to solve"),
+        ("img", figures[1]),
+        ("table", fmt_table(tables["logrank"])),
+        ("h2", "What the signal did"),
+        *([("img", signal)] if signal else []),
+        (
+            "table",
+            fmt_table(
+                tables["signals"].assign(
+                    variant=lambda d: d.variant.map(lambda v: labels.get(v, v))
+                )
+            ),
+        ),
+        ("h2", "Learning curves (confirmation)"),
+        *[("img", f) for f in extra],
+        ("h2", "Screening: the coefficient each variant was confirmed at"),
+        ("table", fmt_table(tables["selection"])),
+    ]
+    if "sparse_outcomes" in tables:
+        blocks += [
+            ("h2", "Exploratory: the sparse decoy (delta_sparse never calibrated)"),
+            ("table", fmt_table(tables["sparse_outcomes"].dropna(axis=1, how="all"))),
+            ("table", fmt_table(tables["sparse_mcnemar"])),
+        ]
+    blocks += [
+        ("h2", "Full tables"),
+        (
+            "details",
+            (
+                "Fisher's exact and chi-square tests (confirmation)",
+                "outcomes.csv",
+                tables["outcomes"].dropna(axis=1, how="all"),
+            ),
+        ),
+        ("details", ("Paired exact McNemar tests", "mcnemar.csv", tables["mcnemar"])),
+        ("details", ("IQM of final success", "iqm.csv", tables["iqm"])),
+        ("details", ("Probability of improvement", "improvement.csv", tables["improvement"])),
+        ("details", ("Frames to solve per run", "frames_to_solve.csv", tables["frames_to_solve"])),
+    ]
+    write_report(blocks, out_dir, title)
+    return tables

@@ -1,0 +1,189 @@
+"""A pre-registered study as data: the sweeps each stage runs, from its ``study.yaml``.
+
+A study (spec section 13) is fixed before its first run: ``PLAN.md`` says why and
+``study.yaml`` says what, and both are committed first. The file names
+
+* ``code_commit``: the commit of the code that runs every stage; the stages run from a
+  clean checkout whose code (``torchrl_varcur/``, ``examples/``, ``conf/``,
+  ``pyproject.toml``) is that commit's (:func:`check_checkout`);
+* ``budget``: the cycles of every run; ``common``: overrides every job gets;
+* ``variants``: per variant its fixed overrides, the key its strength grid varies and the
+  grid (none for ``original``), and whether it packs (``rnd`` does not);
+* ``stages``: per stage its seeds (``first``, ``count``), its variants (``all``, or a list),
+  whether they run at every grid value (screening) or at the selected one, and extra
+  overrides (the sparse task's env), which replace the common ones of the same key.
+
+:meth:`StudyPlan.sweeps` turns a stage into Hydra multirun commands, one sweep directory
+per variant under ``<runs>/<stage>/``: a packed variant as one pack job of ``count`` seeds
+per grid value (``seed=<first> seeds=<count>``, physics on 2 threads), an unpacked one as
+``count`` single-run jobs two at a time (joblib).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import subprocess
+
+from omegaconf import OmegaConf
+
+#: What must be the recorded commit's in the checkout a study runs from.
+CODE_PATHS = ("torchrl_varcur", "examples", "conf", "pyproject.toml")
+
+
+class PlanError(ValueError):
+    """A ``study.yaml`` that does not describe a study, or a checkout that is not its code."""
+
+
+@dataclasses.dataclass(frozen=True)
+class VariantPlan:
+    """One variant of a study: its overrides, its strength grid (key and values), packed."""
+
+    name: str
+    overrides: tuple[str, ...]
+    grid_key: str | None = None
+    grid: tuple[float, ...] = ()
+    packed: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """One Hydra multirun: its directory (relative to the runs root) and its overrides."""
+
+    stage: str
+    variant: str
+    directory: str
+    overrides: tuple[str, ...]
+
+    def command(self, python: str, train: str, runs_root) -> list[str]:
+        """The multirun's command line (``hydra.sweep.dir`` under ``runs_root``)."""
+        sweep_dir = pathlib.Path(runs_root) / self.directory
+        return [python, train, "-m", *self.overrides, f"hydra.sweep.dir={sweep_dir}"]
+
+
+def _merge(overrides: list[str]) -> tuple[str, ...]:
+    """Overrides with one value per key: a later one replaces an earlier one in its place
+    (a stage's ``env=`` replaces the plan's common one; Hydra refuses a key twice)."""
+    merged: dict[str, str] = {}
+    for item in overrides:
+        merged[item.partition("=")[0]] = item
+    return tuple(merged.values())
+
+
+def _fmt(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyPlan:
+    """A study's ``study.yaml`` (module docstring), checked as it is read."""
+
+    name: str
+    code_commit: str
+    budget: int
+    common: tuple[str, ...]
+    variants: dict
+    stages: dict
+
+    @classmethod
+    def load(cls, path) -> StudyPlan:
+        path = pathlib.Path(path)
+        if not path.is_file():
+            raise PlanError(f"no study plan at {path}")
+        raw = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+        missing = {"name", "code_commit", "budget", "variants", "stages"} - set(raw)
+        if missing:
+            raise PlanError(f"{path}: missing {sorted(missing)}")
+        budget = raw["budget"]
+        if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+            raise PlanError(f"{path}: budget must be a number of cycles >= 1, got {budget!r}")
+        variants = {}
+        for name, v in raw["variants"].items():
+            grid = tuple(float(x) for x in v.get("grid", ()))
+            if bool(grid) != bool(v.get("grid_key")):
+                raise PlanError(f"{path}: variant {name} needs both grid_key and grid, or neither")
+            if any(x < 0 for x in grid):
+                raise PlanError(f"{path}: variant {name}'s grid has a negative coefficient")
+            variants[name] = VariantPlan(
+                name,
+                tuple(v.get("overrides", [f"variant={name}"])),
+                v.get("grid_key"),
+                grid,
+                bool(v.get("packed", True)),
+            )
+        for stage, s in raw["stages"].items():
+            seeds = s.get("seeds", {})
+            if not {"first", "count"} <= set(seeds) or int(seeds["count"]) < 1:
+                raise PlanError(f"{path}: stage {stage} needs seeds.first and seeds.count >= 1")
+            listed = s.get("variants", "all")
+            unknown = set() if listed == "all" else set(listed) - set(variants)
+            if unknown:
+                raise PlanError(f"{path}: stage {stage} names unknown variants {sorted(unknown)}")
+        return cls(
+            raw["name"],
+            str(raw["code_commit"]),
+            budget,
+            tuple(raw.get("common", [])),
+            variants,
+            raw["stages"],
+        )
+
+    def stage_variants(self, stage: str) -> list[VariantPlan]:
+        """The variants a stage runs, in the plan's order."""
+        if stage not in self.stages:
+            raise PlanError(f"unknown stage {stage!r}; the plan has {sorted(self.stages)}")
+        listed = self.stages[stage].get("variants", "all")
+        return [v for n, v in self.variants.items() if listed == "all" or n in listed]
+
+    def sweeps(self, stage: str, selected: dict[str, float] | None = None) -> list[Sweep]:
+        """The stage's Hydra multiruns. A stage with ``grid: all`` runs every grid value; any
+        other needs ``selected`` (variant -> coefficient, from the screening)."""
+        variants = self.stage_variants(stage)  # refuses an unknown stage
+        spec = self.stages[stage]
+        first, count = int(spec["seeds"]["first"]), int(spec["seeds"]["count"])
+        out = []
+        for v in variants:
+            overrides = [*self.common, f"cycles={self.budget}", *spec.get("overrides", [])]
+            overrides += list(v.overrides)
+            if v.grid_key is not None:
+                if spec.get("grid") == "all":
+                    values = v.grid
+                elif selected is None or v.name not in selected:
+                    raise PlanError(f"stage {stage} needs the selected coefficient of {v.name}")
+                else:
+                    values = (selected[v.name],)
+                overrides.append(f"{v.grid_key}={','.join(_fmt(x) for x in values)}")
+            if v.packed and count > 1:
+                overrides += [f"seed={first}", f"seeds={count}", "env.num_threads=2"]
+            else:
+                overrides += [
+                    f"seed=range({first},{first + count})",
+                    "env.num_threads=1",
+                    "hydra/launcher=joblib",
+                    "hydra.launcher.n_jobs=2",
+                ]
+            out.append(Sweep(stage, v.name, f"{stage}/{v.name}", _merge(overrides)))
+        return out
+
+
+def check_checkout(repo, commit: str) -> None:
+    """Refuse to run a study from ``repo`` unless its working tree is clean and its code
+    (:data:`CODE_PATHS`) is ``commit``'s: editing the code while a study runs, or running it
+    from another version, would change its jobs."""
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True)
+
+    if git("rev-parse", "--verify", f"{commit}^{{commit}}").returncode != 0:
+        raise PlanError(f"{repo} does not hold the study's commit {commit}")
+    status = git("status", "--porcelain").stdout.strip()
+    if status:
+        raise PlanError(
+            f"{repo} has uncommitted changes; run the study from a clean checkout "
+            f"(git worktree add <dir> <commit>):\n{status}"
+        )
+    changed = git("diff", "--name-only", commit, "HEAD", "--", *CODE_PATHS).stdout.split()
+    if changed:
+        raise PlanError(
+            f"the code in {repo} is not the study's ({commit[:12]}): {', '.join(changed)} differ"
+        )

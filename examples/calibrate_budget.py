@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 from torchrl_varcur.analysis import analyze
 from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.analysis.study import outcome_classes, stable_budget
-from torchrl_varcur.trainers.checkpoint import atomic_write_text
+from torchrl_varcur.records.files import atomic_write_text
 
 
 def main() -> None:

@@ -15,7 +15,7 @@ import pathlib
 import pandas as pd
 
 from torchrl_varcur.envs.scripted import scripted_outcomes
-from torchrl_varcur.trainers.checkpoint import atomic_write_text
+from torchrl_varcur.records.files import atomic_write_text
 
 
 def main() -> None:

@@ -16,10 +16,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from omegaconf import OmegaConf  # noqa: E402
 
-from torchrl_varcur.trainers.checkpoint import (  # noqa: E402
+from torchrl_varcur.records.files import (  # noqa: E402
     CheckpointError,
     RunDirError,
     atomic_write_json,
+    check_writable,
 )
 from torchrl_varcur.trainers.evaluation import evaluate_checkpoint  # noqa: E402
 
@@ -36,6 +37,12 @@ def main() -> None:
         )
     if "checkpoint" not in args:
         sys.exit(__doc__)
+    try:  # the outputs are checked before the rollout, not after it
+        for key in ("out", "video"):
+            if args.get(key) is not None:
+                check_writable(args[key])
+    except RunDirError as err:
+        sys.exit(f"error: {err}")
     try:
         result = evaluate_checkpoint(
             args.checkpoint,

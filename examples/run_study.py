@@ -28,8 +28,8 @@ from omegaconf import OmegaConf
 from torchrl_varcur.analysis.collect import collect_runs, export_records
 from torchrl_varcur.analysis.study import select_coefficients
 from torchrl_varcur.analysis.study_report import study_report
+from torchrl_varcur.records.files import atomic_write_text
 from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
-from torchrl_varcur.trainers.checkpoint import atomic_write_text
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TRAINING = ("screening", "confirmation", "sparse")

@@ -26,16 +26,18 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, register_configs
-from torchrl_varcur.trainers.checkpoint import RunDirError
-from torchrl_varcur.trainers.packed import PackedPPOTrainer, has_pack_record
-from torchrl_varcur.trainers.run_dir import (
+from torchrl_varcur.records.files import RunDirError
+from torchrl_varcur.records.run_dir import (
     clear_error,
     discard_attempt,
     has_record,
+    holds_pack,
     restore_hydra_record,
     write_error,
 )
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, register_configs
+from torchrl_varcur.trainers.cli import quote_path_overrides, unwritable_output
+from torchrl_varcur.trainers.packed import PackedPPOTrainer
 
 log = logging.getLogger("train")
 register_configs()  # the schema, the variant / form tables and the resume_dir resolver
@@ -47,7 +49,8 @@ def main(cfg: DictConfig) -> float | None:
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     run_dir = hydra_cfg.runtime.output_dir  # the resume path itself with resume=<run dir>
     packed = int(cfg.get("seeds", 1)) > 1
-    had_record = has_record(run_dir) or (packed and has_pack_record(run_dir, cfg))
+    # A single run's record or a pack's: either makes a refused attempt restore, not discard.
+    had_record = has_record(run_dir) or holds_pack(run_dir)
     if multirun and had_record:
         with open_dict(cfg):
             cfg.resume = True  # a re-run sweep resumes, restarts or skips its jobs
@@ -72,6 +75,8 @@ def main(cfg: DictConfig) -> float | None:
         raise
     if trainer.run_state.status == "complete":
         log.info("%s is complete: skipped", run_dir)
+        if packed:
+            _stopped(trainer, multirun)
         return None
     try:
         clear_error(run_dir)
@@ -82,7 +87,9 @@ def main(cfg: DictConfig) -> float | None:
             return _fail(err, multirun, code=1)
         raise
     if packed:
-        return _report_pack(trainer, summary)
+        mean_best = _report_pack(trainer, summary)
+        _stopped(trainer, multirun)  # fails the job if a seed stopped
+        return mean_best
     log.info(
         "done: best reward %.3f at cycle %d, eval success %.2f, %.0f frames/s -> %s",
         summary["best_reward"],
@@ -95,7 +102,6 @@ def main(cfg: DictConfig) -> float | None:
 
 
 def _report_pack(trainer, summaries: list[dict]) -> float:
-    stopped = [m.cfg.seed for m in trainer.members if m.stopped is not None]
     for summary in summaries:
         log.info(
             "seed %d: best reward %.3f at cycle %d, eval success %.2f",
@@ -104,10 +110,20 @@ def _report_pack(trainer, summaries: list[dict]) -> float:
             summary["best_iteration"],
             summary["final_eval_success"],
         )
-    if stopped:
-        log.warning("seeds %s stopped (error.txt in their directories)", stopped)
     log.info("done: %d seeds -> %s", len(summaries), os.path.relpath(trainer.job_dir))
-    return sum(s["best_reward"] for s in summaries) / len(summaries)
+    return sum(s["best_reward"] for s in summaries) / max(len(summaries), 1)
+
+
+def _stopped(trainer, multirun: bool) -> None:
+    """A pack whose seeds all finished returns; one with a stopped seed fails (exit code 1,
+    or a failed sweep job), naming each stopped seed: in this attempt or an earlier one."""
+    stopped = trainer.stopped_seeds
+    if not stopped:
+        return None
+    what = "; ".join(f"seed {s}: {why}" for s, why in stopped.items())
+    return _fail(
+        NonFiniteError(f"{len(stopped)} seed(s) of the pack stopped ({what})"), multirun, 1
+    )
 
 
 def _fail(err: BaseException, multirun: bool, code: int):
@@ -118,4 +134,8 @@ def _fail(err: BaseException, multirun: bool, code: int):
 
 
 if __name__ == "__main__":
+    sys.argv = quote_path_overrides(sys.argv)  # run directories named key=value (sweep jobs)
+    problem = unwritable_output(sys.argv[1:])
+    if problem is not None:  # before Hydra opens its log file there
+        sys.exit(f"error: {problem}")
     main()

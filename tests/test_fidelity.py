@@ -12,9 +12,9 @@ from torchrl.objectives.value import GAE
 from tests.test_trainer import make_cfg
 from torchrl_varcur.modules import make_actor
 from torchrl_varcur.objectives import VarianceValueEstimator
+from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.trainers import PPOTrainer
 from torchrl_varcur.trainers.env_factory import POLICY_INPUT
-from torchrl_varcur.trainers.metrics import read_metrics
 from torchrl_varcur.variance import PooledVarianceEstimator, make_variance_network
 
 

@@ -138,3 +138,21 @@ def test_pooling_envs_is_an_explicit_choice():
     pooled = iqm_table(data, "score", reps=20, pool_envs=True)
     assert list(pooled.env) == [POOLED]
     assert pooled.iqm.iloc[0] == pytest.approx(np.mean([0.2, 0.3, 10.0, 10.1]))
+
+
+def test_reading_a_sweep_imports_neither_torch_nor_mujoco():
+    import subprocess
+    import sys
+
+    sweep = ROOT / "docs" / "results" / "decoy_calibration" / "budget" / "sweep"
+    code = (
+        "import sys\n"
+        "import torchrl_varcur.analysis as a\n"
+        f"runs, curves = a.collect_runs({str(sweep)!r})\n"
+        "assert len(runs) == 10 and (runs.status == 'complete').all(), runs\n"
+        "heavy = [m for m in ('torch', 'mujoco', 'dm_control', 'torchrl', 'tensordict') "
+        "if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]

@@ -10,9 +10,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from torchrl_varcur.records.files import RunDirError
+from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.trainers import ConfigError, PPOTrainer
-from torchrl_varcur.trainers.checkpoint import RunDirError
-from torchrl_varcur.trainers.metrics import read_metrics
 
 from .test_trainer import ATTEMPT_KEYS, ROOT, SMALL, comparable, make_cfg, same_numbers
 
@@ -238,7 +238,7 @@ def test_run_files_have_the_usual_mode(tmp_path):
 
 
 def test_a_full_disk_names_the_file_and_the_cause(tmp_path, monkeypatch):
-    import torchrl_varcur.trainers.checkpoint as checkpoint
+    import torchrl_varcur.records.files as checkpoint
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))

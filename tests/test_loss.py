@@ -394,6 +394,16 @@ def test_a_bare_loss_uses_the_bonus_its_batch_carries():
     assert torch.equal(out_plain["loss_objective"], out_clip["loss_objective"])
 
 
+@pytest.mark.parametrize("variant", ["absolute", "noise", "tv"])
+def test_a_forgotten_value_estimator_is_an_error_on_a_flat_minibatch(variant):
+    actor, critic = make_actor_critic()
+    td = make_rollout(actor)  # no advantage: the loss would compute it
+    loss = variant_loss(variant, actor, critic, **KW)
+    with pytest.raises(ValueError, match="no advantage and no 'time' dimension"):
+        loss(td.reshape(-1)[torch.randperm(B * T)])
+    loss(td)  # on the rollout itself ([B, T], time named), the loss estimates as ClipPPOLoss
+
+
 @pytest.mark.parametrize("make", ["coeff_zero", "original"])
 def test_without_a_signal_terminated_is_gae_s_business(make):
     # TorchRL's GAE reads done where terminated is missing; ClipPPOLoss accepts such a batch.

@@ -43,13 +43,13 @@ from torchrl_varcur.modules.stacked import (
     vmap_over_seeds,
 )
 from torchrl_varcur.objectives import VARIANTS
+from torchrl_varcur.records.files import CheckpointError, load_checkpoint
+from torchrl_varcur.records.metrics import read_metrics
+from torchrl_varcur.records.run_dir import DERIVED_KEYS, read_record_config
 from torchrl_varcur.trainers import ConfigError, PPOTrainer
-from torchrl_varcur.trainers.checkpoint import CheckpointError, load_checkpoint
 from torchrl_varcur.trainers.env_factory import make_transformed_env
-from torchrl_varcur.trainers.metrics import read_metrics
 from torchrl_varcur.trainers.packed import PackedPPOTrainer, seed_run_dir
 from torchrl_varcur.trainers.ppo import env_options
-from torchrl_varcur.trainers.run_dir import DERIVED_KEYS, read_record_config
 
 RESULTS = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
 
@@ -450,7 +450,8 @@ def test_a_seed_going_nan_stops_alone(tmp_path):
     assert [s["seed"] for s in summaries] == [0, 2]
     failed = seed_run_dir(tmp_path, 1)
     assert "cycle 2: non-finite loss term 'loss_critic'" in (failed / "error.txt").read_text()
-    assert not (failed / "summary.json").exists()
+    stopped_summary = json.loads((failed / "summary.json").read_text())
+    assert stopped_summary["complete"] is False and "cycle 2" in stopped_summary["stopped"]
     assert len(read_metrics(failed / "metrics.csv")) == 2
     assert load_checkpoint(failed / "checkpoints" / "last.pt")["cycle"] == 2  # the last good one
     for s in (0, 2):

@@ -20,8 +20,8 @@ import threading
 import pytest
 from hydra import compose, initialize_config_dir
 
+from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.trainers import PPOTrainer
-from torchrl_varcur.trainers.metrics import read_metrics
 
 from .test_trainer import ROOT, comparable, same_numbers
 

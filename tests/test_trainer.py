@@ -16,9 +16,9 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from torchrl_varcur.objectives import VARIANTS
+from torchrl_varcur.records.files import load_checkpoint
+from torchrl_varcur.records.metrics import TIMING_COLUMNS, MetricsTable, read_metrics
 from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer
-from torchrl_varcur.trainers.checkpoint import load_checkpoint
-from torchrl_varcur.trainers.metrics import TIMING_COLUMNS, MetricsTable, read_metrics
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SMALL = [
@@ -214,7 +214,9 @@ def test_forced_nan_loss_stops_cleanly(tmp_path):
     state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
     assert state["cycle"] == 2
     assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
-    assert not (tmp_path / "summary.json").exists()
+    summary = json.loads((tmp_path / "summary.json").read_text())  # says it stopped, and why
+    assert summary["complete"] is False and summary["cycle"] == 2
+    assert "cycle 2: non-finite loss term 'loss_critic'" in summary["stopped"]
 
 
 def test_non_finite_observation_names_the_entry(tmp_path):
@@ -235,11 +237,12 @@ def test_non_finite_observation_names_the_entry(tmp_path):
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("ppo.frames_per_cycle=201", "divisible by num_envs"),
+        ("ppo.frames_per_cycle=320 num_envs=6", "divisible by num_envs"),
         ("ppo.frames_per_cycle=128", "shorter than an episode"),
-        ("variant.variance_coeff=-0.1", "variant.variance_coeff must be a finite number >= 0"),
+        ("variant.variance_coeff=-0.1", "variant.variance_coeff must be >= 0"),
         ("ppo.critic_coeff=-1", "ppo.critic_coeff must be >= 0"),
-        ("ppo.minibatch_size=4096", "exceeds"),
+        ("ppo.minibatch_size=4096", "must be a multiple of ppo.minibatch_size"),
+        ("ppo.minibatch_size=96", "would hold 64 samples"),  # 256 = 2 x 96 + 64
         ("cycles=0", "cycles must be an integer >= 1"),
         ("ppo.lr=0", "ppo.lr must be > 0"),
         ("form.placement=reward variant=evad", "cannot divide by the advantage"),

@@ -1,40 +1,38 @@
 """Sweep analysis: tidy run tables, the thesis' ANOVA/Tukey with one observation per run,
-robust aggregates, figures and a generated report."""
+robust aggregates, figures and a generated report.
 
-from torchrl_varcur.analysis.collect import collect_runs, expected_jobs
-from torchrl_varcur.analysis.report import analyze, plain_reading, reading, summary_table
-from torchrl_varcur.analysis.robust import (
-    improvement_table,
-    iqm,
-    iqm_table,
-    performance_profile,
-    probability_of_improvement,
-)
-from torchrl_varcur.analysis.stats import (
-    games_howell,
-    levene,
-    one_way_anova,
-    table1,
-    tukey_hsd,
-    welch_anova,
-)
+Reading a sweep needs neither torch nor MuJoCo: runs are read through
+:mod:`torchrl_varcur.records`. The names below load their module on first use (PEP 562),
+so ``import torchrl_varcur.analysis`` is quick and ``collect_runs`` needs only pandas.
+"""
 
-__all__ = [
-    "analyze",
-    "collect_runs",
-    "expected_jobs",
-    "games_howell",
-    "improvement_table",
-    "iqm",
-    "iqm_table",
-    "performance_profile",
-    "levene",
-    "one_way_anova",
-    "plain_reading",
-    "probability_of_improvement",
-    "reading",
-    "summary_table",
-    "table1",
-    "tukey_hsd",
-    "welch_anova",
-]
+import importlib
+
+_WHERE = {
+    "analyze": "report",
+    "plain_reading": "report",
+    "reading": "report",
+    "summary_table": "report",
+    "collect_runs": "collect",
+    "expected_jobs": "collect",
+    "improvement_table": "robust",
+    "iqm": "robust",
+    "iqm_table": "robust",
+    "performance_profile": "robust",
+    "probability_of_improvement": "robust",
+    "games_howell": "stats",
+    "levene": "stats",
+    "one_way_anova": "stats",
+    "table1": "stats",
+    "tukey_hsd": "stats",
+    "welch_anova": "stats",
+}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_WHERE)

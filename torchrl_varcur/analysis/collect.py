@@ -30,18 +30,18 @@ import pathlib
 import pandas as pd
 from omegaconf import OmegaConf
 
-from torchrl_varcur.trainers.metrics import read_metrics
-from torchrl_varcur.trainers.run_dir import (
+from torchrl_varcur.errors import SummaryError
+from torchrl_varcur.records.labels import env_label
+from torchrl_varcur.records.metrics import read_metrics
+from torchrl_varcur.records.run_dir import (
     CONFIG,
     DERIVED_KEYS,
-    SummaryError,
     number_changing_config,
     read_error,
     read_record_config,
     read_summary,
     run_identity,
 )
-from torchrl_varcur.trainers.schema import env_label
 
 RUN_COLUMNS = [
     "run_dir",
@@ -67,6 +67,7 @@ RUN_COLUMNS = [
     "split_by",
     "commit",
     "cpu",
+    "warning",
 ]
 METRICS = ("best_reward", "best_iteration", "final_eval_success")
 
@@ -224,7 +225,8 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
         except SummaryError as err:
             row.update(status="corrupt", error=str(err))
         else:
-            error = read_error(run_dir)
+            # A run that stopped (a non-finite loss, ...) says why in error.txt and summary.json.
+            error = read_error(run_dir) or (summary or {}).get("stopped")
             if summary is not None and summary.get("complete"):
                 # The record's labels stand (the env's includes changed decoy keys).
                 realised = summary.get("realised") or {}
@@ -232,6 +234,7 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
                     {k: summary[k] for k in RUN_COLUMNS if k in summary and k not in row},
                     **{k: realised[k] for k in STRENGTHS if k in realised},
                     **made_by(summary),
+                    warning="; ".join(summary.get("warnings") or []),
                     status="complete",
                 )
                 identity = run_identity(record)

@@ -14,7 +14,7 @@ import re
 
 import pandas as pd
 
-from torchrl_varcur.trainers.checkpoint import atomic_write_text
+from torchrl_varcur.records.files import atomic_write_text
 
 
 def write_report(blocks, out_dir, title: str) -> None:

@@ -36,7 +36,7 @@ from torchrl_varcur.analysis.stats import (
     tukey_hsd,
     welch_anova,
 )
-from torchrl_varcur.trainers.checkpoint import atomic_write_text
+from torchrl_varcur.records.files import atomic_write_text
 
 REFERENCE = "original"
 #: Per-cycle outcomes plotted like the cycle reward (where a sweep's runs have them).
@@ -235,6 +235,16 @@ def reading(tables: dict[str, pd.DataFrame]) -> list[str]:
         + "."
     ]
     parts += provenance_reading(runs)
+    warning = runs["warning"] if "warning" in runs else pd.Series("", index=runs.index)
+    warned = runs[(runs.status == "complete") & (warning.fillna("") != "")]
+    if len(warned):
+        parts.append(
+            f"Warning: {len(warned)} complete runs diverged while staying finite "
+            f"(summary.json's warnings): "
+            + "; ".join(f"{r.run_dir}: {r.warning}" for r in warned.head(5).itertuples())
+            + ("; ..." if len(warned) > 5 else "")
+            + "."
+        )
     groups = tables.get("groups", pd.DataFrame())
     for (env, variant), d in (
         groups.groupby(["env_name", "variant_name"], sort=True) if len(groups) else []

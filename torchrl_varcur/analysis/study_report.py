@@ -37,7 +37,7 @@ from torchrl_varcur.analysis.study import (  # noqa: E402
     strength,
     survival,
 )
-from torchrl_varcur.trainers.checkpoint import atomic_write_text  # noqa: E402
+from torchrl_varcur.records.files import atomic_write_text  # noqa: E402
 
 STAGES = ("screening", "confirmation", "sparse")
 

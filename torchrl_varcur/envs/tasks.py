@@ -19,6 +19,15 @@ from dm_control.suite import base
 from dm_env import specs
 from scipy.spatial.transform import Rotation
 
+from torchrl_varcur.envs.constants import (  # noqa: F401 (DECOY_DEFAULTS: the task's own table)
+    DECOY_DEFAULTS,
+    DECOY_DELTA,
+    DECOY_DELTA_SPARSE,
+    DECOY_DISTANCE,
+    DECOY_GOAL_DISTANCE,
+    DECOY_MIN_ANGLE,
+    DECOY_WORKSPACE,
+)
 from torchrl_varcur.envs.controller import DifferentialIK
 from torchrl_varcur.envs.panda_model import (
     CUBE_HALF_SIZE,
@@ -41,24 +50,6 @@ OBJECT_RANGE = 0.3
 REWARD_TYPES = ("dense", "sparse")
 # PandaReachDecoy (spec section 11): a decoy near the start, the goal far on the other side.
 START_TCP = (0.038440, 0.0, 0.199000)  # the TCP at the neutral pose (a test holds it to MuJoCo)
-# dense: the decoy is worth -delta per step, the goal 0. 0.05 from the calibration
-# (docs/results/decoy_calibration/): plain PPO ends trapped in 7 of 10 seeds, and the
-# scripted goal policy earns about twice the scripted decoy policy's return.
-DECOY_DELTA = 0.05
-DECOY_DELTA_SPARSE = 0.5  # sparse: -delta_s within the threshold of the decoy
-DECOY_DISTANCE = (0.08, 0.12)  # from the start TCP [m]
-DECOY_GOAL_DISTANCE = (0.22, 0.28)
-DECOY_MIN_ANGLE = 135.0  # degrees between the decoy's and the goal's directions, from the start
-# Both points inside this box (reachable by the arm, above the table) [m].
-DECOY_WORKSPACE = ((-0.2, -0.2, 0.03), (0.2, 0.2, 0.35))
-#: The decoy task's keys and their defaults (what a run is labelled against).
-DECOY_DEFAULTS = {
-    "delta": DECOY_DELTA,
-    "delta_sparse": DECOY_DELTA_SPARSE,
-    "decoy_distance": DECOY_DISTANCE,
-    "goal_distance": DECOY_GOAL_DISTANCE,
-    "min_angle": DECOY_MIN_ANGLE,
-}
 
 
 def contact_sensor_address(model) -> int | None:

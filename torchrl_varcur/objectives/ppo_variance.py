@@ -26,15 +26,17 @@ from torch import nn
 from torchrl.modules.distributions.utils import has_analytic_entropy
 from torchrl.objectives import ClipPPOLoss
 
+from torchrl_varcur.checks import check_coefficient
 from torchrl_varcur.objectives.value import VarianceValueEstimator
 from torchrl_varcur.objectives.variants import (
+    KAPPA,
+    THESIS_C3,
     BonusNorm,
     Division,
     NetworkLossScale,
     Placement,
     Signal,
     VarianceSpec,
-    check_coefficient,
     check_placement,
     check_sign,
     get_form,
@@ -137,7 +139,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         critic_network=None,
         *,
         variance_estimator: VarianceBonusBase | None = None,
-        variance_coeff: float = 0.06,
+        variance_coeff: float = THESIS_C3,
         placement: str = "advantage",
         division: str = "none",
         eps: float = 0.1,
@@ -237,7 +239,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         critic_network=None,
         *,
         lmbda: float = 0.95,
-        kappa: float = 0.99,
+        kappa: float = KAPPA,
         seed: int = 0,
         variance_network: TensorDictModuleBase | None = None,
         in_features: int | None = None,
@@ -438,6 +440,21 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         tensordict = tensordict.clone(False)
         keys = self.tensor_keys
         computed = tensordict.get(keys.advantage, None) is None
+        names = tensordict.names if tensordict.batch_dims else []
+        if (
+            computed
+            and self.variance_estimator is not None
+            and tensordict.batch_dims < 2
+            and ("time" not in names)
+        ):
+            # GAE would run along a shuffled minibatch, silently, and so would the signals
+            # that do not run along time (absolute, noise).
+            raise ValueError(
+                f"this batch (size {list(tensordict.batch_size)}) has no advantage and no "
+                "'time' dimension: a shuffled minibatch? Compute the advantage and the "
+                "variance signal on the rollout first, once per rollout, with "
+                "loss.value_estimator(rollout)"
+            )
         if computed:  # as ClipPPOLoss does, but here, so that sigma_hat lands in this copy
             self.value_estimator(
                 tensordict,
@@ -493,7 +510,7 @@ def input_features(module: nn.Module) -> int:
 def make_estimator(
     signal: str | None,
     *,
-    kappa: float = 0.99,
+    kappa: float = KAPPA,
     lmbda: float = 0.95,
     gamma: float = 0.99,
     tv_trace: bool = False,

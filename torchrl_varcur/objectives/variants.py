@@ -1,10 +1,12 @@
 """The thesis' variants (spec section 6), the three forms they come in (spec section 1), and
 what a variant realised in a form computes.
 
-The dataclasses are the schema: :class:`Variant` and :class:`Form` are registered in Hydra's
-``ConfigStore`` (``variant=evad``, ``form=thesis_as_run``) from the tables below, their typed
-fields reject unknown choices when the config is composed, and their constructors check
-meaning (coefficients, combinations). :func:`realise` gives the :class:`VarianceSpec` that a
+The dataclasses are the schema: the config layer registers :class:`Variant` and
+:class:`Form` in Hydra's ``ConfigStore`` from the tables below
+(:func:`torchrl_varcur.trainers.schema.register_configs`: ``variant=evad``,
+``form=thesis_as_run``), their typed fields reject unknown choices when the config is
+composed, and their constructors check meaning (coefficients, combinations). This module
+needs neither Hydra nor torch. :func:`realise` gives the :class:`VarianceSpec` that a
 loss is built from and that every run writes down.
 
 Forms:
@@ -19,11 +21,10 @@ Forms:
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from enum import Enum
 
-from omegaconf import MISSING
+from torchrl_varcur.checks import check_coefficient  # noqa: F401 (re-exported)
 
 
 class Choice(str, Enum):
@@ -117,17 +118,6 @@ class NetworkLossScale(Choice):
     c3 = "c3"
 
 
-def check_coefficient(value, what: str) -> None:
-    """A loss coefficient (c2, c3) is a finite number >= 0."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value < 0
-    ):
-        raise ValueError(f"{what} must be a finite number >= 0, got {value!r}")
-
-
 def check_sign(value, what: str) -> None:
     """The objective placement's sign is -1 (eq. 6) or +1 (the thesis code)."""
     if value not in (-1, 1):
@@ -138,7 +128,7 @@ def check_sign(value, what: str) -> None:
 class Variant:
     """One row of the variant table: entropy c2, variance c3 (or RND's c_int), signal, division."""
 
-    name: str = MISSING
+    name: str
     entropy_coeff: float = 0.0  # c2
     variance_coeff: float = 0.0  # c3 (0: no variance term)
     signal: Signal | None = None
@@ -173,7 +163,7 @@ class Form:
     """How a variant is realised: placement, True Variance trace, EV targets, network loss,
     bonus normalisation."""
 
-    name: str = MISSING
+    name: str
     placement: Placement = Placement.advantage
     tv_trace_decay: TraceDecay = TraceDecay.none
     division_override: Division | None = None  # as-run replaces signed/abs divisions
@@ -239,7 +229,11 @@ class VarianceSpec:
         }
 
 
-_C3 = 0.06
+#: The thesis' c3, every signal's default strength (RND's c_int too).
+THESIS_C3 = 0.06
+#: The trace decay of EV and the as-run True Variance is ``KAPPA * lmbda`` (every variant).
+KAPPA = 0.99
+_C3 = THESIS_C3
 VARIANTS: dict[str, Variant] = {
     v.name: v
     for v in (
@@ -380,14 +374,3 @@ def realise(variant: Variant, form: Form) -> VarianceSpec:
         objective_sign=form.objective_sign,
         bonus_norm=form.bonus_norm,
     )
-
-
-def register_configs(store=None) -> None:
-    """Put the variant and form tables into Hydra's ``ConfigStore`` (groups ``variant``, ``form``)."""
-    from hydra.core.config_store import ConfigStore
-
-    store = store or ConfigStore.instance()
-    for name, variant in VARIANTS.items():
-        store.store(group="variant", name=name, node=variant)
-    for name, form in FORMS.items():
-        store.store(group="form", name=name, node=form)

@@ -27,12 +27,10 @@ import subprocess
 
 from omegaconf import OmegaConf
 
+from torchrl_varcur.errors import PlanError
+
 #: What must be the recorded commit's in the checkout a study runs from.
 CODE_PATHS = ("torchrl_varcur", "examples", "conf", "pyproject.toml")
-
-
-class PlanError(ValueError):
-    """A ``study.yaml`` that does not describe a study, or a checkout that is not its code."""
 
 
 @dataclasses.dataclass(frozen=True)

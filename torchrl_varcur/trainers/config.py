@@ -16,13 +16,10 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS
+from torchrl_varcur.errors import ConfigError
 from torchrl_varcur.objectives.variants import Signal, realise
-from torchrl_varcur.trainers.run_dir import DERIVED_KEYS
+from torchrl_varcur.records.run_dir import DERIVED_KEYS
 from torchrl_varcur.trainers.schema import TrainConfig
-
-
-class ConfigError(ValueError):
-    """A training config that cannot run; the message names the key and the valid choices."""
 
 
 def _unknown_keys(node: DictConfig, schema: type, prefix: str = "") -> None:
@@ -78,10 +75,6 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
         raise ConfigError(
             f"ppo.frames_per_cycle / num_envs = {frames // num_envs} steps per copy is shorter than an "
             f"episode ({EPISODE_STEPS}); with reset_per_cycle no episode would ever complete"
-        )
-    if ppo.minibatch_size > frames:
-        raise ConfigError(
-            f"ppo.minibatch_size ({ppo.minibatch_size}) exceeds ppo.frames_per_cycle ({frames})"
         )
     try:
         spec = realise(cfg.variant, cfg.form)

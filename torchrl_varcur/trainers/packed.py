@@ -53,10 +53,27 @@ from torchrl_varcur.modules.stacked import (
     vmap_over_seeds,
 )
 from torchrl_varcur.objectives import realise
-from torchrl_varcur.trainers.checkpoint import (
+from torchrl_varcur.records.files import (
     atomic_torch_save,
     atomic_write_text,
     load_checkpoint,
+)
+from torchrl_varcur.records.metrics import MetricsTable
+from torchrl_varcur.records.run_dir import (
+    CHECKPOINT,
+    CONFIG,
+    PACK_CHECKPOINT,
+    PACK_SEED_DIR,
+    SUMMARY,
+    RunDirState,
+    check_run_dir,
+    clear_error,
+    config_differences,
+    has_record,
+    is_complete,
+    read_record_config,
+    read_summary,
+    write_error,
 )
 from torchrl_varcur.trainers.config import ConfigError, validate_config
 from torchrl_varcur.trainers.env_factory import (
@@ -65,7 +82,6 @@ from torchrl_varcur.trainers.env_factory import (
     find_transform,
     make_transformed_env,
 )
-from torchrl_varcur.trainers.metrics import MetricsTable
 from torchrl_varcur.trainers.ppo import (
     _EVAL_SEED_OFFSET,
     NonFiniteError,
@@ -81,41 +97,19 @@ from torchrl_varcur.trainers.ppo import (
     train_cycle,
 )
 from torchrl_varcur.trainers.provenance import provenance
-from torchrl_varcur.trainers.run_dir import (
-    CHECKPOINT,
-    RunDirState,
-    check_run_dir,
-    clear_error,
-    config_differences,
-    has_record,
-    is_complete,
-    read_record_config,
-    read_summary,
-    write_error,
-)
 from torchrl_varcur.trainers.schema import TrainConfig
 
 log = logging.getLogger(__name__)
 
-PACK_CHECKPOINT = "checkpoints/pack.pt"
-
 
 def seed_run_dir(job_dir, seed: int) -> pathlib.Path:
     """Where seed ``seed`` of a pack in ``job_dir`` keeps its run: ``<job_dir>/seed=<seed>``."""
-    return pathlib.Path(job_dir) / f"seed={seed}"
+    return pathlib.Path(job_dir) / PACK_SEED_DIR.format(seed)
 
 
 def pack_seeds(cfg: TrainConfig) -> list[int]:
     """The seeds of a pack: ``seed, seed + 1, ..., seed + seeds - 1``."""
     return [cfg.seed + k for k in range(cfg.seeds)]
-
-
-def has_pack_record(job_dir, cfg: TrainConfig) -> bool:
-    """Whether ``job_dir`` holds (part of) a pack: its checkpoint or any seed's record."""
-    job_dir = pathlib.Path(job_dir)
-    return (job_dir / PACK_CHECKPOINT).is_file() or any(
-        has_record(seed_run_dir(job_dir, s)) for s in pack_seeds(cfg)
-    )
 
 
 class PackMember(PPOTrainer):
@@ -149,6 +143,7 @@ class PackMember(PPOTrainer):
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
         self.attempts: list[dict] = []
+        self.warnings: list[str] = []
         self.stopped: str | None = None  # the error that stopped this seed
         # Its own random stream (actions, shuffles), seeded as its single run seeds torch's.
         self.stream = SeedStream(cfg.seed)
@@ -181,7 +176,7 @@ class PackedPPOTrainer:
         overrides: the job's command-line overrides, kept in every seed's ``config.yaml``.
 
     Before any env is built, the config is validated and every seed's directory checked as
-    a single run's is (:func:`~torchrl_varcur.trainers.run_dir.check_run_dir`), and a resume
+    a single run's is (:func:`~torchrl_varcur.records.run_dir.check_run_dir`), and a resume
     needs the pack's checkpoint.
     """
 
@@ -247,6 +242,12 @@ class PackedPPOTrainer:
         """Each seed's directory as a single run's, then the pack's checkpoint (the resume state)."""
         cfg = self.cfg
         resume = bool(cfg.resume)
+        if has_record(self.job_dir):
+            raise ConfigError(
+                f"{self.job_dir} holds a single run ({CONFIG}, {SUMMARY} or {CHECKPOINT}), "
+                "not a pack: a pack cannot use it; resume it with seeds=1, or choose another "
+                "directory"
+            )
         states = []
         for seed_cfg in seed_cfgs:
             config = OmegaConf.to_container(OmegaConf.structured(seed_cfg), enum_to_str=True)
@@ -304,6 +305,15 @@ class PackedPPOTrainer:
         return RunDirState(self.status, self.state)
 
     # ---- the loop -----------------------------------------------------------------------
+    @property
+    def stopped_seeds(self) -> dict[int, str]:
+        """The seeds that stopped (seed -> why), in this attempt or one before it."""
+        if self.status == "complete" and self.state is not None:
+            saved = [m["stopped"] for m in self.state["members"]]
+        else:
+            saved = [m.stopped for m in self.members]
+        return {s: why for s, why in zip(self.seeds, saved, strict=True) if why is not None}
+
     @property
     def live(self) -> list[PackMember]:
         """The seeds still training."""
@@ -479,6 +489,7 @@ class PackedPPOTrainer:
         log.warning("seed %d stopped: %s", member.cfg.seed, err)
         member.stopped = str(err)
         write_error(member.run_dir, err)
+        member.record_stop(err)
         if self._cycle_start is not None:
             self._restore_cycle_start(member)
         self.policy.frozen[member.index] = True
@@ -536,6 +547,7 @@ class PackedPPOTrainer:
                     "stopped": m.stopped,
                     "stream": m.stream.state,
                     "attempts": m.attempts,
+                    "warnings": m.warnings,
                 }
                 for m in self.members
             ],
@@ -563,6 +575,7 @@ class PackedPPOTrainer:
             member.cycle, member.wall_time = state["cycle"], state["wall_time"]
             member.stopped = saved["stopped"]
             member.attempts = list(saved.get("attempts", []))
+            member.warnings = list(saved.get("warnings", []))
             member.stream.state = saved["stream"]
             if member.stopped is not None:
                 self.policy.frozen[member.index] = True
@@ -591,4 +604,4 @@ def _check_shared_buffers(losses) -> None:
                     raise ValueError(f"the seeds' losses differ in buffer {key!r}: cannot pack")
 
 
-__all__ = ["PackMember", "PackedPPOTrainer", "has_pack_record", "pack_seeds", "seed_run_dir"]
+__all__ = ["PackMember", "PackedPPOTrainer", "pack_seeds", "seed_run_dir"]

@@ -26,15 +26,24 @@ from torchrl.objectives import ValueEstimators
 
 from torchrl_varcur.envs.suite import EPISODE_STEPS
 from torchrl_varcur.envs.transforms import RunningObservationNorm
+from torchrl_varcur.errors import NonFiniteError
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.objectives import ClipPPOVarianceLoss, realise
 from torchrl_varcur.objectives.variants import Signal
-from torchrl_varcur.trainers.checkpoint import (
+from torchrl_varcur.records.files import (
     CheckpointError,
     atomic_torch_save,
     atomic_write_json,
     atomic_write_text,
     load_checkpoint,
+)
+from torchrl_varcur.records.metrics import MetricsTable, plot_learning_curve
+from torchrl_varcur.records.run_dir import (
+    RunDirState,
+    check_run_dir,
+    is_complete,
+    read_record_config,
+    read_summary,
 )
 from torchrl_varcur.trainers.config import validate_config
 from torchrl_varcur.trainers.env_factory import (
@@ -44,16 +53,8 @@ from torchrl_varcur.trainers.env_factory import (
     find_transform,
     make_transformed_env,
 )
-from torchrl_varcur.trainers.metrics import MetricsTable, plot_learning_curve
 from torchrl_varcur.trainers.outcomes import episode_outcomes, signal_by_place
 from torchrl_varcur.trainers.provenance import provenance
-from torchrl_varcur.trainers.run_dir import (
-    RunDirState,
-    check_run_dir,
-    is_complete,
-    read_record_config,
-    read_summary,
-)
 from torchrl_varcur.trainers.schema import TrainConfig
 from torchrl_varcur.variance.rnd import make_rnd
 
@@ -141,10 +142,6 @@ def evaluation_row(td: TensorDictBase) -> dict[str, float]:
     return {"eval_return": episode_return, **episode_outcomes(td, prefix="eval_")}
 
 
-class NonFiniteError(RuntimeError):
-    """A non-finite loss, parameter or observation; the run stops at the last good checkpoint."""
-
-
 def library_versions() -> dict[str, str]:
     """Versions of the libraries that shape a result."""
     import mujoco
@@ -223,7 +220,7 @@ class PPOTrainer:
         overrides: the job's command-line overrides, kept in the run's ``config.yaml``.
 
     Before any env is built, the config is validated and the run directory checked
-    (:func:`~torchrl_varcur.trainers.run_dir.check_run_dir`): a resume must have the
+    (:func:`~torchrl_varcur.records.run_dir.check_run_dir`): a resume must have the
     checkpoint's config, a fresh run an empty directory.
     """
 
@@ -279,6 +276,7 @@ class PPOTrainer:
         self.cycle, self.frames, self.wall_time = 0, 0, 0.0
         self.logger = None
         self.attempts: list[dict] = []  # provenance() of each attempt that trained the run
+        self.warnings: list[str] = []  # what a finite but diverging run looked like
 
     @classmethod
     def from_checkpoint(cls, path) -> PPOTrainer:
@@ -337,7 +335,11 @@ class PPOTrainer:
         batches = iter(collector)
         try:
             while self.cycle < cfg.cycles:
-                rollout, losses, timings = train_cycle(self, batches)
+                try:
+                    rollout, losses, timings = train_cycle(self, batches)
+                except NonFiniteError as err:
+                    self.record_stop(err)
+                    raise
                 self.frames += rollout.numel()
                 self.wall_time = time.perf_counter() - started
                 row = self._cycle_row(rollout, losses, timings=timings)
@@ -456,12 +458,47 @@ class PPOTrainer:
         row.update({names.get(k, k): v for k, v in episode_outcomes(rollout).items()})
         row.update(signal_by_place(rollout))  # decoy tasks: the signal at decoy, goal, elsewhere
         row.update(losses)
+        self._check_divergence(row)
         for key in self.eval_keys:
             row.setdefault(key, math.nan)
         return row
 
+    #: A loss term this large (the rewards are scaled, the advantages z-scored) means the
+    #: run is diverging while staying finite (e.g. ppo.lr=1e3: weights ~1e4, loss_critic ~1e8).
+    DIVERGENCE = 1e6
+
+    def _check_divergence(self, row: dict) -> None:
+        for key, value in row.items():
+            if key.startswith("loss_") and abs(value) > self.DIVERGENCE and not self.warnings:
+                message = (
+                    f"cycle {row['cycle']}: {key} = {value:.3g} (> {self.DIVERGENCE:g}): the "
+                    "run is diverging (too large a learning rate?)"
+                )
+                log.warning("%s: %s", self.run_dir, message)
+                self.warnings.append(message)
+
+    def record_stop(self, err: BaseException) -> None:
+        """``summary.json`` of a run that stopped (``complete: false``, ``stopped``: why and
+        at which cycle), beside its ``error.txt``; its last good checkpoint stays."""
+        cfg = self.cfg
+        atomic_write_json(
+            self.summary_path,
+            {
+                "complete": False,
+                "stopped": str(err),
+                "cycle": self.cycle,
+                "variant": self.spec.variant,
+                "form": self.spec.form,
+                "env": cfg.env.label(),
+                "seed": cfg.seed,
+                "warnings": self.warnings,
+                "provenance": self.attempts,
+            },
+        )
+
     def _state(self) -> dict:
         return {
+            "warnings": self.warnings,
             "cycle": self.cycle,
             "frames": self.frames,
             "wall_time": self.wall_time,
@@ -515,6 +552,7 @@ class PPOTrainer:
             state["wall_time"],
         )
         self.attempts = list(state.get("attempts", []))  # none in records made before them
+        self.warnings = list(state.get("warnings", []))
 
     def _make_logger(self, state):
         backend = self.cfg.logger.backend.value
@@ -573,6 +611,7 @@ class PPOTrainer:
             **final_eval,  # final_eval_return, final_eval_success, and the task's outcomes
             "versions": library_versions(),
             "provenance": self.attempts,  # the code and machine of every attempt
+            "warnings": self.warnings,  # e.g. a diverging loss
         }
         plot_learning_curve(
             self.metrics.rows,

@@ -12,16 +12,16 @@ across groups. The ``variant`` and ``form`` groups are the Python tables of
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from omegaconf import MISSING
 
+from torchrl_varcur.checks import check_integer, check_number
 from torchrl_varcur.envs.suite import TASKS
 from torchrl_varcur.modules.models import POLICIES
-from torchrl_varcur.objectives.variants import Choice, Form, Variant
-from torchrl_varcur.objectives.variants import register_configs as _register_tables
+from torchrl_varcur.objectives.variants import FORMS, KAPPA, VARIANTS, Choice, Form, Variant
+from torchrl_varcur.records.labels import env_label
 
 PandaTask = Choice("PandaTask", [(name, name) for name in TASKS])
 Policy = Choice("Policy", [(name, name) for name in POLICIES])
@@ -51,41 +51,8 @@ class LoggerBackend(Choice):
     none = "none"
 
 
-def _integer(value, what: str, low: int = 1) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{what} must be an integer >= {low}, got {value!r}")
-
-
-def _number(value, what: str, *, low=None, high=None, strict_low=False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{what} must be a finite number, got {value!r}")
-    if low is not None and (value < low or (strict_low and value == low)):
-        raise ValueError(f"{what} must be {'>' if strict_low else '>='} {low}, got {value!r}")
-    if high is not None and value > high:
-        raise ValueError(f"{what} must be <= {high}, got {value!r}")
-
-
 #: The decoy tasks' own keys (spec section 11), passed to ``PandaReachDecoy``.
 DECOY_KEYS = ("delta", "delta_sparse", "decoy_distance", "goal_distance", "min_angle")
-
-
-def env_label(name: str, params: dict | None = None) -> str:
-    """``name``, with the decoy keys that differ from the task's defaults, e.g.
-    ``PandaReachDecoyDense[delta=0.03]``: runs on a changed task are never filed as the task."""
-    from torchrl_varcur.envs.tasks import DECOY_DEFAULTS
-
-    changed = [
-        f"{k}={_plain_value(v)}"
-        for k, v in (params or {}).items()
-        if v is not None
-        and k in DECOY_DEFAULTS
-        and _plain_value(v) != _plain_value(DECOY_DEFAULTS[k])
-    ]
-    return f"{name}[{','.join(changed)}]" if changed else name
-
-
-def _plain_value(v):
-    return [float(x) for x in v] if isinstance(v, (list, tuple)) else float(v)
 
 
 @dataclass
@@ -104,7 +71,7 @@ class EnvConfig:
 
     def __post_init__(self):
         self.name = PandaTask.parse(self.name, "env.name")
-        _integer(self.num_threads, "env.num_threads")
+        check_integer(self.num_threads, "env.num_threads")
         given = [k for k in DECOY_KEYS if getattr(self, k) is not None]
         if given and "Decoy" not in self.name.value:
             raise ValueError(
@@ -158,7 +125,7 @@ class PPOConfig:
     adam_eps: float = 1e-5
     gamma: float = 0.99
     lmbda: float = 0.95
-    kappa: float = 0.99
+    kappa: float = KAPPA
     clip_epsilon: float = 0.2
     critic_coeff: float = 0.5
     clip_value: float | None = 0.2
@@ -177,22 +144,30 @@ class PPOConfig:
 
     def __post_init__(self):
         for key in ("frames_per_cycle", "epochs", "minibatch_size"):
-            _integer(getattr(self, key), f"ppo.{key}")
-        _number(self.lr, "ppo.lr", low=0, strict_low=True)
-        _number(self.adam_eps, "ppo.adam_eps", low=0, strict_low=True)
+            check_integer(getattr(self, key), f"ppo.{key}")
+        if self.frames_per_cycle % self.minibatch_size:
+            # A short last minibatch would take a full Adam step on a few samples; TorchRL's
+            # samplers would drop or keep it by option. Refused: pick sizes that divide.
+            raise ValueError(
+                f"ppo.frames_per_cycle ({self.frames_per_cycle}) must be a multiple of "
+                f"ppo.minibatch_size ({self.minibatch_size}): the last minibatch would hold "
+                f"{self.frames_per_cycle % self.minibatch_size} samples and take a full step"
+            )
+        check_number(self.lr, "ppo.lr", low=0, strict_low=True)
+        check_number(self.adam_eps, "ppo.adam_eps", low=0, strict_low=True)
         for key in ("gamma", "lmbda", "kappa"):
-            _number(getattr(self, key), f"ppo.{key}", low=0, high=1)
-        _number(self.clip_epsilon, "ppo.clip_epsilon", low=0, strict_low=True)
-        _number(self.critic_coeff, "ppo.critic_coeff", low=0)
+            check_number(getattr(self, key), f"ppo.{key}", low=0, high=1)
+        check_number(self.clip_epsilon, "ppo.clip_epsilon", low=0, strict_low=True)
+        check_number(self.critic_coeff, "ppo.critic_coeff", low=0)
         for key in ("clip_value", "max_grad_norm"):
             if getattr(self, key) is not None:
-                _number(getattr(self, key), f"ppo.{key}", low=0, strict_low=True)
+                check_number(getattr(self, key), f"ppo.{key}", low=0, strict_low=True)
         self.policy = Policy.parse(self.policy, "ppo.policy")
         self.advantage_norm_scope = AdvantageScope.parse(
             self.advantage_norm_scope, "ppo.advantage_norm_scope"
         )
         self.eval_action = EvalAction.parse(self.eval_action, "ppo.eval_action")
-        _number(self.policy_out_gain, "ppo.policy_out_gain", low=0, strict_low=True)
+        check_number(self.policy_out_gain, "ppo.policy_out_gain", low=0, strict_low=True)
         if (self.obs_norm_every_step or self.obs_norm_raw_reset) and not self.obs_norm:
             raise ValueError("ppo.obs_norm_every_step / obs_norm_raw_reset need ppo.obs_norm=true")
         cells = list(self.num_cells)
@@ -236,7 +211,7 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self):
-        _integer(self.seed, "seed", low=0)
+        check_integer(self.seed, "seed", low=0)
         for key in (
             "seeds",
             "cycles",
@@ -246,7 +221,7 @@ class TrainConfig:
             "checkpoint_every",
             "torch_threads",
         ):
-            _integer(getattr(self, key), key)
+            check_integer(getattr(self, key), key)
         if not isinstance(self.resume, (bool, str)):
             raise ValueError(f"resume must be true, false or a run directory, got {self.resume!r}")
         if not isinstance(self.progress, bool):
@@ -266,6 +241,9 @@ def register_configs(store=None) -> None:
 
     store = store or ConfigStore.instance()
     store.store(name="train_config", node=TrainConfig)
-    _register_tables(store)
+    for name, variant in VARIANTS.items():
+        store.store(group="variant", name=name, node=variant)
+    for name, form in FORMS.items():
+        store.store(group="form", name=name, node=form)
     if not OmegaConf.has_resolver("resume_dir"):
         OmegaConf.register_new_resolver("resume_dir", resume_dir)

@@ -1,6 +1,7 @@
 """Atomic files: write to a temporary file in the same directory, then ``os.replace``.
 
 A crash mid-write leaves the previous file intact, so the last good checkpoint survives.
+Checkpoints are torch's files: torch is imported only to write or read one.
 """
 
 from __future__ import annotations
@@ -10,21 +11,12 @@ import os
 import pathlib
 import tempfile
 
-import torch
+from torchrl_varcur.errors import CheckpointError, RunDirError
 
 # mkstemp creates files readable by their owner only; a run's files get the usual mode.
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 _FILE_MODE = 0o666 & ~_UMASK
-
-
-class RunDirError(OSError):
-    """A run's file could not be written (read-only directory, full disk, ...): the message
-    names the file and the operating system's reason."""
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be loaded (missing, truncated, corrupt)."""
 
 
 def _atomic_write(path: pathlib.Path, write) -> None:
@@ -50,6 +42,24 @@ def _atomic_write(path: pathlib.Path, write) -> None:
         raise
 
 
+def check_writable(path) -> None:
+    """Raise :class:`RunDirError` (``cannot write <path>: <reason>``) unless ``path`` can be
+    written: its nearest existing ancestor is a writable directory and ``path`` itself is
+    not a directory. For outputs named before long work (an evaluation's ``out=``)."""
+    import errno
+
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise RunDirError(errno.EISDIR, f"cannot write {path}: it is a directory")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise RunDirError(errno.ENOTDIR, f"cannot write {path}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunDirError(errno.EACCES, f"cannot write {path}: {parent} is not writable")
+
+
 def _os_error(err: BaseException) -> OSError | None:
     """The OSError behind ``err`` (torch wraps them in RuntimeError), if any."""
     while err is not None:
@@ -61,6 +71,8 @@ def _os_error(err: BaseException) -> OSError | None:
 
 def atomic_torch_save(obj, path) -> None:
     """``torch.save`` that never leaves a half-written file at ``path``."""
+    import torch
+
     _atomic_write(path, lambda f: torch.save(obj, f))
 
 
@@ -85,6 +97,8 @@ def load_checkpoint(path) -> dict:
 
     Raises :class:`CheckpointError` naming the file when it is missing, truncated or corrupt.
     """
+    import torch
+
     path = pathlib.Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -99,3 +113,15 @@ def load_checkpoint(path) -> dict:
     ):  # a run's checkpoint (its loss) or a pack's (its members)
         raise CheckpointError(f"{path} is not a torchrl_varcur checkpoint")
     return state
+
+
+__all__ = [
+    "CheckpointError",
+    "RunDirError",
+    "atomic_torch_save",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "check_writable",
+    "load_checkpoint",
+]

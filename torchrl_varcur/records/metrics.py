@@ -6,7 +6,7 @@ import csv
 import io
 import math
 
-from torchrl_varcur.trainers.checkpoint import atomic_write_bytes, atomic_write_text
+from torchrl_varcur.records.files import atomic_write_bytes, atomic_write_text
 
 # Columns that measure the machine rather than the run: excluded from determinism checks.
 TIMING_COLUMNS = ("wall_time", "fps")

@@ -18,12 +18,16 @@ import traceback
 
 from omegaconf import OmegaConf
 
-from torchrl_varcur.trainers.checkpoint import CheckpointError, atomic_write_text, load_checkpoint
+from torchrl_varcur.errors import CheckpointError, ConfigError, SummaryError
+from torchrl_varcur.records.files import atomic_write_text, load_checkpoint
 
 SUMMARY = "summary.json"
 CONFIG = "config.yaml"
 CHECKPOINT = "checkpoints/last.pt"
 ERROR = "error.txt"
+#: A pack's own checkpoint in its job directory; its seeds' runs are in ``seed=<s>/``.
+PACK_CHECKPOINT = "checkpoints/pack.pt"
+PACK_SEED_DIR = "seed={}"
 
 # What a run's config.yaml holds beside its config: what it computed (``realised``), its
 # job's overrides and, for a seed of a pack, the pack's seeds and its index. Derived, written by the trainer, ignored when the file is read as a config.
@@ -39,10 +43,6 @@ NUMBER_NEUTRAL_KEYS = (
     "logger.",
     "cycles",
 )
-
-
-class SummaryError(ValueError):
-    """A ``summary.json`` that cannot be read."""
 
 
 def read_summary(run_dir) -> dict | None:
@@ -77,6 +77,19 @@ def has_record(run_dir) -> bool:
     """Whether ``run_dir`` holds a run's record (its config, summary or checkpoint)."""
     run_dir = pathlib.Path(run_dir)
     return any((run_dir / name).is_file() for name in (CONFIG, SUMMARY, CHECKPOINT))
+
+
+def pack_seed_dirs(job_dir) -> list[pathlib.Path]:
+    """The seeds' run directories of a pack in ``job_dir`` that hold a record, by seed."""
+    job_dir = pathlib.Path(job_dir)
+    found = [d for d in job_dir.glob(PACK_SEED_DIR.format("*")) if has_record(d)]
+    return sorted(found, key=lambda d: int(d.name.partition("=")[2] or 0))
+
+
+def holds_pack(job_dir) -> bool:
+    """Whether ``job_dir`` holds (part of) a pack of seeds: its checkpoint or a seed's record."""
+    job_dir = pathlib.Path(job_dir)
+    return (job_dir / PACK_CHECKPOINT).is_file() or bool(pack_seed_dirs(job_dir))
 
 
 def read_record_config(run_dir) -> dict | None:
@@ -157,10 +170,15 @@ def check_run_dir(run_dir, config: dict, resume: bool) -> RunDirState:
     Refusals are ``ConfigError`` before any work: a differing config (every key named), a
     corrupt checkpoint or summary, ``cycles`` changed once the run reached either end.
     """
-    from torchrl_varcur.trainers.config import ConfigError
-
     run_dir = pathlib.Path(run_dir)
     ckpt = run_dir / CHECKPOINT
+    if holds_pack(run_dir):
+        seeds = [d.name for d in pack_seed_dirs(run_dir)]
+        raise ConfigError(
+            f"{run_dir} holds a pack of seeds ({', '.join(seeds) or PACK_CHECKPOINT}), not a "
+            "single run: resume it with the pack's own seed and seeds=K, or choose another "
+            "hydra.run.dir"
+        )
     try:
         summary = read_summary(run_dir)
     except SummaryError as err:
@@ -221,9 +239,10 @@ def _record_files(run_dir: pathlib.Path) -> list[str]:
 
 def discard_attempt(run_dir) -> None:
     """Remove what Hydra wrote for a refused attempt into a directory that held no run
-    (``.hydra/``, ``train.log``), and the directory if nothing else is there."""
+    (``.hydra/``, ``train.log``). The directory itself stays: it may be the user's own
+    (Hydra creates it before any check can run, so who made it cannot be told)."""
     run_dir = pathlib.Path(run_dir)
-    if not run_dir.is_dir() or has_record(run_dir):
+    if not run_dir.is_dir() or has_record(run_dir) or holds_pack(run_dir):
         return
     hydra_dir = run_dir / ".hydra"
     if hydra_dir.is_dir():
@@ -231,8 +250,6 @@ def discard_attempt(run_dir) -> None:
             path.unlink()
         hydra_dir.rmdir()
     (run_dir / "train.log").unlink(missing_ok=True)
-    if not any(run_dir.iterdir()):
-        run_dir.rmdir()
 
 
 def write_error(run_dir, err: BaseException) -> None:
@@ -256,17 +273,32 @@ def read_error(run_dir) -> str | None:
 
 
 def restore_hydra_record(run_dir) -> None:
-    """Rewrite ``.hydra/config.yaml`` and ``overrides.yaml`` from the run's own record, after a
-    refused attempt let Hydra write its own there."""
+    """Rewrite ``.hydra/config.yaml``, ``overrides.yaml`` and the task overrides in
+    ``hydra.yaml`` from the run's own record, after a refused attempt let Hydra write its own
+    there. A pack's job directory is restored from its first seed's record (with the pack's
+    first seed). An unreadable record leaves the files as they are (the refusal names it)."""
     run_dir = pathlib.Path(run_dir)
-    record = read_record_config(run_dir)
+    try:
+        record = read_record_config(run_dir)
+        if record is None and holds_pack(run_dir):
+            record = read_record_config(pack_seed_dirs(run_dir)[0])
+            if record is not None and record.get("pack"):
+                record["seed"] = record["pack"]["seeds"][0]
+    except Exception:  # a corrupt record: the refusal already said so
+        return
     if record is None:
         return
     overrides = record.get("overrides")
     record = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
     hydra_dir = run_dir / ".hydra"
     atomic_write_text(hydra_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(record)))
-    if overrides is not None:
-        atomic_write_text(
-            hydra_dir / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides))
-        )
+    if overrides is None:
+        return
+    atomic_write_text(hydra_dir / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
+    hydra_yaml = hydra_dir / "hydra.yaml"
+    try:
+        hydra_cfg = OmegaConf.load(hydra_yaml)
+        hydra_cfg.hydra.overrides.task = list(overrides)
+    except Exception:  # absent or not Hydra's: nothing to restore there
+        return
+    atomic_write_text(hydra_yaml, OmegaConf.to_yaml(hydra_cfg))

@@ -1,0 +1,42 @@
+"""Every error the package raises on purpose, in one place (no torch, no Hydra).
+
+Each names what was wrong and what to do instead; the training app exits with code 2 for a
+refusal before any work (``ConfigError``), 1 for a run that failed or stopped.
+"""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A training config that cannot run; the message names the key and the valid choices."""
+
+
+class RunDirError(OSError):
+    """A run's file could not be written (read-only directory, full disk, ...): the message
+    names the file and the operating system's reason."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded (missing, truncated, corrupt)."""
+
+
+class SummaryError(ValueError):
+    """A ``summary.json`` that cannot be read."""
+
+
+class NonFiniteError(RuntimeError):
+    """A non-finite loss, parameter or observation; the run stops at the last good checkpoint."""
+
+
+class PlanError(ValueError):
+    """A ``study.yaml`` that does not describe a study, or a checkout that is not its code."""
+
+
+__all__ = [
+    "CheckpointError",
+    "ConfigError",
+    "NonFiniteError",
+    "PlanError",
+    "RunDirError",
+    "SummaryError",
+]

@@ -52,8 +52,7 @@ from torchrl.objectives.value import GAE
 
 from torchrl_varcur.envs import copy_seeds, load
 from torchrl_varcur.modules import make_actor, make_critic
-from torchrl_varcur.trainers import PPOTrainer, register_configs
-from torchrl_varcur.trainers.packed import PackedPPOTrainer
+from torchrl_varcur.trainers import VarianceTrainer, register_configs
 from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
 
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
@@ -66,15 +65,13 @@ def ours(cfg) -> tuple[float, dict, float]:
     """Frames/s of a whole ``fit`` (seed-frames/s of a pack: every seed's frames), seconds per
     cycle in each stage, and mean seconds per cycle."""
     with tempfile.TemporaryDirectory() as run_dir, StageTimer() as timer:
-        packed = cfg.seeds > 1
-        trainer = (PackedPPOTrainer if packed else PPOTrainer)(cfg, run_dir)
+        trainer = VarianceTrainer(cfg, run_dir)
         time_trainer_stages(trainer, timer)
         start = time.perf_counter()
         trainer.fit()
         elapsed = time.perf_counter() - start
-        members = trainer.members if packed else [trainer]
-        rows = members[0].metrics.rows
-        frames = sum(m.frames for m in members)
+        rows = trainer.runs[0].metrics.rows
+        frames = sum(r.frames for r in trainer.runs)
     collect = sum(r["time_collect"] for r in rows)
     rest = collect - timer.totals["env step (all)"] - timer.totals["policy inference"]
     stages = {}
@@ -270,7 +267,7 @@ def main() -> None:
     print(
         f"ppo={args.ppo} env={args.env}: {cfg.num_envs} envs, {frames} frames per cycle, {args.cycles} cycles"
     )
-    print(f"  ours (PPOTrainer, batched env)               {ours_fps:8.0f} frames/s")
+    print(f"  ours (VarianceTrainer, batched)             {ours_fps:8.0f} frames/s")
     label = "ParallelEnv" if args.parallel else "SerialEnv"
     print(f"  stock TorchRL (DMControlWrapper + {label:<11s}) {stock_fps:8.0f} frames/s")
     print(f"  ratio ours / stock: {ours_fps / stock_fps:.1f} x")

@@ -11,7 +11,8 @@ same ``hydra.sweep.dir`` finishes it; a failing job writes ``error.txt`` to its 
 the other jobs go on.
 
 ``seeds=K`` (K > 1) trains seeds ``seed .. seed + K - 1`` as one pack in this process, each in
-its own run directory ``seed=<s>/`` under the job's (spec section 12; ``PackedPPOTrainer``).
+its own run directory ``seed=<s>/`` under the job's (spec section 12). One trainer,
+``VarianceTrainer``, runs both.
 """
 
 from __future__ import annotations
@@ -35,9 +36,8 @@ from torchrl_varcur.records.run_dir import (
     restore_hydra_record,
     write_error,
 )
-from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer, register_configs
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, VarianceTrainer, register_configs
 from torchrl_varcur.trainers.cli import quote_path_overrides, unwritable_output
-from torchrl_varcur.trainers.packed import PackedPPOTrainer
 
 log = logging.getLogger("train")
 register_configs()  # the schema, the variant / form tables and the resume_dir resolver
@@ -59,8 +59,7 @@ def main(cfg: DictConfig) -> float | None:
             pathlib.Path(cfg.resume).resolve() != pathlib.Path(run_dir).resolve()
         ):
             raise ConfigError(f"resume={cfg.resume} but hydra.run.dir={run_dir}: give one of them")
-        trainer_class = PackedPPOTrainer if packed else PPOTrainer
-        trainer = trainer_class(cfg, run_dir, overrides=list(hydra_cfg.overrides.task))
+        trainer = VarianceTrainer(cfg, run_dir, overrides=list(hydra_cfg.overrides.task))
     except (ConfigError, RunDirError) as err:  # refused before any work
         if had_record:
             restore_hydra_record(run_dir)  # Hydra wrote this attempt's .hydra/ over the run's

@@ -12,9 +12,9 @@ from omegaconf import OmegaConf
 
 from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.records.files import RunDirError, check_writable
-from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, PackedPPOTrainer, PPOTrainer
 from torchrl_varcur.trainers.cli import quote_path_overrides, unwritable_output
-from torchrl_varcur.trainers.packed import PackedPPOTrainer, seed_run_dir
+from torchrl_varcur.trainers.engines import seed_run_dir
 
 from .test_integrity import _train
 from .test_trainer import ROOT, make_cfg
@@ -157,7 +157,7 @@ def test_12_a_stopped_seed_fails_the_pack_now_and_on_every_rerun(tmp_path):
             terms.set("loss_critic", terms.get("loss_critic") * torch.tensor([1.0, float("nan")]))
         return terms
 
-    pack._loss_step = poisoned
+    pack.engine._loss_step = poisoned
     pack.fit()
     summary = json.loads((seed_run_dir(tmp_path, 1) / "summary.json").read_text())
     assert summary["complete"] is False and "cycle 1: non-finite" in summary["stopped"]

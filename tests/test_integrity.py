@@ -20,7 +20,7 @@ from .test_trainer import ATTEMPT_KEYS, ROOT, SMALL, comparable, make_cfg, same_
 @pytest.fixture
 def no_envs(monkeypatch):
     """Fail the test if an env is built (errors must come before any work)."""
-    import torchrl_varcur.trainers.ppo as ppo_module
+    import torchrl_varcur.trainers.engines as ppo_module
 
     def forbidden(*args, **kwargs):
         raise AssertionError("an env was built before the attempt was refused")
@@ -129,8 +129,8 @@ def test_a_moved_run_logs_into_its_own_directory(finished, tmp_path):
     state = PPOTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run)
     state.run_state.checkpoint["cycle"] = 1  # as if killed after cycle 1: one to redo
     state._restore(state.run_state.checkpoint)
-    state.logger = state._make_logger(state.run_state.checkpoint)
-    state._log_row({"cycle": 1, "frames": 512, "cycle_reward": -1.0})
+    state.logger = state.make_logger(state.run_state.checkpoint)
+    state.record_row({"cycle": 1, "frames": 512, "cycle_reward": -1.0})
     assert {p: p.read_text() for p in source_logs} == before
     assert any((run / "logs").rglob("cycle_reward.csv"))
 
@@ -202,14 +202,14 @@ def test_a_killed_run_s_logger_files_hold_each_step_once(tmp_path):
     reference = PPOTrainer(make_cfg(*overrides), tmp_path / "ref")
     reference.fit()
     killed = PPOTrainer(make_cfg(*overrides), tmp_path / "run")
-    log_row = killed._log_row
+    record_row = killed.record_row
 
     def crash_after_cycle_3(row):
-        log_row(row)
+        record_row(row)
         if row["cycle"] == 2:
             raise KeyboardInterrupt
 
-    killed._log_row = crash_after_cycle_3
+    killed.record_row = crash_after_cycle_3  # the run's: one seed's attributes are its run's
     with pytest.raises(KeyboardInterrupt):
         killed.fit()
     PPOTrainer(make_cfg(*overrides, "resume=true"), tmp_path / "run").fit()

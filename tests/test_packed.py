@@ -46,10 +46,10 @@ from torchrl_varcur.objectives import VARIANTS
 from torchrl_varcur.records.files import CheckpointError, load_checkpoint
 from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.records.run_dir import DERIVED_KEYS, read_record_config
-from torchrl_varcur.trainers import ConfigError, PPOTrainer
+from torchrl_varcur.trainers import ConfigError, PackedPPOTrainer, PPOTrainer
+from torchrl_varcur.trainers.components import env_options
+from torchrl_varcur.trainers.engines import seed_run_dir
 from torchrl_varcur.trainers.env_factory import make_transformed_env
-from torchrl_varcur.trainers.packed import PackedPPOTrainer, seed_run_dir
-from torchrl_varcur.trainers.ppo import env_options
 
 RESULTS = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
 
@@ -239,7 +239,7 @@ def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form
                     estimated[k].get(key), rollout.get(key), rtol=1e-5, atol=1e-6
                 )
         torch.set_rng_state(state)
-        losses = single.optimise(rollout)
+        (losses,) = single.optimise(rollout)  # one seed: one row of means
         assert pack_losses[k].keys() == losses.keys()
         for key, value in losses.items():
             assert math.isclose(pack_losses[k][key], value, rel_tol=1e-5, abs_tol=1e-6), key
@@ -329,7 +329,7 @@ def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
         assert a.keys() <= b.keys()
         for key, value in a.items():
             assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
-    with pytest.raises(ConfigError, match="seeds=1 is PPOTrainer"):
+    with pytest.raises(ConfigError, match="a pack has seeds >= 2"):
         PackedPPOTrainer(make_cfg("seeds=1"), tmp_path / "p")
 
 
@@ -445,7 +445,7 @@ def test_a_seed_going_nan_stops_alone(tmp_path):
             terms.set("loss_critic", terms.get("loss_critic") * bad)
         return terms
 
-    pack._loss_step = poisoned
+    pack.engine._loss_step = poisoned
     summaries = pack.fit()
     assert [s["seed"] for s in summaries] == [0, 2]
     failed = seed_run_dir(tmp_path, 1)

@@ -261,7 +261,7 @@ def test_non_finite_observation_names_the_entry(tmp_path):
 )
 def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, monkeypatch):
     # (Unknown choices of typed fields fail earlier still, as Hydra composes: test_conf.py.)
-    import torchrl_varcur.trainers.ppo as ppo_module
+    import torchrl_varcur.trainers.engines as ppo_module
 
     def forbidden(*args, **kwargs):
         raise AssertionError("an env was built before the config was validated")

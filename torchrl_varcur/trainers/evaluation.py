@@ -9,7 +9,7 @@ from statsmodels.stats.proportion import proportion_confint
 from statsmodels.stats.weightstats import DescrStatsW
 
 from torchrl_varcur.trainers.env_factory import EPISODE_REWARD
-from torchrl_varcur.trainers.ppo import PPOTrainer
+from torchrl_varcur.trainers.trainer import VarianceTrainer
 
 VIDEO_FORMATS = (".gif", ".mp4")
 
@@ -28,7 +28,7 @@ def evaluate_checkpoint(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if video is not None and pathlib.Path(video).suffix not in VIDEO_FORMATS:
         raise ValueError(f"video must end in {' or '.join(VIDEO_FORMATS)}, got {video}")
-    trainer = PPOTrainer.from_checkpoint(checkpoint)
+    trainer = VarianceTrainer.from_checkpoint(checkpoint)
     env = trainer.make_eval_env(episodes, seed)
     frames = []
     callback = None

@@ -69,13 +69,14 @@ class StageTimer:
 
 
 def time_trainer_stages(trainer, timer: StageTimer) -> None:
-    """Wrap a :class:`PPOTrainer`'s (or a pack's) stages: env step (physics, transforms),
-    policy, estimate, update.
+    """Wrap a :class:`~torchrl_varcur.trainers.trainer.VarianceTrainer`'s stages (its
+    engine's, one seed or a pack): env step (physics, transforms), policy, estimate, update.
 
     The policy's time counts only its calls on the training env's batch (the collector's),
     not the evaluation env's.
     """
-    env = trainer.env
+    engine = trainer.engine
+    env = engine.env
     timer.wrap(env, "step_and_maybe_reset", "env step (all)")
     timer.wrap(env.base_env, "_step", "  Panda env (IK, physics, observation)")
     timer.wrap(env.base_env, "_step_physics", "    of which MuJoCo physics")
@@ -83,10 +84,10 @@ def time_trainer_stages(trainer, timer: StageTimer) -> None:
 
     batch = env.batch_size
     timer.wrap(
-        getattr(trainer, "policy", None) or trainer.actor,  # a pack's vmapped policy
+        engine.policy,  # the actor, or a pack's batched policy
         "forward",
         "policy inference",
         when=lambda td, *a, **k: td.batch_size == batch,
     )
-    timer.wrap(trainer, "estimate", "estimators (GAE + variance)")
-    timer.wrap(trainer, "optimise", "update (ClipPPOVarianceLoss + Adam)")
+    timer.wrap(engine, "estimate", "estimators (GAE + variance)")
+    timer.wrap(engine, "optimise", "update (ClipPPOVarianceLoss + Adam)")

@@ -1,0 +1,395 @@
+"""The trainer: one loop for one seed or many (spec section 12).
+
+:meth:`VarianceTrainer.fit` reads top to bottom like a single-file PPO: collect, estimate
+(GAE and the variance signal), optimise, evaluate on schedule, record each seed's row,
+checkpoint on schedule, finish. What differs between one seed and a pack is an engine the
+trainer holds (:mod:`~torchrl_varcur.trainers.engines`: :class:`SingleSeed` or
+:class:`SeedPack`), not a second loop; what each seed writes is its
+:class:`~torchrl_varcur.trainers.run.SeedRun`'s. The pieces are TorchRL's (collector, GAE,
+``ClipPPOLoss`` through ``ClipPPOVarianceLoss``, transforms, loggers). The variance term
+enters in the engine's ``estimate`` (``loss.value_estimator``: GAE and the signal, once per
+rollout) and inside ``ClipPPOVarianceLoss`` (where it meets the advantage).
+
+Before any env is built the config is validated and each seed's directory checked against
+its record (:func:`~torchrl_varcur.records.run_dir.check_run_dir`): a fresh run needs an
+empty directory, a resume the checkpoint of the same number-changing config; a pack resumes
+from its own ``checkpoints/pack.pt``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import pathlib
+import time
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+
+from torchrl_varcur.errors import CheckpointError, ConfigError, NonFiniteError
+from torchrl_varcur.objectives import realise
+from torchrl_varcur.records.files import load_checkpoint
+from torchrl_varcur.records.run_dir import (
+    CHECKPOINT,
+    CONFIG,
+    PACK_CHECKPOINT,
+    SUMMARY,
+    RunDirState,
+    check_run_dir,
+    config_differences,
+    has_record,
+    is_complete,
+    read_summary,
+    write_error,
+)
+from torchrl_varcur.trainers.components import (
+    deterministic_rollout,
+    fmt_rate,
+    make_collector,
+    make_eval_env,
+    progress_bar,
+    train_cycle,
+)
+from torchrl_varcur.trainers.config import validate_config
+from torchrl_varcur.trainers.engines import SeedPack, SingleSeed, seed_run_dir
+from torchrl_varcur.trainers.schema import TrainConfig
+
+log = logging.getLogger(__name__)
+
+
+class VarianceTrainer:
+    """PPO with a reward-variance variant on a Panda task, for ``cfg.seeds`` seeds.
+
+    Args:
+        cfg: the composed Hydra config (``conf/config.yaml``), a plain mapping of the same
+            keys, or a :class:`~torchrl_varcur.trainers.schema.TrainConfig`; validated first.
+        run_dir: the run directory (one seed), or the job directory whose ``seed=<s>/``
+            subdirectories are the seeds' run directories (a pack, ``seeds >= 2``).
+        overrides: the job's command-line overrides, kept in each run's ``config.yaml``.
+        run_state: what the directory holds, when the caller checked it already.
+
+    With one seed, its run's attributes read through the trainer (``trainer.loss``,
+    ``trainer.actor``, ``trainer.metrics``, ...); a pack's seeds are :attr:`runs`.
+    """
+
+    def __init__(
+        self,
+        cfg: DictConfig | TrainConfig,
+        run_dir,
+        overrides=None,
+        run_state: RunDirState | None = None,
+    ):
+        self.cfg = cfg = validate_config(cfg)
+        self.spec = realise(cfg.variant, cfg.form)
+        self.job_dir = pathlib.Path(run_dir)
+        self.overrides = list(overrides) if overrides is not None else None
+        self.seeds = [cfg.seed + k for k in range(cfg.seeds)]
+        if cfg.seeds == 1:
+            found = run_state or check_run_dir(self.job_dir, self.config_dict(), bool(cfg.resume))
+            self.status, self.state = found.status, found.checkpoint
+            torch.set_num_threads(cfg.torch_threads)
+            self.engine = SingleSeed(cfg, self.spec, self.job_dir, found, self.overrides)
+        else:
+            self.status, self.state, states = self._check_pack_dirs()
+            torch.set_num_threads(cfg.torch_threads)
+            self.engine = SeedPack(cfg, self.spec, self.job_dir, self.seeds, states, self.overrides)
+        self.cycle, self.wall_time = 0, 0.0
+
+    # ---- what it holds ------------------------------------------------------------------
+    @property
+    def runs(self):
+        """Each seed's :class:`~torchrl_varcur.trainers.run.SeedRun`, in seed order."""
+        return self.engine.runs
+
+    @property
+    def members(self):
+        """A pack's seeds (:attr:`runs`)."""
+        return self.engine.runs
+
+    @property
+    def live(self):
+        """The seeds still training."""
+        return [r for r in self.runs if r.stopped is None]
+
+    @property
+    def packed(self) -> bool:
+        return self.engine.packed
+
+    @property
+    def run_state(self) -> RunDirState:
+        """What this attempt found: ``fresh``, ``resume`` or ``complete`` (with its checkpoint)."""
+        return RunDirState(self.status, self.state)
+
+    @property
+    def stopped_seeds(self) -> dict[int, str]:
+        """The seeds that stopped (seed -> why), in this attempt or one before it."""
+        if self.status == "complete" and self.state is not None and "members" in self.state:
+            saved = [m["stopped"] for m in self.state["members"]]
+        else:
+            saved = [r.stopped for r in self.runs]
+        return {s: why for s, why in zip(self.seeds, saved, strict=True) if why is not None}
+
+    #: The trainer's own attributes; with one seed, any other its run has is the run's.
+    _OWN = frozenset(
+        {"cfg", "spec", "job_dir", "overrides", "seeds", "status", "state", "engine", "cycle"}
+        | {"wall_time"}
+    )
+
+    def __setattr__(self, name: str, value) -> None:
+        engine = self.__dict__.get("engine")
+        if (
+            name not in self._OWN
+            and engine is not None
+            and not engine.packed
+            and hasattr(engine.run, name)
+        ):
+            setattr(engine.run, name, value)  # trainer.logger = ... is the run's logger
+        else:
+            object.__setattr__(self, name, value)
+
+    def __getattr__(self, name: str):
+        # One seed: its run's attributes read through the trainer, then the engine's (a pack:
+        # the engine's), as the single-run trainer's and the pack's always did.
+        engine = self.__dict__.get("engine")
+        if engine is None:
+            raise AttributeError(name)
+        if not engine.packed and hasattr(engine.run, name):
+            return getattr(engine.run, name)
+        try:
+            return getattr(engine, name)
+        except AttributeError:
+            raise AttributeError(
+                f"{type(self).__name__!r} object has no attribute {name!r}"
+            ) from None
+
+    def config_dict(self) -> dict:
+        """The config as plain values (choices as strings; a pack's ``seed`` is its first)."""
+        return OmegaConf.to_container(OmegaConf.structured(self.cfg), enum_to_str=True)
+
+    def make_eval_env(self, num_episodes: int, seed: int | None, pack=None):
+        """An evaluation env of this config (:func:`~torchrl_varcur.trainers.components.make_eval_env`)."""
+        return make_eval_env(self.cfg, num_episodes, seed, pack=pack)
+
+    def evaluation_rollout(self, env, callback=None) -> TensorDictBase:
+        """One episode per copy of ``env`` with the deterministic policy and training's frozen
+        normaliser; ``callback(env, td)`` runs after every step (``EnvBase.rollout``'s)."""
+        return deterministic_rollout(
+            env, self.engine.env, self.engine.policy, self.cfg.ppo.eval_action, callback=callback
+        )
+
+    @classmethod
+    def from_checkpoint(cls, path) -> VarianceTrainer:
+        """A one-seed trainer restored from a run's ``checkpoints/last.pt`` (a single run's,
+        or a packed seed's: the same format); its run directory is the parent's parent."""
+        path = pathlib.Path(path)
+        state = load_checkpoint(path)  # a clear error for a missing or corrupt file
+        if "members" in state:
+            raise CheckpointError(
+                f"{path} is a pack's checkpoint (seeds={len(state['members'])}): load one "
+                "seed's own, <job dir>/seed=<s>/checkpoints/last.pt, or resume the pack with "
+                "resume=true on its job directory"
+            )
+        # A packed seed's record has the pack's seeds; alone, it is one seed's run.
+        cfg = dict(state["config"], resume=True, seeds=1)
+        trainer = cls(cfg, path.parent.parent, run_state=RunDirState("resume", state))
+        trainer._restore(state)
+        return trainer
+
+    # ---- the loop -----------------------------------------------------------------------
+    def fit(self):
+        """Train every seed ``cfg.cycles`` cycles (from the checkpoint when resuming); returns
+        the summary (one seed) or the finished seeds' summaries (a pack)."""
+        if self.status == "complete":
+            log.info("%s is complete: nothing to train", self.job_dir)
+            summaries = [read_summary(r.run_dir) for r in self.runs]
+            summaries = [s for s in summaries if s is not None]
+            return summaries if self.packed else summaries[0]
+        try:
+            summaries = self._fit()
+        except BaseException as err:
+            if self.packed:  # the pack failed: every training seed records why
+                for run in self.live:
+                    write_error(run.run_dir, err)
+            raise
+        return summaries if self.packed else summaries[0]
+
+    def _fit(self) -> list[dict]:
+        cfg, state, engine = self.cfg, self.state, self.engine
+        engine.begin(fresh=state is None)
+        collector = make_collector(cfg, engine.env, engine.policy, engine.frames_per_cycle)
+        # Restore after the collector's own first reset, so the next cycle starts exactly
+        # where the checkpointed run would have.
+        if state is not None:
+            self._restore(state)
+            log.info("resumed %s at cycle %d", self.job_dir, self.cycle)
+        for run in self.live:
+            own = None if state is None else state["members"][run.index] if self.packed else state
+            run.begin_attempt(own)
+        progress = progress_bar(cfg, self.cycle)
+        started = time.perf_counter() - self.wall_time
+        batches = iter(collector)
+        try:
+            while self.cycle < cfg.cycles:
+                try:
+                    rollout, losses, timings = train_cycle(self, batches)
+                except NonFiniteError as err:  # one seed alone stops by failing
+                    self.runs[0].record_stop(err)
+                    raise
+                self.wall_time = time.perf_counter() - started
+                self.cycle += 1
+                final = self.cycle == cfg.cycles
+                evaluation = None
+                if final or self.cycle % cfg.eval_every == 0:
+                    evaluation = self.evaluate()
+                for k, run in enumerate(self.runs):
+                    if run.stopped is not None:
+                        continue
+                    part = engine.part(rollout, k)
+                    run.frames += part.numel()
+                    run.wall_time = self.wall_time
+                    row = run.cycle_row(part, losses[k], timings)
+                    run.cycle = self.cycle
+                    if evaluation is not None:
+                        row.update(evaluation[k])
+                    run.record_row(row)
+                if not self.live:
+                    break
+                if final or self.cycle % cfg.checkpoint_every == 0:
+                    self.save_checkpoint()
+                progress.update(1)
+                if not self.packed:
+                    progress.set_postfix(
+                        fps=f"{row['fps']:.0f}",
+                        reward=f"{row['cycle_reward']:.2f}",
+                        success=fmt_rate(row["eval_success"]),
+                    )
+        finally:
+            progress.close()
+            collector.shutdown()
+        if not self.live:
+            raise NonFiniteError(f"every seed of the pack in {self.job_dir} stopped")
+        if state is not None and state["cycle"] >= cfg.cycles:
+            self.save_checkpoint()  # resumed at the end: the seeds' files may predate it
+        return [run.finish() for run in self.live]
+
+    # A cycle's steps are the engine's, called through the trainer (a hook point, as TorchRL's
+    # trainers offer: wrap or replace one here and the loop uses it).
+    def _check_finite_rollout(self, rollout: TensorDictBase) -> None:
+        self.engine._check_finite_rollout(rollout)
+
+    def update_normaliser(self, rollout: TensorDictBase) -> None:
+        """Merge the rollout's raw policy inputs into the running normaliser(s)."""
+        self.engine.update_normaliser(rollout)
+
+    def estimate(self, rollout: TensorDictBase) -> TensorDictBase:
+        """Once per rollout: each seed's advantage (GAE) and variance signal, written into
+        the rollout, which is returned."""
+        return self.engine.estimate(rollout)
+
+    def optimise(self, rollout: TensorDictBase) -> list[dict[str, float]]:
+        """``epochs`` passes of shuffled minibatches; per seed, the mean of each loss term."""
+        return self.engine.optimise(rollout)
+
+    def evaluate(self) -> list[dict[str, float]]:
+        """Each seed's deterministic policy on ``eval_episodes`` fresh episodes."""
+        return self.engine.evaluate()
+
+    def save_checkpoint(self) -> None:
+        """The checkpoint, atomically: a run's ``last.pt``; a pack's ``pack.pt`` first, then
+        each training seed's ``last.pt`` (so a kill between them cannot leave two cycles)."""
+        self.engine.save_checkpoint(self.cycle, self.wall_time, self.config_dict())
+
+    def _restore(self, state: dict) -> None:
+        self.cycle, self.wall_time = self.engine.restore(state)
+        for run in self.runs:
+            run.cycle, run.wall_time = self.cycle, self.wall_time
+
+    # ---- a pack's directory ---------------------------------------------------------------
+    def _check_pack_dirs(self):
+        """Each seed's directory as a single run's, then the pack's checkpoint (the resume state)."""
+        cfg = self.cfg
+        resume = bool(cfg.resume)
+        pack_path = self.job_dir / PACK_CHECKPOINT
+        if has_record(self.job_dir):
+            raise ConfigError(
+                f"{self.job_dir} holds a single run ({CONFIG}, {SUMMARY} or {CHECKPOINT}), "
+                "not a pack: a pack cannot use it; resume it with seeds=1, or choose another "
+                "directory"
+            )
+        states = []
+        for seed in self.seeds:
+            seed_cfg = dataclasses.replace(cfg, seed=seed)
+            config = OmegaConf.to_container(OmegaConf.structured(seed_cfg), enum_to_str=True)
+            run_dir = seed_run_dir(self.job_dir, seed)
+            # A seed with no record yet (a pack killed while writing its seeds' configs) is
+            # fresh, whatever the attempt's resume.
+            found = check_run_dir(run_dir, config, resume and has_record(run_dir))
+            states.append(RunDirState(found.status))  # the pack's checkpoint is the state
+        if not pack_path.is_file():
+            if resume and not any(has_record(seed_run_dir(self.job_dir, s)) for s in self.seeds):
+                raise ConfigError(
+                    f"resume=true, but {self.job_dir} holds no pack ({PACK_CHECKPOINT}, the "
+                    "seeds' records): nothing to resume; check the path, or drop resume"
+                )
+            if any(s.status != "fresh" for s in states):
+                raise ConfigError(
+                    f"{self.job_dir} holds seeds' checkpoints but no pack checkpoint "
+                    f"({PACK_CHECKPOINT}): the pack cannot be resumed exactly; start it elsewhere"
+                )
+            return "fresh", None, states
+        if not resume:
+            raise ConfigError(
+                f"{self.job_dir} already holds a pack ({PACK_CHECKPOINT}): pass resume=true to "
+                "continue it, or choose another directory"
+            )
+        try:
+            state = load_checkpoint(pack_path)
+        except Exception as err:
+            raise ConfigError(str(err)) from None
+        differences = config_differences(state["config"], self.config_dict())
+        if differences:
+            raise ConfigError(
+                f"cannot resume the pack in {self.job_dir}: it was trained with another config "
+                f"({'; '.join(differences)})"
+            )
+        done, old, new = int(state["cycle"]), int(state["config"]["cycles"]), int(cfg.cycles)
+        if new != old and done >= min(old, new):  # as check_run_dir rules for a single run
+            raise ConfigError(
+                f"the pack in {self.job_dir} is a run of {old} cycles checkpointed at cycle "
+                f"{done}: cycles={new} cannot change it there; start a new pack"
+            )
+        finished = all(
+            saved["stopped"] is not None or is_complete(seed_run_dir(self.job_dir, s))
+            for s, saved in zip(self.seeds, state["members"], strict=True)
+        )
+        if int(state["cycle"]) >= int(cfg.cycles) and finished:
+            return "complete", state, states
+        # (A pack killed after its last checkpoint, before every seed's summary, resumes at
+        # its end: the seeds' checkpoints and summaries are written then.)
+        return "resume", state, states
+
+
+class PPOTrainer(VarianceTrainer):
+    """One seed's trainer: :class:`VarianceTrainer` with ``seeds`` 1 (the name before packs;
+    kept for one release)."""
+
+    def __init__(self, cfg, run_dir, overrides=None, run_state=None):
+        cfg = validate_config(cfg)
+        if cfg.seeds != 1:
+            cfg = dataclasses.replace(cfg, seeds=1)
+        super().__init__(cfg, run_dir, overrides=overrides, run_state=run_state)
+
+
+class PackedPPOTrainer(VarianceTrainer):
+    """A pack's trainer: :class:`VarianceTrainer` with ``seeds >= 2`` (the name before one
+    trainer held both; kept for one release)."""
+
+    def __init__(self, cfg, job_dir, overrides=None):
+        cfg = validate_config(cfg)
+        if cfg.seeds < 2:
+            raise ConfigError(f"a pack has seeds >= 2 (got {cfg.seeds}); seeds=1 is one run")
+        super().__init__(cfg, job_dir, overrides=overrides)
+
+
+__all__ = ["PPOTrainer", "PackedPPOTrainer", "VarianceTrainer"]

@@ -491,6 +491,20 @@ def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
     before = metrics.read_text()
     subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)  # complete: skipped
     assert metrics.read_text() == before
+    # The committed records (no checkpoints) of a finished sweep: a re-run skips them too, so
+    # a study split across machines continues from them.
+    from torchrl_varcur.analysis.collect import export_records
+
+    exported = tmp_path / "exported"
+    export_records(sweep, exported)
+    assert not list(exported.rglob("*.pt"))
+    again = subprocess.run(
+        [*cmd[:-1], f"hydra.sweep.dir={exported}"], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert not list(exported.rglob("*.pt"))  # nothing was trained again
+    exported_metrics = next(exported.glob("*seed=0,seeds=2,variant=original/seed=1/metrics.csv"))
+    assert exported_metrics.read_text() == before
 
 
 def test_overlapping_packs_give_duplicates_not_second_observations(tmp_path):

@@ -327,6 +327,10 @@ class VarianceTrainer:
             found = check_run_dir(run_dir, config, resume and has_record(run_dir))
             states.append(RunDirState(found.status))  # the pack's checkpoint is the state
         if not pack_path.is_file():
+            if resume and all(s.status == "complete" for s in states):
+                # Every seed's record is complete (committed records keep no checkpoints):
+                # the pack is complete, as a single run without its checkpoint is.
+                return "complete", None, states
             if resume and not any(has_record(seed_run_dir(self.job_dir, s)) for s in self.seeds):
                 raise ConfigError(
                     f"resume=true, but {self.job_dir} holds no pack ({PACK_CHECKPOINT}, the "

@@ -106,7 +106,7 @@ def test_the_variant_table_wires_trace_decay_targets_truncation_and_network_loss
     loss = ClipPPOVarianceLoss.from_variant(
         "evad", actor, critic, form=form, lmbda=0.9, kappa=0.8, **KW
     )
-    estimator = loss.variance_estimator
+    estimator = loss.signal
     assert estimator.trace_decay == pytest.approx(0.8 * 0.9)
     assert estimator.targets == ("as_run" if as_run else "remaining")
     assert estimator.network_loss_type == ("clipped_half_mse" if as_run else "mse")
@@ -114,10 +114,10 @@ def test_the_variant_table_wires_trace_decay_targets_truncation_and_network_loss
     assert loss.network_loss_scale == ("c3" if as_run else "none")
     assert loss.division == ("signed_batch_mean" if as_run else "signed")
     tv = ClipPPOVarianceLoss.from_variant("tv", actor, critic, form=form, lmbda=0.9, kappa=0.8)
-    assert tv.variance_estimator.trace_decay == pytest.approx(0.72 if as_run else 0.0)
+    assert tv.signal.trace_decay == pytest.approx(0.72 if as_run else 0.0)
     # The trace follows the lambda the value estimator is built with.
     tv.make_value_estimator(gamma=0.99, lmbda=0.5)
-    assert tv.variance_estimator.trace_decay == pytest.approx(0.4 if as_run else 0.0)
+    assert tv.signal.trace_decay == pytest.approx(0.4 if as_run else 0.0)
 
     loss.make_value_estimator(gamma=0.99, lmbda=0.9)
     # Exactly the floats' product (GAE keeps lambda as float32: its bits must not leak in).

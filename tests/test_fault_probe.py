@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.records.files import RunDirError, check_writable
-from torchrl_varcur.trainers import ConfigError, NonFiniteError, PackedPPOTrainer, PPOTrainer
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, VarianceTrainer
 from torchrl_varcur.trainers.cli import quote_path_overrides, unwritable_output
 from torchrl_varcur.trainers.engines import seed_run_dir
 
@@ -48,13 +48,13 @@ def test_3_resuming_a_pack_as_a_single_run_is_refused_and_keeps_its_files(pack_j
 
 def test_4_a_single_run_and_a_pack_never_share_a_directory(pack_job, tmp_path):
     with pytest.raises(ConfigError, match="holds a pack of seeds"):
-        PPOTrainer(make_cfg("variant=tv"), pack_job)  # a fresh single run into a pack
+        VarianceTrainer(make_cfg("variant=tv"), pack_job)  # a fresh single run into a pack
     single = tmp_path / "single"
-    PPOTrainer(make_cfg("variant=tv"), single).fit()
+    VarianceTrainer(make_cfg("variant=tv"), single).fit()
     with pytest.raises(ConfigError, match="holds a single run"):
-        PackedPPOTrainer(make_cfg("variant=tv", "seeds=2"), single)
+        VarianceTrainer(make_cfg("variant=tv", "seeds=2"), single)
     with pytest.raises(ConfigError, match="holds a single run"):
-        PackedPPOTrainer(make_cfg("variant=tv", "seeds=2", "resume=true"), single)
+        VarianceTrainer(make_cfg("variant=tv", "seeds=2", "resume=true"), single)
     assert not list(single.glob("seed=*"))
 
 
@@ -141,14 +141,14 @@ def test_11_a_refusal_keeps_the_user_s_directory_and_hydra_yaml_says_the_run_s_o
 
 
 def test_12_a_diverging_run_says_so(tmp_path):
-    summary = PPOTrainer(make_cfg("ppo.lr=1000", "cycles=2"), tmp_path).fit()
+    summary = VarianceTrainer(make_cfg("ppo.lr=1000", "cycles=2"), tmp_path).fit()
     assert summary["warnings"] and "diverging" in summary["warnings"][0]
     runs, _ = collect_runs(tmp_path)
     assert "diverging" in runs.warning.iloc[0]
 
 
 def test_12_a_stopped_seed_fails_the_pack_now_and_on_every_rerun(tmp_path):
-    pack = PackedPPOTrainer(make_cfg("variant=tv", "seed=0", "seeds=2", "cycles=3"), tmp_path)
+    pack = VarianceTrainer(make_cfg("variant=tv", "seed=0", "seeds=2", "cycles=3"), tmp_path)
     step = pack._loss_step
 
     def poisoned(params, batch):
@@ -169,7 +169,7 @@ def test_12_a_stopped_seed_fails_the_pack_now_and_on_every_rerun(tmp_path):
     assert exit_info.value.code == 1
     with pytest.raises(NonFiniteError, match="seed 1: cycle 1"):
         app._stopped(pack, multirun=True)  # a sweep's job fails; Hydra goes on
-    again = PackedPPOTrainer(
+    again = VarianceTrainer(
         make_cfg("variant=tv", "seed=0", "seeds=2", "cycles=3", "resume=true"), tmp_path
     )
     assert again.run_state.status == "complete"

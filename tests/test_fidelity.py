@@ -11,9 +11,9 @@ from torchrl.objectives.value import GAE
 
 from tests.test_trainer import make_cfg
 from torchrl_varcur.modules import make_actor
-from torchrl_varcur.objectives import VarianceValueEstimator
+from torchrl_varcur.objectives import WithVarianceSignal
 from torchrl_varcur.records.metrics import read_metrics
-from torchrl_varcur.trainers import PPOTrainer
+from torchrl_varcur.trainers import VarianceTrainer
 from torchrl_varcur.trainers.env_factory import POLICY_INPUT
 from torchrl_varcur.variance import PooledVarianceEstimator, make_variance_network
 
@@ -36,7 +36,7 @@ def test_per_worker_advantage_z_scoring_against_a_row_by_row_reference():
     )
     gae = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False)
     raw = gae(td.clone())["advantage"]
-    out = VarianceValueEstimator(
+    out = WithVarianceSignal(
         GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False),
         standardize_exclude_dims=(0,),
     )(td.clone())["advantage"]
@@ -44,7 +44,7 @@ def test_per_worker_advantage_z_scoring_against_a_row_by_row_reference():
         row = raw[worker]
         torch.testing.assert_close(out[worker], (row - row.mean()) / row.std())
     with pytest.raises(ValueError, match="average_gae=False"):
-        VarianceValueEstimator(
+        WithVarianceSignal(
             GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=True),
             standardize_exclude_dims=(0,),
         )
@@ -63,7 +63,7 @@ def test_policy_head_gain(gain):
 
 
 def test_evaluation_acts_with_the_mode_when_asked(tmp_path):
-    trainer = PPOTrainer(make_cfg("ppo.eval_action=mode"), tmp_path)
+    trainer = VarianceTrainer(make_cfg("ppo.eval_action=mode"), tmp_path)
     td = trainer.evaluation_rollout(trainer.eval_env)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         params = trainer.actor.get_dist_params(td.select(POLICY_INPUT).clone())
@@ -101,7 +101,7 @@ def test_clipped_half_squared_error_network_loss_by_hand():
 def test_the_angorapy_preset_runs_with_the_thesis_code_s_choices(tmp_path):
     # Small sizes, the preset's machinery: per-step normalisation with raw resets,
     # per-worker advantages, gain-1 Beta head, mode evaluation.
-    trainer = PPOTrainer(make_cfg("ppo=angorapy", "cycles=2", "num_envs=4"), tmp_path)
+    trainer = VarianceTrainer(make_cfg("ppo=angorapy", "cycles=2", "num_envs=4"), tmp_path)
     ppo = trainer.cfg.ppo
     assert ppo.obs_norm_every_step and ppo.obs_norm_raw_reset and ppo.eval_action == "mode"
     assert trainer.loss.value_estimator.standardize_exclude_dims == (0,)

@@ -71,7 +71,7 @@ def test_td_variance_in_the_loss_trains_j_on_its_target():
     actor, critic = make_actor_critic()
     loss = variant_loss("tdvad", actor, critic, **KW)
     # gamma and lambda follow the value estimator: meta-discount (0.99 x 0.95)^2.
-    assert loss.variance_estimator.meta_discount == (0.99 * 0.95) ** 2
+    assert loss.signal.meta_discount == (0.99 * 0.95) ** 2
     td = make_rollout(actor)
     loss.value_estimator(td)
     with torch.no_grad():
@@ -150,7 +150,7 @@ def test_the_field_variants_keep_torchrl_s_other_estimators():
     actor, critic = make_actor_critic()
     loss = ClipPPOVarianceLoss.from_variant("tdv", actor, critic, **KW)
     loss.make_value_estimator(ValueEstimators.TDLambda, gamma=0.9, lmbda=0.5)
-    assert loss.variance_estimator.meta_discount == pytest.approx(0.45**2)
+    assert loss.signal.meta_discount == pytest.approx(0.45**2)
     td = make_rollout(actor)
     loss.value_estimator(td)
     assert torch.isfinite(td["variance_target"]).all()
@@ -227,13 +227,13 @@ def test_new_targets_take_time_on_any_dimension():
 def test_rnd_under_the_objective_placement_trains_like_original(tmp_path):
     # RND's mask is drawn from its own stream: under the paper form, where the term is
     # inert, actor and critic end bitwise equal to original's (the predictor trains apart).
-    from torchrl_varcur.trainers import PPOTrainer
+    from torchrl_varcur.trainers import VarianceTrainer
 
     from .test_trainer import make_cfg
 
     runs = {}
     for variant in ("original", "rnd"):
-        trainer = PPOTrainer(make_cfg(f"variant={variant}", "form=paper"), tmp_path / variant)
+        trainer = VarianceTrainer(make_cfg(f"variant={variant}", "form=paper"), tmp_path / variant)
         trainer.fit()
         runs[variant] = trainer
     for net in ("actor", "critic"):

@@ -16,7 +16,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives.value import GAE
 
-from torchrl_varcur.objectives import VarianceValueEstimator
+from torchrl_varcur.objectives import WithVarianceSignal
 from torchrl_varcur.variance import PooledVarianceEstimator, TDVarianceEstimator
 
 
@@ -224,7 +224,7 @@ def test_tabular_td_variance_converges_to_the_lambda_return_variance():
         gamma=GAMMA,
         lmbda=LMBDA,
     )
-    estimator = VarianceValueEstimator(
+    estimator = WithVarianceSignal(
         GAE(gamma=GAMMA, lmbda=LMBDA, value_network=critic, differentiable=False), signal
     )
     for _ in range(40):

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from torchrl_varcur.records.files import RunDirError
 from torchrl_varcur.records.metrics import read_metrics
-from torchrl_varcur.trainers import ConfigError, PPOTrainer
+from torchrl_varcur.trainers import ConfigError, VarianceTrainer
 
 from .test_trainer import ATTEMPT_KEYS, ROOT, SMALL, comparable, make_cfg, same_numbers
 
@@ -32,7 +32,7 @@ def no_envs(monkeypatch):
 def finished(tmp_path_factory):
     """A complete 2-cycle tv run, seed 2 (its record is copied for each test)."""
     run = tmp_path_factory.mktemp("finished") / "run"
-    PPOTrainer(make_cfg("variant=tv", "seed=2"), run).fit()
+    VarianceTrainer(make_cfg("variant=tv", "seed=2"), run).fit()
     return run
 
 
@@ -58,7 +58,7 @@ def test_resume_refuses_a_config_that_changes_the_numbers(
     (run / "summary.json").unlink()  # half-finished: it has a checkpoint and can resume
     before = (run / "config.yaml").read_text()
     with pytest.raises(ConfigError, match="holds a run of another config") as info:
-        PPOTrainer(make_cfg("variant=tv", "seed=2", *overrides, "resume=true"), run)
+        VarianceTrainer(make_cfg("variant=tv", "seed=2", *overrides, "resume=true"), run)
     assert named in str(info.value)
     assert (run / "config.yaml").read_text() == before  # the record is untouched
 
@@ -66,7 +66,7 @@ def test_resume_refuses_a_config_that_changes_the_numbers(
 def test_resume_accepts_keys_that_do_not_change_the_numbers(finished, tmp_path):
     run = copy_run(finished, tmp_path / "run")
     (run / "summary.json").unlink()
-    trainer = PPOTrainer(
+    trainer = VarianceTrainer(
         make_cfg(
             "variant=tv",
             "seed=2",
@@ -83,12 +83,12 @@ def test_resume_accepts_keys_that_do_not_change_the_numbers(finished, tmp_path):
 def test_a_complete_run_cannot_be_extended_and_is_not_rerun(finished, tmp_path, no_envs):
     run = copy_run(finished, tmp_path / "run")
     with pytest.raises(ConfigError, match="complete run of 2 cycles: it cannot be extended"):
-        PPOTrainer(make_cfg("variant=tv", "seed=2", "cycles=4", "resume=true"), run)
+        VarianceTrainer(make_cfg("variant=tv", "seed=2", "cycles=4", "resume=true"), run)
 
 
 def test_resume_without_a_run_is_an_error(tmp_path, no_envs):
     with pytest.raises(ConfigError, match="holds no run"):
-        PPOTrainer(make_cfg("resume=true"), tmp_path / "mistyped")
+        VarianceTrainer(make_cfg("resume=true"), tmp_path / "mistyped")
 
 
 def test_a_run_that_died_before_its_first_checkpoint_starts_again(finished, tmp_path):
@@ -96,11 +96,11 @@ def test_a_run_that_died_before_its_first_checkpoint_starts_again(finished, tmp_
     for name in ("summary.json", "checkpoints/last.pt"):
         (run / name).unlink()  # config.yaml and metrics.csv remain, no checkpoint yet
     for resume in ("false", "true"):  # a plain re-run, or a sweep's (resume set)
-        state = PPOTrainer(make_cfg("variant=tv", "seed=2", f"resume={resume}"), run).run_state
+        state = VarianceTrainer(make_cfg("variant=tv", "seed=2", f"resume={resume}"), run).run_state
         assert state.status == "fresh"
     with pytest.raises(ConfigError, match="seed: 2 -> 3"):
-        PPOTrainer(make_cfg("variant=tv", "seed=3"), run)  # another run's record
-    summary = PPOTrainer(make_cfg("variant=tv", "seed=2"), run).fit()
+        VarianceTrainer(make_cfg("variant=tv", "seed=3"), run)  # another run's record
+    summary = VarianceTrainer(make_cfg("variant=tv", "seed=2"), run).fit()
     assert summary == json.loads((finished / "summary.json").read_text()) | {
         k: summary[k] for k in ATTEMPT_KEYS
     }
@@ -110,7 +110,7 @@ def test_a_complete_run_without_its_checkpoint_is_still_complete(finished, tmp_p
     # (docs/results keeps records without checkpoints: a re-run sweep skips them.)
     run = copy_run(finished, tmp_path / "run")
     (run / "checkpoints" / "last.pt").unlink()
-    state = PPOTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run).run_state
+    state = VarianceTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run).run_state
     assert state.status == "complete"
 
 
@@ -118,7 +118,7 @@ def test_cycles_may_change_only_before_either_end(finished, tmp_path, no_envs):
     run = copy_run(finished, tmp_path / "run")
     (run / "summary.json").unlink()  # checkpointed at its last cycle, summary lost
     with pytest.raises(ConfigError, match="cycles=3 cannot change it there"):
-        PPOTrainer(make_cfg("variant=tv", "seed=2", "cycles=3", "resume=true"), run)
+        VarianceTrainer(make_cfg("variant=tv", "seed=2", "cycles=3", "resume=true"), run)
 
 
 def test_a_moved_run_logs_into_its_own_directory(finished, tmp_path):
@@ -126,7 +126,7 @@ def test_a_moved_run_logs_into_its_own_directory(finished, tmp_path):
     (run / "summary.json").unlink()
     source_logs = sorted((finished / "logs").rglob("*.csv"))
     before = {p: p.read_text() for p in source_logs}
-    state = PPOTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run)
+    state = VarianceTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run)
     state.run_state.checkpoint["cycle"] = 1  # as if killed after cycle 1: one to redo
     state._restore(state.run_state.checkpoint)
     state.logger = state.make_logger(state.run_state.checkpoint)
@@ -138,7 +138,7 @@ def test_a_moved_run_logs_into_its_own_directory(finished, tmp_path):
 def test_a_fresh_run_into_another_runs_record_is_refused(finished, tmp_path, no_envs):
     run = copy_run(finished, tmp_path / "run")
     with pytest.raises(ConfigError, match="already holds a run"):
-        PPOTrainer(make_cfg("variant=original"), run)
+        VarianceTrainer(make_cfg("variant=original"), run)
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage"])
@@ -149,7 +149,7 @@ def test_a_corrupt_checkpoint_is_named_before_any_env(finished, tmp_path, damage
     data = ckpt.read_bytes()
     ckpt.write_bytes(data[: len(data) // 3] if damage == "truncate" else b"not a checkpoint")
     with pytest.raises(ConfigError, match=f"corrupt or truncated checkpoint {ckpt}"):
-        PPOTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run)
+        VarianceTrainer(make_cfg("variant=tv", "seed=2", "resume=true"), run)
 
 
 def _train(*args, cwd):
@@ -199,9 +199,9 @@ def test_a_killed_run_s_logger_files_hold_each_step_once(tmp_path):
     # Killed after logging cycle 3 but before its checkpoint (checkpoint_every=2): the
     # resumed run redoes cycle 3; TorchRL's append-only CSV files must not show it twice.
     overrides = ["variant=tv", "cycles=4", "checkpoint_every=2", "eval_every=2"]
-    reference = PPOTrainer(make_cfg(*overrides), tmp_path / "ref")
+    reference = VarianceTrainer(make_cfg(*overrides), tmp_path / "ref")
     reference.fit()
-    killed = PPOTrainer(make_cfg(*overrides), tmp_path / "run")
+    killed = VarianceTrainer(make_cfg(*overrides), tmp_path / "run")
     record_row = killed.record_row
 
     def crash_after_cycle_3(row):
@@ -212,7 +212,7 @@ def test_a_killed_run_s_logger_files_hold_each_step_once(tmp_path):
     killed.record_row = crash_after_cycle_3  # the run's: one seed's attributes are its run's
     with pytest.raises(KeyboardInterrupt):
         killed.fit()
-    PPOTrainer(make_cfg(*overrides, "resume=true"), tmp_path / "run").fit()
+    VarianceTrainer(make_cfg(*overrides, "resume=true"), tmp_path / "run").fit()
     for ref_file in (tmp_path / "ref" / "logs").rglob("scalars/*.csv"):
         if ref_file.stem in ("wall_time", "fps") or ref_file.stem.startswith("time_"):
             continue
@@ -230,7 +230,7 @@ def test_a_killed_run_s_logger_files_hold_each_step_once(tmp_path):
 
 
 def test_run_files_have_the_usual_mode(tmp_path):
-    PPOTrainer(make_cfg(), tmp_path).fit()
+    VarianceTrainer(make_cfg(), tmp_path).fit()
     umask = os.umask(0)
     os.umask(umask)
     for name in ("config.yaml", "summary.json", "metrics.csv", "checkpoints/last.pt"):
@@ -243,7 +243,7 @@ def test_a_full_disk_names_the_file_and_the_cause(tmp_path, monkeypatch):
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    trainer = PPOTrainer(make_cfg(), tmp_path)
+    trainer = VarianceTrainer(make_cfg(), tmp_path)
     monkeypatch.setattr(checkpoint.os, "replace", full)
     with pytest.raises(RunDirError, match=r"cannot write .*config.yaml: No space left on device"):
         trainer.fit()
@@ -254,7 +254,7 @@ def test_clipping_per_network_keeps_the_as_run_form_inert(tmp_path):
     # rescale the policy's; clipped per network, as-run evad trains like as-run original.
     runs = {}
     for variant in ("original", "evad"):
-        trainer = PPOTrainer(
+        trainer = VarianceTrainer(
             make_cfg(f"variant={variant}", "form=thesis_as_run", "ppo.max_grad_norm=0.05"),
             tmp_path / variant,
         )
@@ -315,7 +315,7 @@ def test_corrupt_summary_and_changed_variants_are_reported_as_such(finished, tmp
     copy_run(finished, sweep / "a")
     corrupt = copy_run(finished, sweep / "b")
     (corrupt / "summary.json").write_text('{"complete": tr')
-    PPOTrainer(make_cfg("variant=tv", "variant.variance_coeff=0.3"), sweep / "c").fit()
+    VarianceTrainer(make_cfg("variant=tv", "variant.variance_coeff=0.3"), sweep / "c").fit()
     runs = collect_runs(sweep)[0].set_index("run_dir")
     assert runs.loc["a", "status"] == "complete" and runs.loc["a", "variant"] == "tv"
     assert runs.loc["b", "status"] == "corrupt"

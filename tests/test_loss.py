@@ -17,7 +17,7 @@ from torchrl_varcur.objectives import (
     FORMS,
     VARIANTS,
     ClipPPOVarianceLoss,
-    VarianceValueEstimator,
+    WithVarianceSignal,
     get_form,
     get_variant,
     realise,
@@ -160,7 +160,7 @@ def test_advantage_placement_equals_clip_ppo_with_shifted_advantage(division, no
     ours = ClipPPOVarianceLoss(
         actor,
         critic,
-        variance_estimator=TrueVarianceEstimator(),
+        signal=TrueVarianceEstimator(),
         variance_coeff=0.06,
         division=division,
         **kw,
@@ -185,7 +185,7 @@ def test_advantage_placement_with_constant_bonus_only_shifts():
     td["variance_bonus"] = torch.full_like(td["advantage"], 2.0)
     kw = {**KW, "normalize_advantage": False}
     ours = ClipPPOVarianceLoss(
-        actor, critic, variance_estimator=TrueVarianceEstimator(), variance_coeff=0.5, **kw
+        actor, critic, signal=TrueVarianceEstimator(), variance_coeff=0.5, **kw
     )
     ref = ClipPPOLoss(actor, critic, **kw)
     shifted = td.clone().set("advantage", td["advantage"] + 1.0)
@@ -200,7 +200,7 @@ def test_reward_placement_shapes_reward_before_gae():
     ours = ClipPPOVarianceLoss(
         actor,
         critic,
-        variance_estimator=TrueVarianceEstimator(),
+        signal=TrueVarianceEstimator(),
         placement="reward",
         variance_coeff=0.3,
         **KW,
@@ -327,7 +327,7 @@ def test_untrained_network_with_counts_near_one_is_finite():
     for key in ("variance_bonus", "variance_target", "count_target"):
         assert torch.isfinite(td[key]).all()
     loss = ClipPPOVarianceLoss(
-        actor, critic, variance_estimator=PooledVarianceEstimator(net), division="signed", **KW
+        actor, critic, signal=PooledVarianceEstimator(net), division="signed", **KW
     )
     assert all(torch.isfinite(v).all() for v in loss(td.reshape(-1)).values())
 
@@ -361,7 +361,7 @@ def test_bonus_and_advantage_shapes_must_match():
     actor, critic = make_actor_critic()
     td = make_rollout(actor, critic).reshape(-1)
     td["variance_bonus"] = torch.ones(td.shape[0])  # [N] against the advantage's [N, 1]
-    loss = ClipPPOVarianceLoss(actor, critic, variance_estimator=TrueVarianceEstimator(), **KW)
+    loss = ClipPPOVarianceLoss(actor, critic, signal=TrueVarianceEstimator(), **KW)
     with pytest.raises(ValueError, match="must match"):
         loss(td)
     for division in ("none", "signed", "abs", "signed_batch_mean"):  # the public function too
@@ -468,7 +468,7 @@ def test_advantage_norm_is_updated_as_clip_ppo_loss_updates_it():
         actor,
         critic,
         advantage_norm=RunningValueNorm(shape=(1,)),
-        variance_estimator=TrueVarianceEstimator(),
+        signal=TrueVarianceEstimator(),
     )
     td = make_rollout(actor)  # no advantage: both losses compute it and update the norm
     for _ in range(2):
@@ -545,13 +545,13 @@ def test_other_torchrl_value_estimators_get_the_variance_step(value_type):
     actor, critic = make_actor_critic()
     loss = ClipPPOVarianceLoss.from_variant("tv", actor, critic, **KW)
     loss.make_value_estimator(value_type, gamma=0.99)
-    assert isinstance(loss.value_estimator, VarianceValueEstimator)
+    assert isinstance(loss.value_estimator, WithVarianceSignal)
     td = make_rollout(actor)
     loss.value_estimator(td)
     assert "variance_bonus" in td.keys() and "advantage" in td.keys()
     # The default estimator, built lazily as TorchRL does, is wrapped too.
     lazy = ClipPPOVarianceLoss.from_variant("tv", actor, critic, **KW)
-    assert isinstance(lazy.value_estimator, VarianceValueEstimator)
+    assert isinstance(lazy.value_estimator, WithVarianceSignal)
 
 
 def test_the_hook_we_override_is_still_clip_ppo_loss_s():
@@ -651,3 +651,31 @@ def test_the_readme_snippet_is_the_example_s_code():
             f"{line!r} is not in ppo_mujoco.py (after line {position})"
         )
         position = example.index(line, position) + 1
+
+
+def test_the_old_names_still_work_for_one_release(tmp_path):
+    # Issue 19's renames: variance_estimator= -> signal=, VarianceBonusBase -> VarianceSignal,
+    # VarianceValueEstimator -> WithVarianceSignal; a checkpoint of the old key names loads.
+    actor, critic = make_actor_critic()
+    with pytest.warns(DeprecationWarning, match="is now signal"):
+        old = ClipPPOVarianceLoss(actor, critic, variance_estimator=TrueVarianceEstimator())
+    assert isinstance(old.signal, TrueVarianceEstimator)
+    with pytest.warns(DeprecationWarning, match="now loss.signal"):
+        assert old.variance_estimator is old.signal
+    with pytest.warns(DeprecationWarning, match="VarianceBonusBase is now VarianceSignal"):
+        from torchrl_varcur.variance import VarianceBonusBase
+    from torchrl_varcur.variance import VarianceSignal
+
+    assert VarianceBonusBase is VarianceSignal
+    net = make_variance_network(["observation"], OBS, seed=0)
+    loss = ClipPPOVarianceLoss(actor, critic, signal=PooledVarianceEstimator(net))
+    state = loss.state_dict()
+    renamed = {k.replace("signal.", "variance_estimator.", 1): v for k, v in state.items()}
+    assert any(k.startswith("variance_estimator.") for k in renamed)
+    fresh = ClipPPOVarianceLoss(
+        *make_actor_critic(),
+        signal=PooledVarianceEstimator(make_variance_network(["observation"], OBS, seed=1)),
+    )
+    fresh.load_state_dict(renamed)
+    for key, value in fresh.state_dict().items():
+        assert torch.equal(value, state[key]), key

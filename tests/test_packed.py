@@ -46,7 +46,7 @@ from torchrl_varcur.objectives import VARIANTS
 from torchrl_varcur.records.files import CheckpointError, load_checkpoint
 from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.records.run_dir import DERIVED_KEYS, read_record_config
-from torchrl_varcur.trainers import ConfigError, PackedPPOTrainer, PPOTrainer
+from torchrl_varcur.trainers import ConfigError, PackedPPOTrainer, PPOTrainer, VarianceTrainer
 from torchrl_varcur.trainers.components import env_options
 from torchrl_varcur.trainers.engines import seed_run_dir
 from torchrl_varcur.trainers.env_factory import make_transformed_env
@@ -109,7 +109,7 @@ def test_grouped_moments_are_one_set_of_moments_per_group(shape):
 # ---- stacked modules ----------------------------------------------------------------------
 def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
     trainers = [
-        PPOTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / str(s)) for s in (1, 2)
+        VarianceTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / str(s)) for s in (1, 2)
     ]
     batches = []
     for t in trainers:
@@ -147,7 +147,7 @@ def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
 
 @pytest.mark.parametrize("policy", ["beta", "tanh_normal"])
 def test_pack_policy_is_each_seeds_actor_drawing_from_its_own_stream(policy, tmp_path):
-    pack = PackedPPOTrainer(make_cfg("seed=4", "seeds=3", f"ppo.policy={policy}"), tmp_path)
+    pack = VarianceTrainer(make_cfg("seed=4", "seeds=3", f"ppo.policy={policy}"), tmp_path)
     td = pack.env.reset()
     states = [m.stream.state for m in pack.members]
     keys = ("action", "action_log_prob")
@@ -176,9 +176,9 @@ def test_pack_policy_is_each_seeds_actor_drawing_from_its_own_stream(policy, tmp
 
 def _pack_and_singles(tmp_path, *overrides, seeds=(3, 4)):
     singles = [
-        PPOTrainer(make_cfg(*overrides, f"seed={s}"), tmp_path / f"single{s}") for s in seeds
+        VarianceTrainer(make_cfg(*overrides, f"seed={s}"), tmp_path / f"single{s}") for s in seeds
     ]
-    pack = PackedPPOTrainer(
+    pack = VarianceTrainer(
         make_cfg(*overrides, f"seed={seeds[0]}", f"seeds={len(seeds)}"), tmp_path / "pack"
     )
     return pack, singles
@@ -253,7 +253,7 @@ def test_a_packed_seed_does_not_depend_on_its_pack_and_follows_its_single_run(tm
     # same numbers bitwise, collection included (its own stream, row-independent kernels).
     overrides = ["variant=evad", "cycles=3"]
     packs = [
-        PackedPPOTrainer(make_cfg(*overrides, f"seed={first}", "seeds=2"), tmp_path / str(first))
+        VarianceTrainer(make_cfg(*overrides, f"seed={first}", "seeds=2"), tmp_path / str(first))
         for first in (3, 2)
     ]
     for pack in packs:
@@ -266,7 +266,7 @@ def test_a_packed_seed_does_not_depend_on_its_pack_and_follows_its_single_run(tm
         assert torch.equal(p, q), name
     # Its single run: the same stream, so the same episodes and draws; the batched kernels
     # round differently (about 1e-7 relative per step), which three cycles keep below 1e-4.
-    single = PPOTrainer(make_cfg(*overrides, "seed=3"), tmp_path / "single")
+    single = VarianceTrainer(make_cfg(*overrides, "seed=3"), tmp_path / "single")
     single.fit()
     for a, b in zip(comparable(ours.metrics.rows), comparable(single.metrics.rows), strict=True):
         assert a.keys() == b.keys()
@@ -278,7 +278,7 @@ def test_a_packed_seed_does_not_depend_on_its_pack_and_follows_its_single_run(tm
 
 def test_perturbing_one_seeds_rollout_leaves_the_other_seeds_update_bitwise(tmp_path):
     cfg = make_cfg("variant=evad", "seed=5", "seeds=3", "ppo.epochs=2")
-    packs = [PackedPPOTrainer(cfg, tmp_path / f"p{i}") for i in range(2)]
+    packs = [VarianceTrainer(cfg, tmp_path / f"p{i}") for i in range(2)]
     torch.manual_seed(0)
     with torch.no_grad():
         rollout = packs[0].env.rollout(64, packs[0].policy, break_when_any_done=False)
@@ -322,15 +322,20 @@ def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
     record = read_record_config(record_dir)
     cfg = {k: v for k, v in record.items() if k not in DERIVED_KEYS}
     cfg.update(seeds=1, cycles=5, progress=False, logger={"backend": "none"})
-    trainer = PPOTrainer(cfg, tmp_path)
+    trainer = VarianceTrainer(cfg, tmp_path)
     trainer.fit()
     committed = read_metrics(record_dir / "metrics.csv")[:5]
     for a, b in zip(comparable(trainer.metrics.rows), comparable(committed), strict=True):
         assert a.keys() <= b.keys()
         for key, value in a.items():
             assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
-    with pytest.raises(ConfigError, match="a pack has seeds >= 2"):
-        PackedPPOTrainer(make_cfg("seeds=1"), tmp_path / "p")
+    with (
+        pytest.raises(ConfigError, match="a pack has seeds >= 2"),
+        pytest.warns(DeprecationWarning),
+    ):
+        PackedPPOTrainer(make_cfg("seeds=1"), tmp_path / "p")  # the old name, for one release
+    with pytest.warns(DeprecationWarning, match="VarianceTrainer"):
+        PPOTrainer(make_cfg("variant=original"), tmp_path / "old_name")
 
 
 # ---- the pack's own run: files, resume, a seed that fails --------------------------------
@@ -353,13 +358,13 @@ def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
         "ppo.frames_per_cycle=1024",
         "eval_every=2",
     ]
-    reference = PackedPPOTrainer(make_cfg(*overrides), tmp_path / "ref")
+    reference = VarianceTrainer(make_cfg(*overrides), tmp_path / "ref")
     ref = reference.fit()
     job = tmp_path / "killed"
     ckpt = job / "checkpoints" / "pack.pt"
     kill_when_written(_pack_cmd(job, *overrides), ckpt, cwd=tmp_path)
     assert 1 <= load_checkpoint(ckpt)["cycle"] < 6
-    resumed = PackedPPOTrainer(make_cfg(*overrides, "resume=true"), job)
+    resumed = VarianceTrainer(make_cfg(*overrides, "resume=true"), job)
     summaries = resumed.fit()
     for a, b in zip(summaries, ref, strict=True):
         same_summary(a, b)
@@ -373,8 +378,8 @@ def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
     for m, n in zip(reference.members, resumed.members, strict=True):
         for a, b in zip(m.loss.parameters(), n.loss.parameters(), strict=True):
             assert torch.equal(a, b)
-    # Each seed's checkpoint is a single run's: PPOTrainer resumes it, with the pack's weights.
-    alone = PPOTrainer.from_checkpoint(seed_run_dir(job, 3) / "checkpoints" / "last.pt")
+    # Each seed's checkpoint is a single run's: VarianceTrainer resumes it, with the pack's weights.
+    alone = VarianceTrainer.from_checkpoint(seed_run_dir(job, 3) / "checkpoints" / "last.pt")
     for name, p in alone.loss.named_parameters():
         assert torch.equal(p, dict(resumed.members[1].loss.named_parameters())[name])
     assert alone.cfg.seed == 3 and alone.cycle == 6
@@ -382,35 +387,35 @@ def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
 
 def test_a_pack_killed_after_its_last_checkpoint_finishes_its_seeds_on_resume(tmp_path):
     cfg = ["variant=tv", "seed=0", "seeds=2"]
-    PackedPPOTrainer(make_cfg(*cfg), tmp_path).fit()
+    VarianceTrainer(make_cfg(*cfg), tmp_path).fit()
     run = seed_run_dir(tmp_path, 1)
     before = (run / "summary.json").read_text()
     (run / "summary.json").unlink()  # as if killed between the pack's checkpoint and this
     (run / "checkpoints" / "last.pt").unlink()
-    pack = PackedPPOTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
+    pack = VarianceTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
     assert pack.run_state.status == "resume"
     summaries = pack.fit()
     assert [s["seed"] for s in summaries] == [0, 1]
     same_summary(json.loads((run / "summary.json").read_text()), json.loads(before))
     assert load_checkpoint(run / "checkpoints" / "last.pt")["cycle"] == 2
-    again = PackedPPOTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
+    again = VarianceTrainer(make_cfg(*cfg, "resume=true"), tmp_path)
     assert again.run_state.status == "complete" and len(again.fit()) == 2
     with pytest.raises(ConfigError, match="cannot be extended"):
-        PackedPPOTrainer(make_cfg(*cfg, "resume=true", "cycles=3"), tmp_path)
+        VarianceTrainer(make_cfg(*cfg, "resume=true", "cycles=3"), tmp_path)
     for s in (0, 1):  # killed again at the end, before any seed's files: the pack's rule
         (seed_run_dir(tmp_path, s) / "summary.json").unlink()
         (seed_run_dir(tmp_path, s) / "checkpoints" / "last.pt").unlink()
     with pytest.raises(ConfigError, match="cannot change it there"):
-        PackedPPOTrainer(make_cfg(*cfg, "resume=true", "cycles=3"), tmp_path)
+        VarianceTrainer(make_cfg(*cfg, "resume=true", "cycles=3"), tmp_path)
     with pytest.raises(CheckpointError, match="a pack's checkpoint"):
-        PPOTrainer.from_checkpoint(tmp_path / "checkpoints" / "pack.pt")
+        VarianceTrainer.from_checkpoint(tmp_path / "checkpoints" / "pack.pt")
 
 
 def test_pack_transforms_are_each_seeds_own(tmp_path):
     # The angorapy preset's normaliser (merged every step, raw reset inputs) and the reward
     # scaler, per row of the pack's env, against each seed's own env, step by step.
     cfg = make_cfg("ppo=angorapy", "num_envs=3", "ppo.frames_per_cycle=1536", "seed=6", "seeds=2")
-    pack = PackedPPOTrainer(cfg, tmp_path / "pack")
+    pack = VarianceTrainer(cfg, tmp_path / "pack")
     singles = [
         make_transformed_env(
             "PandaReachDense", 3, s, **env_options(dataclasses.replace(pack.cfg, seed=s), True)
@@ -435,7 +440,7 @@ def test_pack_transforms_are_each_seeds_own(tmp_path):
 
 
 def test_a_seed_going_nan_stops_alone(tmp_path):
-    pack = PackedPPOTrainer(make_cfg("variant=tv", "seed=0", "seeds=3", "cycles=4"), tmp_path)
+    pack = VarianceTrainer(make_cfg("variant=tv", "seed=0", "seeds=3", "cycles=4"), tmp_path)
     step = pack._loss_step
 
     def poisoned(params, batch):
@@ -509,7 +514,7 @@ def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
 
 def test_overlapping_packs_give_duplicates_not_second_observations(tmp_path):
     # seed=0,1 seeds=2 would train seed 1 twice, bit for bit the same: one observation.
-    PackedPPOTrainer(make_cfg("seed=0", "seeds=2"), tmp_path / "a").fit()
+    VarianceTrainer(make_cfg("seed=0", "seeds=2"), tmp_path / "a").fit()
     shutil.copytree(seed_run_dir(tmp_path / "a", 1), seed_run_dir(tmp_path / "b", 1))
     other = seed_run_dir(tmp_path / "c", 1)  # the same seed with another config is a run
     shutil.copytree(seed_run_dir(tmp_path / "a", 1), other)
@@ -528,15 +533,15 @@ def test_overlapping_packs_give_duplicates_not_second_observations(tmp_path):
 
 def test_pack_config_errors_come_before_any_env(tmp_path):
     with pytest.raises(ConfigError, match="seeds must be"):
-        PackedPPOTrainer(make_cfg("seeds=0"), tmp_path)
+        VarianceTrainer(make_cfg("seeds=0"), tmp_path)
     with pytest.raises(ConfigError, match="'rnd' cannot be packed"):
-        PackedPPOTrainer(make_cfg("variant=rnd", "seeds=2"), tmp_path)
+        VarianceTrainer(make_cfg("variant=rnd", "seeds=2"), tmp_path)
     with pytest.raises(ConfigError, match="entropy bonus with ppo.policy=tanh_normal"):
-        PackedPPOTrainer(
+        VarianceTrainer(
             make_cfg("variant=original_entropy", "ppo.policy=tanh_normal", "seeds=2"), tmp_path
         )
     with pytest.raises(ConfigError, match="wandb cannot be packed"):
-        PackedPPOTrainer(make_cfg("logger=wandb", "seeds=2"), tmp_path)
+        VarianceTrainer(make_cfg("logger=wandb", "seeds=2"), tmp_path)
     with pytest.raises(ConfigError, match="nothing to resume"):
-        PackedPPOTrainer(make_cfg("seeds=2", "resume=true"), tmp_path / "none")
+        VarianceTrainer(make_cfg("seeds=2", "resume=true"), tmp_path / "none")
     assert not (tmp_path / "none").exists()

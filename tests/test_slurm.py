@@ -21,7 +21,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from torchrl_varcur.records.metrics import read_metrics
-from torchrl_varcur.trainers import PPOTrainer
+from torchrl_varcur.trainers import VarianceTrainer
 
 from .test_trainer import ROOT, comparable, same_numbers
 
@@ -70,7 +70,7 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
         pytest.skip(why)
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=RUN)
-    reference = PPOTrainer(cfg, tmp_path / "reference")
+    reference = VarianceTrainer(cfg, tmp_path / "reference")
     reference.fit()
 
     sweep = tmp_path / "sweep"

@@ -18,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from torchrl_varcur.objectives import VARIANTS
 from torchrl_varcur.records.files import load_checkpoint
 from torchrl_varcur.records.metrics import TIMING_COLUMNS, MetricsTable, read_metrics
-from torchrl_varcur.trainers import ConfigError, NonFiniteError, PPOTrainer
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, VarianceTrainer
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SMALL = [
@@ -77,7 +77,7 @@ def kill_when_written(cmd, path, cwd) -> None:
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
-    summary = PPOTrainer(make_cfg(f"variant={variant}"), tmp_path).fit()
+    summary = VarianceTrainer(make_cfg(f"variant={variant}"), tmp_path).fit()
     for name in (
         "config.yaml",
         "metrics.csv",
@@ -116,7 +116,7 @@ def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
 def test_other_placements_train_through_the_selected_minibatch_keys(overrides, tmp_path):
     # The trainer indexes only loss.in_keys: the shaped reward's extrinsic copy
     # (placement=reward) and the as-run network loss's inputs must be among them.
-    PPOTrainer(make_cfg(*overrides), tmp_path).fit()
+    VarianceTrainer(make_cfg(*overrides), tmp_path).fit()
 
     last = read_metrics(tmp_path / "metrics.csv")[-1]
     for key in ("loss_objective", "loss_critic", "loss_variance_net", "variance_bonus_mean"):
@@ -152,7 +152,7 @@ def test_metrics_table_writes_the_union_of_columns_like_csv_dictwriter(tmp_path)
 def test_same_seed_gives_identical_metrics(tmp_path):
 
     runs = [
-        PPOTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / f"r{i}")
+        VarianceTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / f"r{i}")
         for i, s in enumerate((3, 3, 4))
     ]
     for t in runs:
@@ -168,7 +168,7 @@ def test_same_seed_gives_identical_metrics(tmp_path):
 def test_kill_and_resume_equals_uninterrupted(tmp_path):
 
     overrides = ["variant=noise", "cycles=6", "ppo.frames_per_cycle=1024", "eval_every=2"]
-    reference = PPOTrainer(make_cfg(*overrides), tmp_path / "ref")
+    reference = VarianceTrainer(make_cfg(*overrides), tmp_path / "ref")
     ref_summary = reference.fit()
 
     run_dir = tmp_path / "killed"
@@ -184,7 +184,7 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
     killed_at = load_checkpoint(ckpt)["cycle"]
     assert 1 <= killed_at < 6 and not (run_dir / "summary.json").exists()
 
-    resumed = PPOTrainer(make_cfg(*overrides, "resume=true"), run_dir)
+    resumed = VarianceTrainer(make_cfg(*overrides, "resume=true"), run_dir)
     summary = resumed.fit()
     same_summary(summary, ref_summary)
     for a, b in zip(
@@ -198,7 +198,7 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
 
 
 def test_forced_nan_loss_stops_cleanly(tmp_path):
-    trainer = PPOTrainer(make_cfg("variant=tv", "cycles=4"), tmp_path)
+    trainer = VarianceTrainer(make_cfg("variant=tv", "cycles=4"), tmp_path)
     forward = trainer.loss.forward
 
     def poisoned(td):
@@ -220,7 +220,7 @@ def test_forced_nan_loss_stops_cleanly(tmp_path):
 
 
 def test_non_finite_observation_names_the_entry(tmp_path):
-    trainer = PPOTrainer(make_cfg("variant=original"), tmp_path)
+    trainer = VarianceTrainer(make_cfg("variant=original"), tmp_path)
     base = trainer.env.base_env
     observe = base._observe
 
@@ -268,7 +268,7 @@ def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, m
 
     monkeypatch.setattr(ppo_module, "make_transformed_env", forbidden)
     with pytest.raises(ConfigError, match=message):
-        PPOTrainer(make_cfg(*override.split()), tmp_path)
+        VarianceTrainer(make_cfg(*override.split()), tmp_path)
 
 
 def test_unknown_group_choice_lists_the_options(tmp_path):
@@ -288,15 +288,15 @@ def test_unknown_group_choice_lists_the_options(tmp_path):
 
 
 def test_existing_checkpoint_is_not_overwritten(tmp_path):
-    PPOTrainer(make_cfg(), tmp_path).fit()
+    VarianceTrainer(make_cfg(), tmp_path).fit()
     with pytest.raises(ConfigError, match="resume=true"):
-        PPOTrainer(make_cfg(), tmp_path)
+        VarianceTrainer(make_cfg(), tmp_path)
 
 
 def test_resume_of_a_complete_run_trains_nothing_more(tmp_path):
-    PPOTrainer(make_cfg(), tmp_path).fit()
+    VarianceTrainer(make_cfg(), tmp_path).fit()
     before = (tmp_path / "metrics.csv").read_text()
-    trainer = PPOTrainer(make_cfg("resume=true"), tmp_path)
+    trainer = VarianceTrainer(make_cfg("resume=true"), tmp_path)
     trainer.fit()
     assert (tmp_path / "metrics.csv").read_text() == before
 
@@ -304,7 +304,7 @@ def test_resume_of_a_complete_run_trains_nothing_more(tmp_path):
 def test_evaluate_checkpoint_reports_intervals_and_writes_a_video(tmp_path):
     from torchrl_varcur.trainers.evaluation import evaluate_checkpoint
 
-    PPOTrainer(make_cfg(), tmp_path).fit()
+    VarianceTrainer(make_cfg(), tmp_path).fit()
     result = evaluate_checkpoint(
         tmp_path / "checkpoints" / "last.pt", episodes=6, video=tmp_path / "ep.gif"
     )
@@ -320,7 +320,7 @@ def test_evaluate_checkpoint_reports_intervals_and_writes_a_video(tmp_path):
 
 def test_tensorboard_logger_writes_events(tmp_path):
     pytest.importorskip("tensorboard")
-    PPOTrainer(make_cfg("logger=tensorboard"), tmp_path).fit()
+    VarianceTrainer(make_cfg("logger=tensorboard"), tmp_path).fit()
     assert any((tmp_path / "logs").rglob("events.out.tfevents.*"))
 
 
@@ -338,7 +338,7 @@ def test_wandb_offline_logger_stays_in_the_run_dir(tmp_path, monkeypatch):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setenv("WANDB_SILENT", "true")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    PPOTrainer(make_cfg("logger=wandb"), tmp_path / "run").fit()
+    VarianceTrainer(make_cfg("logger=wandb"), tmp_path / "run").fit()
     assert any((tmp_path / "run" / "logs").rglob("*.wandb"))
     home = tmp_path / "home"
     assert not any("wandb" in str(p.relative_to(home)) for p in home.rglob("*"))
@@ -348,7 +348,7 @@ def test_the_record_says_what_the_run_computed(tmp_path):
     # as-run evad computes signed_batch_mean: the record says so, not just "signed".
     from omegaconf import OmegaConf
 
-    PPOTrainer(make_cfg("variant=evad", "form=thesis_as_run"), tmp_path).fit()
+    VarianceTrainer(make_cfg("variant=evad", "form=thesis_as_run"), tmp_path).fit()
     record = OmegaConf.load(tmp_path / "config.yaml")
     assert record.variant.division == "signed"  # what was asked
     assert record.realised.division == "signed_batch_mean"  # what ran
@@ -366,9 +366,9 @@ def test_field_baselines_resume_exactly(overrides, tmp_path):
     # RND's running statistics live in the env transform, bonus_norm's in the loss's value
     # estimator: both travel in the checkpoint, so an interrupted run resumes exactly.
     cfg = make_cfg(*overrides, "cycles=4")
-    reference = PPOTrainer(cfg, tmp_path / "ref")
+    reference = VarianceTrainer(cfg, tmp_path / "ref")
     reference.fit()
-    cut = PPOTrainer(cfg, tmp_path / "cut")
+    cut = VarianceTrainer(cfg, tmp_path / "cut")
     estimate = cut.estimate
 
     def crash_at_cycle_2(rollout):
@@ -386,7 +386,7 @@ def test_field_baselines_resume_exactly(overrides, tmp_path):
         assert counts and counts[0] > 1  # the statistics were updated during collection
     else:
         assert state["loss"]["_value_estimator.bonus_rms.count"] > 1
-    resumed = PPOTrainer(make_cfg(*overrides, "cycles=4", "resume=true"), tmp_path / "cut")
+    resumed = VarianceTrainer(make_cfg(*overrides, "cycles=4", "resume=true"), tmp_path / "cut")
     resumed.fit()
     for a, b in zip(
         comparable(read_metrics(tmp_path / "cut" / "metrics.csv")),
@@ -407,7 +407,7 @@ def test_field_baselines_resume_exactly(overrides, tmp_path):
     ],
 )
 def test_task_outcomes_reach_metrics_summary_and_logger(env, keys, tmp_path):
-    summary = PPOTrainer(make_cfg(f"env={env}"), tmp_path).fit()
+    summary = VarianceTrainer(make_cfg(f"env={env}"), tmp_path).fit()
     last = read_metrics(tmp_path / "metrics.csv")[-1]
     for key in keys:
         assert math.isfinite(last[key]), key

@@ -4,9 +4,9 @@ from torchrl_varcur.objectives.ppo_variance import (
     PLACEMENTS,
     ClipPPOVarianceLoss,
     input_features,
-    make_estimator,
+    make_signal,
 )
-from torchrl_varcur.objectives.value import VarianceValueEstimator
+from torchrl_varcur.objectives.value import WithVarianceSignal
 from torchrl_varcur.objectives.variants import (
     FORMS,
     VARIANTS,
@@ -26,10 +26,16 @@ __all__ = [
     "Form",
     "Variant",
     "VarianceSpec",
-    "VarianceValueEstimator",
+    "WithVarianceSignal",
     "get_form",
     "get_variant",
     "input_features",
-    "make_estimator",
+    "make_signal",
     "realise",
 ]
+
+
+def __getattr__(name: str):  # the names before issue 19's renames, for one release
+    from torchrl_varcur._deprecated import renamed
+
+    return renamed(__name__, name)

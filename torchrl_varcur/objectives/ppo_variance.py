@@ -10,12 +10,13 @@ loss, entropy, keys, reductions, call styles — is ``ClipPPOLoss``'s own. Per `
   data, so this term has no gradient: it changes the reported loss only.
 
 ``sigma_hat`` itself comes from the loss's value estimator
-(:class:`~torchrl_varcur.objectives.value.VarianceValueEstimator`, installed by
+(:class:`~torchrl_varcur.objectives.value.WithVarianceSignal`, installed by
 :meth:`ClipPPOVarianceLoss.make_value_estimator`), once per rollout, like the advantage.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -27,7 +28,7 @@ from torchrl.modules.distributions.utils import has_analytic_entropy
 from torchrl.objectives import ClipPPOLoss
 
 from torchrl_varcur.checks import check_coefficient
-from torchrl_varcur.objectives.value import VarianceValueEstimator
+from torchrl_varcur.objectives.value import WithVarianceSignal
 from torchrl_varcur.objectives.variants import (
     KAPPA,
     THESIS_C3,
@@ -49,7 +50,7 @@ from torchrl_varcur.variance.estimators import (
     TDVarianceEstimator,
     TrueVarianceEstimator,
     UniformNoiseBonus,
-    VarianceBonusBase,
+    VarianceSignal,
 )
 from torchrl_varcur.variance.functional import away_from_zero, variance_term
 from torchrl_varcur.variance.network import make_variance_network
@@ -68,7 +69,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
     """Clipped PPO with a reward-variance bonus ``sigma_hat`` (thesis eq. 6 and 12).
 
     A drop-in for ``ClipPPOLoss``: the same arguments, defaults, keys, reductions and call
-    styles. Without a ``variance_estimator`` it uses a ``variance_bonus`` the batch carries
+    styles. Without a ``signal`` it uses a ``variance_bonus`` the batch carries
     (sigma_hat computed elsewhere, at ``variance_coeff`` and ``placement``), and computes
     exactly what ``ClipPPOLoss`` does for a batch without one.
 
@@ -76,9 +77,11 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         actor_network, critic_network: as for ``ClipPPOLoss``.
 
     Keyword Args:
-        variance_estimator (VarianceBonusBase, optional): the signal module, e.g.
+        signal (VarianceSignal, optional): the variance signal's module, which computes
+            sigma_hat (the ``variance_bonus`` entry), e.g.
             :class:`~torchrl_varcur.variance.TrueVarianceEstimator`. It runs inside
-            ``loss.value_estimator``, once per rollout.
+            ``loss.value_estimator``, once per rollout. (``variance_estimator=``, its name
+            before, is accepted for one release.)
         variance_coeff (float): c3 >= 0. Defaults to ``0.06``.
         placement (str): ``"advantage"`` (default), ``"reward"`` or ``"objective"``.
         division (str): ``"none"``, ``"signed"``, ``"abs"`` or ``"signed_batch_mean"`` (eq. 12).
@@ -138,7 +141,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         actor_network=None,
         critic_network=None,
         *,
-        variance_estimator: VarianceBonusBase | None = None,
+        signal: VarianceSignal | None = None,
         variance_coeff: float = THESIS_C3,
         placement: str = "advantage",
         division: str = "none",
@@ -147,8 +150,18 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         network_loss_scale: str = "none",
         truncation_as_termination: bool = False,
         bonus_norm: str = "none",
+        variance_estimator: VarianceSignal | None = None,
         **kwargs,
     ):
+        if variance_estimator is not None:
+            warnings.warn(
+                "ClipPPOVarianceLoss(variance_estimator=...) is now signal=...",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            if signal is not None:
+                raise TypeError("give signal= or variance_estimator= (its old name), not both")
+            signal = variance_estimator
         check_coefficient(variance_coeff, "variance_coeff (c3)")
         bonus_norm = BonusNorm.parse(bonus_norm, "bonus_norm")
         placement = Placement.parse(placement, "placement")
@@ -158,15 +171,17 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             raise ValueError(f"eps must be > 0, got {eps!r}")
         check_sign(objective_sign, "objective_sign")
         network_loss_scale = NetworkLossScale.parse(network_loss_scale, "network_loss_scale")
-        if variance_estimator is not None and not isinstance(variance_estimator, nn.Module):
-            raise TypeError("variance_estimator must be a TensorDict module (nn.Module)")
+        if signal is not None and not isinstance(signal, nn.Module):
+            raise TypeError("signal must be a TensorDict module (nn.Module)")
         super().__init__(actor_network, critic_network, **kwargs)
-        if isinstance(variance_estimator, RNDBonus) and self.reduction != "mean":
+        if isinstance(signal, RNDBonus) and self.reduction != "mean":
             raise ValueError(
                 f"RND's predictor loss is RNDLoss's masked mean: it needs reduction='mean' "
                 f"(got {self.reduction!r})"
             )
-        self.variance_estimator = variance_estimator
+        self.signal = signal
+        # Checkpoints written before the rename hold the signal's state as variance_estimator.*
+        self._register_load_state_dict_pre_hook(_renamed_signal_keys)
         self.variance_coeff = float(variance_coeff)
         self.placement = placement.value
         self.division = division.value
@@ -178,9 +193,17 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         self._forward_value_estimator_keys()
 
     @property
+    def variance_estimator(self) -> VarianceSignal | None:
+        """The signal module under its name before ``signal`` (kept for one release)."""
+        warnings.warn(
+            "loss.variance_estimator is now loss.signal", DeprecationWarning, stacklevel=2
+        )
+        return self.signal
+
+    @property
     def variance_network(self) -> nn.Module | None:
         """The signal's own network, trained by ``loss_variance_net`` (None without one)."""
-        signal = self.variance_estimator
+        signal = self.signal
         return None if signal is None else signal.network
 
     # ---- construction from the variant table -----------------------------------------
@@ -278,7 +301,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
                     if spec.signal == Signal.tdv
                     else ("var_pred", "count_pred"),
                 )
-            estimator = make_estimator(
+            estimator = make_signal(
                 spec.signal,
                 kappa=kappa,
                 lmbda=lmbda,
@@ -291,7 +314,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
                 rnd_loss=rnd_loss,
             )
         defaults = {
-            "variance_estimator": estimator,
+            "signal": estimator,
             "variance_coeff": spec.variance_coeff,
             "placement": spec.placement.value,
             "division": spec.division.value,
@@ -311,26 +334,26 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
 
         ``loss.value_estimator(rollout)`` then writes ``advantage``, ``value_target`` and
         ``variance_bonus`` in the order every form needs
-        (:class:`~torchrl_varcur.objectives.value.VarianceValueEstimator`, which also takes
+        (:class:`~torchrl_varcur.objectives.value.WithVarianceSignal`, which also takes
         ``standardize_exclude_dims``: the advantage z-scored per worker or per seed).
         """
-        if isinstance(value_type, VarianceValueEstimator):
+        if isinstance(value_type, WithVarianceSignal):
             value_type = value_type.advantage_estimator
         super().make_value_estimator(value_type, **hyperparams)
         # The caller's float if given: the estimator keeps lambda as a float32 buffer, whose
         # last bits would move kappa * lambda (and every traced signal) off the float's.
         lmbda = hyperparams.get("lmbda", getattr(self._value_estimator, "lmbda", None))
         gamma = hyperparams.get("gamma", getattr(self._value_estimator, "gamma", None))
-        if self.variance_estimator is not None:
+        if self.signal is not None:
             # The signals' trace decay is kappa * lambda (TD variance's meta-discount
             # (gamma lambda)^2): they follow the estimator's lambda and gamma.
             if lmbda is not None:
-                self.variance_estimator.follow_lmbda(float(lmbda))
+                self.signal.follow_lmbda(float(lmbda))
             if gamma is not None:
-                self.variance_estimator.follow_gamma(float(gamma))
-        self._value_estimator = VarianceValueEstimator(
+                self.signal.follow_gamma(float(gamma))
+        self._value_estimator = WithVarianceSignal(
             self._value_estimator,
-            self.variance_estimator,
+            self.signal,
             placement=self.placement,
             variance_coeff=self.variance_coeff,
             truncation_as_termination=self.truncation_as_termination,
@@ -343,12 +366,12 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         keys = self.tensor_keys
         estimator = getattr(self, "_value_estimator", None)
-        if isinstance(estimator, VarianceValueEstimator):
+        if isinstance(estimator, WithVarianceSignal):
             estimator.set_keys(
                 variance_bonus=keys.variance_bonus, reward_extrinsic=keys.reward_extrinsic
             )
-        elif getattr(self, "variance_estimator", None) is not None:
-            self.variance_estimator.set_keys(variance_bonus=keys.variance_bonus)
+        elif getattr(self, "signal", None) is not None:
+            self.signal.set_keys(variance_bonus=keys.variance_bonus)
         super()._forward_value_estimator_keys(**kwargs)
 
     def _set_in_keys(self):
@@ -357,7 +380,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         extra = [keys.advantage, keys.value_target]
         if self.clip_value is not None:
             extra.append(keys.value)
-        signal = getattr(self, "variance_estimator", None)
+        signal = getattr(self, "signal", None)
         if signal is not None:
             extra.append(keys.variance_bonus)
             # Everything the signal reads and writes, but the TD error: only the value
@@ -376,7 +399,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             keys = list(super().out_keys) + ["loss_variance"]
             if self.variance_network is not None:
                 keys.append("loss_variance_net")
-            if self.variance_estimator is not None:
+            if self.signal is not None:
                 keys += list(DIAGNOSTICS)
             self._out_keys = keys
         return self._out_keys
@@ -405,7 +428,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
     def _bonus(self, tensordict: TensorDictBase) -> torch.Tensor | None:
         keys = self.tensor_keys
         bonus = tensordict.get(keys.variance_bonus, None)
-        if self.variance_estimator is None:
+        if self.signal is None:
             # A loss read its inputs from the tensordict: a bonus computed elsewhere is used.
             return None if bonus is None else bonus.detach()
         if bonus is None:
@@ -443,7 +466,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         names = tensordict.names if tensordict.batch_dims else []
         if (
             computed
-            and self.variance_estimator is not None
+            and self.signal is not None
             and tensordict.batch_dims < 2
             and ("time" not in names)
         ):
@@ -485,13 +508,20 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
                     loss_variance = self.objective_sign * self.variance_coeff * term
         out.set("loss_variance", self._reduce_loss(loss_variance, tensordict).squeeze(-1))
         if self.variance_network is not None:
-            net_loss = self.variance_estimator.network_loss(tensordict)
+            net_loss = self.signal.network_loss(tensordict)
             if self.network_loss_scale == "c3":
                 net_loss = self.variance_coeff * net_loss
                 if self.division != "none":
                     net_loss = net_loss / away_from_zero(advantage.mean(), self.eps)
             out.set("loss_variance_net", self._reduce_loss(net_loss, tensordict).squeeze(-1))
         return out
+
+
+def _renamed_signal_keys(state_dict, prefix, *args, **kwargs) -> None:
+    # The signal's module was registered as "variance_estimator" before it was "signal".
+    old = f"{prefix}variance_estimator."
+    for key in [k for k in state_dict if k.startswith(old)]:
+        state_dict[f"{prefix}signal." + key[len(old) :]] = state_dict.pop(key)
 
 
 def input_features(module: nn.Module) -> int:
@@ -507,7 +537,7 @@ def input_features(module: nn.Module) -> int:
     )
 
 
-def make_estimator(
+def make_signal(
     signal: str | None,
     *,
     kappa: float = KAPPA,
@@ -519,7 +549,7 @@ def make_estimator(
     seed: int = 0,
     variance_network: TensorDictModuleBase | None = None,
     rnd_loss=None,
-) -> VarianceBonusBase | None:
+) -> VarianceSignal | None:
     """The signal module for a signal name (``absolute``, ``noise``, ``tv``, ``ev``, ``tdv``,
     ``rnd``, or None).
 
@@ -554,3 +584,9 @@ def make_estimator(
         targets=ev_targets,
         network_loss=network_loss,
     )
+
+
+def __getattr__(name: str):  # the names before issue 19's renames, for one release
+    from torchrl_varcur._deprecated import renamed
+
+    return renamed(__name__, name)

@@ -1,6 +1,6 @@
 """The variance step around TorchRL's advantage estimator: one owner for its fixed order.
 
-:class:`VarianceValueEstimator` is what ``ClipPPOVarianceLoss.make_value_estimator`` installs
+:class:`WithVarianceSignal` is what ``ClipPPOVarianceLoss.make_value_estimator`` installs
 as ``loss.value_estimator``: TorchRL's own estimator (``GAE`` by default) with the variance
 signal computed where each form needs it. The trainer, the examples and a user's TorchRL
 script all call it the way they would call ``GAE``, once per rollout (or once per epoch, as
@@ -9,6 +9,7 @@ TorchRL's PPO scripts do: everything it writes is recomputed from the rollout's 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, fields
 
 import torch
@@ -21,7 +22,7 @@ from torchrl_varcur.objectives.variants import BonusNorm, Placement
 from torchrl_varcur.variance.functional import standardize
 
 
-class VarianceValueEstimator(TensorDictModuleBase):
+class WithVarianceSignal(TensorDictModuleBase):
     """TorchRL's advantage estimator with the variance step, in the one order every form needs.
 
     1. ``truncation_as_termination`` (as-run): GAE and the signal see ``("next",
@@ -49,7 +50,8 @@ class VarianceValueEstimator(TensorDictModuleBase):
 
     Args:
         advantage_estimator: a TorchRL value estimator, e.g. ``GAE(...)``.
-        variance_estimator: the signal module (e.g. ``TrueVarianceEstimator()``), or None.
+        signal: the variance signal's module (e.g. ``TrueVarianceEstimator()``), or None
+            (``variance_estimator=``, its name before, is accepted for one release).
 
     Keyword Args:
         placement (str): ``"advantage"``, ``"reward"`` or ``"objective"``.
@@ -66,7 +68,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
         >>> from torchrl.objectives.value import GAE
         >>> from torchrl_varcur.variance import TrueVarianceEstimator
         >>> critic = ValueOperator(MLP(3, 1, num_cells=[8]), in_keys=["observation"])
-        >>> estimator = VarianceValueEstimator(
+        >>> estimator = WithVarianceSignal(
         ...     GAE(gamma=0.99, lmbda=0.95, value_network=critic), TrueVarianceEstimator()
         ... )
         >>> done = torch.zeros(2, 5, 1, dtype=torch.bool)
@@ -94,15 +96,23 @@ class VarianceValueEstimator(TensorDictModuleBase):
     def __init__(
         self,
         advantage_estimator: TensorDictModuleBase,
-        variance_estimator: TensorDictModuleBase | None = None,
+        signal: TensorDictModuleBase | None = None,
         *,
         placement: str = "advantage",
         variance_coeff: float = 0.0,
         truncation_as_termination: bool = False,
         standardize_exclude_dims: tuple[int, ...] | None = None,
         bonus_norm: str = "none",
+        variance_estimator: TensorDictModuleBase | None = None,
     ):
         super().__init__()
+        if variance_estimator is not None:
+            warnings.warn(
+                "WithVarianceSignal(variance_estimator=...) is now signal=...",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            signal = variance_estimator
         if standardize_exclude_dims is not None and getattr(
             advantage_estimator, "average_gae", False
         ):
@@ -113,12 +123,12 @@ class VarianceValueEstimator(TensorDictModuleBase):
         self.standardize_exclude_dims = (
             None if standardize_exclude_dims is None else tuple(standardize_exclude_dims)
         )
-        if isinstance(advantage_estimator, VarianceValueEstimator):
-            raise TypeError("advantage_estimator is already a VarianceValueEstimator")
+        if isinstance(advantage_estimator, WithVarianceSignal):
+            raise TypeError("advantage_estimator is already a WithVarianceSignal")
         self.advantage_estimator = advantage_estimator
         # A reference, not a submodule: the loss owns the signal module and its network,
         # so their parameters and state appear once in the loss's state_dict.
-        self.__dict__["variance_estimator"] = variance_estimator
+        self.__dict__["signal"] = signal
         self.placement = Placement.parse(placement, "placement")
         self.variance_coeff = float(variance_coeff)
         self.truncation_as_termination = bool(truncation_as_termination)
@@ -130,7 +140,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
         self._wire_signal()
 
     def _wire_signal(self) -> None:
-        signal = self.variance_estimator
+        signal = self.signal
         if signal is None:
             return
         inner = self.advantage_estimator.tensor_keys
@@ -171,20 +181,20 @@ class VarianceValueEstimator(TensorDictModuleBase):
     @property
     def in_keys(self) -> list:
         keys = list(self.advantage_estimator.in_keys)
-        if self.variance_estimator is not None:
+        if self.signal is not None:
             own = self._own_keys  # written here before the signal reads them
             written = {own.td_error, ("next", own.reward_extrinsic)}
-            keys += [k for k in self.variance_estimator.in_keys if k not in keys + [*written]]
+            keys += [k for k in self.signal.in_keys if k not in keys + [*written]]
         return keys
 
     @property
     def out_keys(self) -> list:
         keys = list(self.advantage_estimator.out_keys)
-        if self.variance_estimator is not None:
-            keys += list(self.variance_estimator.out_keys)
+        if self.signal is not None:
+            keys += list(self.signal.out_keys)
             if self.placement == "reward":
                 keys.append(("next", self._own_keys.reward_extrinsic))
-            if self.variance_estimator.needs_td_error:
+            if self.signal.needs_td_error:
                 keys.append(self._own_keys.td_error)
             if self.bonus_rms is not None:
                 keys.append(self._own_keys.variance_bonus_raw)
@@ -212,7 +222,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
         """Writes ``advantage``, ``value_target`` and ``variance_bonus`` (and the signal's
         targets) into ``tensordict``, in the order above; ``time_dim`` as for GAE."""
         keys = self.tensor_keys
-        signal = self.variance_estimator
+        signal = self.signal
         if (
             signal is not None
             and ("next", keys.terminated) not in tensordict.keys(True)
@@ -261,7 +271,7 @@ class VarianceValueEstimator(TensorDictModuleBase):
         return rollout
 
     def _signal(self, tensordict: TensorDictBase, time_dim) -> None:
-        self.variance_estimator(tensordict, time_dim=time_dim)
+        self.signal(tensordict, time_dim=time_dim)
         if self.bonus_rms is None:
             return
         keys = self._own_keys
@@ -302,3 +312,9 @@ class VarianceValueEstimator(TensorDictModuleBase):
     def value_estimate(self, tensordict, *args, **kwargs):
         """The advantage estimator's ``value_estimate`` (no variance step)."""
         return self.advantage_estimator.value_estimate(tensordict, *args, **kwargs)
+
+
+def __getattr__(name: str):  # the names before issue 19's renames, for one release
+    from torchrl_varcur._deprecated import renamed
+
+    return renamed(__name__, name)

@@ -139,7 +139,7 @@ class SingleSeed:
 
     def estimate(self, rollout: TensorDictBase) -> TensorDictBase:
         """Once per rollout: the advantage (GAE) and the variance signal ``sigma_hat``, in the
-        order the form needs (:class:`~torchrl_varcur.objectives.VarianceValueEstimator`),
+        order the form needs (:class:`~torchrl_varcur.objectives.WithVarianceSignal`),
         written into ``rollout``, which is returned."""
         return self.run.loss.value_estimator(rollout)
 

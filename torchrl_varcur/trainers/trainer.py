@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import pathlib
 import time
+import warnings
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -379,6 +380,7 @@ class PPOTrainer(VarianceTrainer):
     kept for one release)."""
 
     def __init__(self, cfg, run_dir, overrides=None, run_state=None):
+        warnings.warn("PPOTrainer is now VarianceTrainer", DeprecationWarning, stacklevel=2)
         cfg = validate_config(cfg)
         if cfg.seeds != 1:
             cfg = dataclasses.replace(cfg, seeds=1)
@@ -390,6 +392,9 @@ class PackedPPOTrainer(VarianceTrainer):
     trainer held both; kept for one release)."""
 
     def __init__(self, cfg, job_dir, overrides=None):
+        warnings.warn(
+            "PackedPPOTrainer is now VarianceTrainer (seeds=K)", DeprecationWarning, stacklevel=2
+        )
         cfg = validate_config(cfg)
         if cfg.seeds < 2:
             raise ConfigError(f"a pack has seeds >= 2 (got {cfg.seeds}); seeds=1 is one run")

@@ -6,7 +6,7 @@ from torchrl_varcur.variance.estimators import (
     TDVarianceEstimator,
     TrueVarianceEstimator,
     UniformNoiseBonus,
-    VarianceBonusBase,
+    VarianceSignal,
 )
 from torchrl_varcur.variance.network import VarianceMLP, make_variance_network
 
@@ -16,7 +16,13 @@ __all__ = [
     "TDVarianceEstimator",
     "TrueVarianceEstimator",
     "UniformNoiseBonus",
-    "VarianceBonusBase",
+    "VarianceSignal",
     "VarianceMLP",
     "make_variance_network",
 ]
+
+
+def __getattr__(name: str):  # the names before issue 19's renames, for one release
+    from torchrl_varcur._deprecated import renamed
+
+    return renamed(__name__, name)

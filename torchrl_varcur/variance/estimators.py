@@ -8,7 +8,7 @@ else the last of two or more batch dimensions. A flat batch with no named time d
 runs of unrelated samples.
 
 They run once per rollout, inside the loss's value estimator
-(:class:`~torchrl_varcur.objectives.VarianceValueEstimator`), next to TorchRL's ``GAE``.
+(:class:`~torchrl_varcur.objectives.WithVarianceSignal`), next to TorchRL's ``GAE``.
 The signal is computed without gradient: it is data, like the advantage.
 """
 
@@ -38,14 +38,14 @@ __all__ = [
     "TDVarianceEstimator",
     "TrueVarianceEstimator",
     "UniformNoiseBonus",
-    "VarianceBonusBase",
+    "VarianceSignal",
 ]
 
 EV_TARGETS = ("remaining", "as_run")
 NETWORK_LOSSES = ("mse", "clipped_half_mse")
 
 
-class VarianceBonusBase(TensorDictModuleBase):
+class VarianceSignal(TensorDictModuleBase):
     """Common key contract of the variance signals (TorchRL-style ``set_keys``).
 
     Keyword Args:
@@ -167,7 +167,7 @@ class VarianceBonusBase(TensorDictModuleBase):
         raise NotImplementedError(f"{type(self).__name__} has no network")
 
 
-class AbsoluteRewardBonus(VarianceBonusBase):
+class AbsoluteRewardBonus(VarianceSignal):
     """``sigma_hat_t = |r_t|`` (the thesis' Absolute model).
 
     Examples:
@@ -185,7 +185,7 @@ class AbsoluteRewardBonus(VarianceBonusBase):
         return {self._tensor_keys.variance_bonus: reward.abs()}
 
 
-class UniformNoiseBonus(VarianceBonusBase):
+class UniformNoiseBonus(VarianceSignal):
     """``sigma_hat_t ~ U(0, 1)`` i.i.d. from a generator of its own (the thesis' Noise model).
 
     The generator is seeded from ``seed`` and never touches torch's global random stream;
@@ -242,7 +242,7 @@ class _Traced:
         self.lmbda = float(lmbda)
 
 
-class TrueVarianceEstimator(_Traced, VarianceBonusBase):
+class TrueVarianceEstimator(_Traced, VarianceSignal):
     """True Variance: eq. 9 ``sigma_hat_t = v_t`` (no trace), or as-run
     ``sum_l (kappa lambda)^l v_{t+l}`` over the segment (``kappa`` given, or ``trace_decay``).
 
@@ -275,7 +275,7 @@ class TrueVarianceEstimator(_Traced, VarianceBonusBase):
         return {self._tensor_keys.variance_bonus: v}
 
 
-class PooledVarianceEstimator(_Traced, VarianceBonusBase):
+class PooledVarianceEstimator(_Traced, VarianceSignal):
     """Estimated Variance: eq. 10-11, a value-estimator-style module holding the variance network.
 
     ``sigma_hat_t = sum_l (kappa lambda)^l pool_{t+l}`` over the segment, with ``pool`` the
@@ -314,7 +314,7 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
     """
 
     @dataclass
-    class _AcceptedKeys(VarianceBonusBase._AcceptedKeys):
+    class _AcceptedKeys(VarianceSignal._AcceptedKeys):
         """Adds ``var_pred`` / ``count_pred`` (network outputs) and the two targets."""
 
         var_pred: NestedKey = "var_pred"
@@ -416,7 +416,7 @@ class PooledVarianceEstimator(_Traced, VarianceBonusBase):
         ).pow(2)
 
 
-class TDVarianceEstimator(VarianceBonusBase):
+class TDVarianceEstimator(VarianceSignal):
     """TD return variance (Sherstan et al. 2018; spec section 10): ``sigma_hat_t = J(s_t)``.
 
     ``J(s) >= 0``, a network of its own, estimates ``Var[G^lambda_t | s_t]``: it is a value
@@ -450,7 +450,7 @@ class TDVarianceEstimator(VarianceBonusBase):
     needs_td_error = True
 
     @dataclass
-    class _AcceptedKeys(VarianceBonusBase._AcceptedKeys):
+    class _AcceptedKeys(VarianceSignal._AcceptedKeys):
         """Adds ``td_error`` (read), ``return_variance`` (network output), ``variance_target``."""
 
         td_error: NestedKey = "td_error"
@@ -532,3 +532,9 @@ def _clipped_half_se(pred, old, target, clip: float) -> torch.Tensor:
     """PPO's clipped value loss: ``0.5 max((p - y)^2, (old + clip(p - old) - y)^2)``."""
     clipped = old + (pred - old).clamp(-clip, clip)
     return 0.5 * torch.maximum((pred - target).pow(2), (clipped - target).pow(2))
+
+
+def __getattr__(name: str):  # the names before issue 19's renames, for one release
+    from torchrl_varcur._deprecated import renamed
+
+    return renamed(__name__, name)

@@ -24,7 +24,7 @@ from torchrl.envs.transforms.rnd import RunningMeanStd
 from torchrl.modules import MLP
 from torchrl.objectives import RNDLoss
 
-from torchrl_varcur.variance.estimators import VarianceBonusBase
+from torchrl_varcur.variance.estimators import VarianceSignal
 
 __all__ = ["EagerRNDTransform", "RNDBonus", "RNDPredictorLoss", "make_rnd"]
 
@@ -150,7 +150,7 @@ def make_rnd(
     return transform, loss
 
 
-class RNDBonus(VarianceBonusBase):
+class RNDBonus(VarianceSignal):
     """RND's intrinsic reward as ``sigma_hat``, with TorchRL's ``RNDLoss`` as the network's loss.
 
     ``sigma_hat_t = r_int`` at ``("next", "intrinsic_reward")``, written by an
@@ -167,7 +167,7 @@ class RNDBonus(VarianceBonusBase):
     needs_time = False
 
     @dataclass
-    class _AcceptedKeys(VarianceBonusBase._AcceptedKeys):
+    class _AcceptedKeys(VarianceSignal._AcceptedKeys):
         """Adds ``intrinsic_reward`` (read under ``"next"``)."""
 
         intrinsic_reward: NestedKey = "intrinsic_reward"

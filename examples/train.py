@@ -27,12 +27,15 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
+from torchrl_varcur.errors import DivergenceError
 from torchrl_varcur.records.files import RunDirError
 from torchrl_varcur.records.run_dir import (
     clear_error,
     discard_attempt,
     has_record,
     holds_pack,
+    read_summary,
+    remember_hydra_files,
     restore_hydra_record,
     write_error,
 )
@@ -74,9 +77,11 @@ def main(cfg: DictConfig) -> float | None:
         raise
     if trainer.run_state.status == "complete":
         log.info("%s is complete: skipped", run_dir)
+        restore_hydra_record(run_dir)  # .hydra/ says what made the run, not this re-run
         if packed:
             _stopped(trainer, multirun)
-        return None
+        return _diverged(trainer, multirun)
+    remember_hydra_files(run_dir)  # this attempt trains: its .hydra/ is the run's now
     try:
         clear_error(run_dir)
         summary = trainer.fit()
@@ -88,7 +93,9 @@ def main(cfg: DictConfig) -> float | None:
     if packed:
         mean_best = _report_pack(trainer, summary)
         _stopped(trainer, multirun)  # fails the job if a seed stopped
+        _diverged(trainer, multirun)
         return mean_best
+    _diverged(trainer, multirun)
     log.info(
         "done: best reward %.3f at cycle %d, eval success %.2f, %.0f frames/s -> %s",
         summary["best_reward"],
@@ -123,6 +130,20 @@ def _stopped(trainer, multirun: bool) -> None:
     return _fail(
         NonFiniteError(f"{len(stopped)} seed(s) of the pack stopped ({what})"), multirun, 1
     )
+
+
+def _diverged(trainer, multirun: bool) -> None:
+    """A run (or a pack's seed) that trained to its end while diverging fails the job (exit
+    code 1), now and on every re-run: its summary's ``warnings`` say what."""
+    warned = {}
+    for run in trainer.runs:
+        summary = read_summary(run.run_dir) or {}
+        if summary.get("warnings"):
+            warned[run.cfg.seed] = summary["warnings"][0]
+    if not warned:
+        return None
+    what = "; ".join(f"seed {s}: {why}" for s, why in warned.items())
+    return _fail(DivergenceError(f"diverged ({what})"), multirun, 1)
 
 
 def _fail(err: BaseException, multirun: bool, code: int):

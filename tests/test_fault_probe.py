@@ -30,7 +30,7 @@ def pack_job(tmp_path_factory):
 
 
 def _hydra_files(job):
-    return {p.name: p.read_bytes() for p in (job / ".hydra").iterdir()} | {
+    return {p.name: p.read_bytes() for p in (job / ".hydra").glob("*.yaml")} | {
         "train.log": (job / "train.log").read_bytes()
     }
 
@@ -82,6 +82,8 @@ def test_6_a_read_only_run_directory_is_named_before_hydra_logs(tmp_path, monkey
     problem = unwritable_output(["variant=tv", f"hydra.run.dir={ro}"])
     assert problem.startswith(f"cannot write {ro}")
     assert unwritable_output([f"resume={ro}"]).startswith(f"cannot write {ro}")
+    # A new run directory under a read-only parent: Hydra could not create it either.
+    assert f"{ro} is not writable" in unwritable_output([f"hydra.run.dir={ro}/new/run"])
     assert unwritable_output(["resume=true", f"hydra.run.dir={tmp_path}"]) is None
 
 
@@ -134,17 +136,25 @@ def test_11_a_refusal_keeps_the_user_s_directory_and_hydra_yaml_says_the_run_s_o
     assert empty.is_dir() and not (empty / ".hydra").exists()
     run = tmp_path / "run"
     assert _train("variant=tv", "seed=2", f"hydra.run.dir={run}", cwd=tmp_path).returncode == 0
-    task = list(OmegaConf.load(run / ".hydra" / "hydra.yaml").hydra.overrides.task)
+    hydra_files = {p.name: p.read_text() for p in (run / ".hydra").glob("*.yaml")}
     refused = _train("variant=evad", "seed=5", f"hydra.run.dir={run}", cwd=tmp_path)
     assert refused.returncode == 2
-    assert list(OmegaConf.load(run / ".hydra" / "hydra.yaml").hydra.overrides.task) == task
+    # All of Hydra's files as the run's attempt wrote them: overrides, choices, job name.
+    assert {p.name: p.read_text() for p in (run / ".hydra").glob("*.yaml")} == hydra_files
+    assert OmegaConf.load(run / ".hydra" / "hydra.yaml").hydra.runtime.choices.variant == "tv"
 
 
 def test_12_a_diverging_run_says_so(tmp_path):
-    summary = VarianceTrainer(make_cfg("ppo.lr=1000", "cycles=2"), tmp_path).fit()
+    summary = VarianceTrainer(make_cfg("ppo.lr=1000", "cycles=2"), tmp_path / "lib").fit()
     assert summary["warnings"] and "diverging" in summary["warnings"][0]
-    runs, _ = collect_runs(tmp_path)
+    runs, _ = collect_runs(tmp_path / "lib")
     assert "diverging" in runs.warning.iloc[0]
+    # Through the app: the run is complete, and the exit status says it diverged, every time.
+    run = tmp_path / "app"
+    for again in ([], ["resume=true"]):  # the run, then a re-run finding it complete
+        out = _train("ppo.lr=1000", f"hydra.run.dir={run}", *again, cwd=tmp_path)
+        assert out.returncode == 1 and "diverged" in out.stdout + out.stderr
+    assert json.loads((run / "summary.json").read_text())["complete"]
 
 
 def test_12_a_stopped_seed_fails_the_pack_now_and_on_every_rerun(tmp_path):

@@ -257,3 +257,58 @@ def test_rnd_refuses_what_it_cannot_do():
         RNDBonus(stock)
     with pytest.raises(ValueError, match="has none"):
         realise(get_variant("original"), Form("effective", bonus_norm="running_std"))
+
+
+def _scaled_pair(scale: float):
+    """Actor, a critic whose values are ``scale`` x the unscaled one's, and a rollout whose
+    rewards are ``scale`` x: every TD error is ``scale`` x the unscaled one's."""
+    actor, critic = make_actor_critic()
+    with torch.no_grad():
+        last = [m for m in critic.modules() if isinstance(m, torch.nn.Linear)][-1]
+        last.weight.mul_(scale)
+        last.bias.mul_(scale)
+    td = make_rollout(actor)
+    td["next", "reward"] = td["next", "reward"] * scale
+    return actor, critic, td
+
+
+def _fit_j(loss, td, steps: int) -> list[float]:
+    """Adam on J's regression alone, on one rollout's targets; the loss at each step."""
+    opt = torch.optim.Adam(loss.variance_network.parameters(), lr=3e-4)
+    flat = td.reshape(-1)
+    history = []
+    for _ in range(steps):
+        value = loss(flat)["loss_variance_net"]
+        opt.zero_grad()
+        value.backward()
+        opt.step()
+        history.append(value.item())
+    return history
+
+
+def test_td_variance_on_a_reward_of_scale_100():
+    # Why J's regression stalls on an unnormalised reward: its targets are in the reward's
+    # squared units (sum (gamma lambda)^2l delta^2), here 1e4 x those of scale 1, while J
+    # starts at softplus(.) ~ 0.7 and Adam moves it by about its learning rate per step.
+    # td_error_norm divides delta by its running root mean square: J's targets, its
+    # regression and sigma_hat are then the same at any scale.
+    runs = {}
+    for scale in (1.0, 100.0):
+        for norm in ("none", "running_std"):
+            actor, critic, td = _scaled_pair(scale)
+            torch.manual_seed(0)
+            loss = variant_loss("tdv", actor, critic, td_error_norm=norm, **KW)
+            loss.value_estimator(td)
+            runs[scale, norm] = (td, loss, _fit_j(loss, td.clone(), steps=150))
+    raw_1, raw_100 = runs[1.0, "none"][2], runs[100.0, "none"][2]
+    assert raw_100[0] > 1e3 * raw_1[0]  # the squared scale
+    assert raw_100[-1] > 0.9 * raw_100[0]  # 150 steps barely dent it
+    normed_1, normed_100 = runs[1.0, "running_std"], runs[100.0, "running_std"]
+    torch.testing.assert_close(normed_100[0]["variance_target"], normed_1[0]["variance_target"])
+    torch.testing.assert_close(normed_100[0]["variance_bonus"], normed_1[0]["variance_bonus"])
+    assert normed_100[2] == pytest.approx(normed_1[2], rel=1e-4)  # the same regression
+    assert normed_100[2][-1] < 0.7 * normed_100[2][0]  # and it learns (32 -> 20 here)
+    raw = normed_100[0]["td_error_raw"]
+    assert torch.allclose(raw / raw.pow(2).mean().sqrt(), normed_100[0]["td_error"], rtol=1e-3)
+    with pytest.raises(ValueError, match="td_error_norm normalises the TD error"):
+        variant_loss("evad", *make_actor_critic(), td_error_norm="running_std", **KW)

@@ -3,6 +3,7 @@
 import importlib.util
 import inspect
 import pathlib
+import sys
 
 import pytest
 import torch
@@ -609,19 +610,24 @@ def test_custom_pipeline_example_trains(variant):
 
 
 @pytest.mark.parametrize("variant", ["evad", "tv", "original"])
-def test_torchrl_ppo_mujoco_recipe_steps_every_network(variant):
+def test_torchrl_ppo_mujoco_recipe_steps_every_network(variant, tmp_path):
     pytest.importorskip("gymnasium.envs.mujoco")
     spec = importlib.util.spec_from_file_location("ppo_mujoco", ROOT / "examples" / "ppo_mujoco.py")
     example = importlib.util.module_from_spec(spec)
+    sys.modules["ppo_mujoco"] = example  # its Config is a dataclass
     spec.loader.exec_module(example)
-    loss, optim = example.train(
-        variant,
+    cfg = example.Config(
+        variant=variant,
         total_frames=400,
         frames_per_batch=200,
         mini_batch_size=50,
         ppo_epochs=2,
-        log=lambda *_: None,
+        test_interval=400,
+        num_test_episodes=1,
+        logger_backend="csv",
+        log_dir=str(tmp_path),
     )
+    loss, optim = example.train(cfg, log=lambda *_: None)
     stepped = {id(p) for group in optim.param_groups for p in group["params"] if optim.state.get(p)}
     networks = {"actor": loss.actor_network, "critic": loss.critic_network}
     if variant == "evad":
@@ -632,12 +638,41 @@ def test_torchrl_ppo_mujoco_recipe_steps_every_network(variant):
         assert all(optim.state[p]["step"] == 2 * 2 * 4 for p in params), name
 
 
+def _marked(line: str):
+    """A line's ``pack:`` marker in examples/ppo_mujoco.py: ``(code, "new" | "was <line>")``."""
+    code, sep, marker = line.partition("  # pack: ")
+    return (code, marker.replace("  # fmt: skip", "").strip()) if sep else (line, None)
+
+
+def test_the_recipe_port_differs_from_the_recipe_only_in_its_pack_lines():
+    # Undo every marked line: what is left is TorchRL's recipe with ClipPPOLoss and GAE.
+    source = (ROOT / "examples" / "ppo_mujoco.py").read_text().splitlines()
+    plain, marked = [], 0
+    for line in source:
+        code, marker = _marked(line)
+        if marker is None:
+            plain.append(line)
+            continue
+        marked += 1
+        indent = code[: len(code) - len(code.lstrip())]
+        if marker != "new":
+            assert marker.startswith("was "), line
+            plain.append(indent + marker[len("was ") :])
+    text = "\n".join(plain)
+    compile(text, "ppo_mujoco_plain.py", "exec")  # a script, not a fragment
+    assert "torchrl_varcur" not in text and "variance" not in text.split('"""', 2)[2]
+    assert "ClipPPOLoss(" in text and "GAE(gamma=cfg.gamma" in text
+    assert 'loss["loss_critic"] + loss["loss_objective"] + loss["loss_entropy"]' in text
+    assert marked <= 12  # the variance term is a handful of lines in TorchRL's recipe
+
+
 def test_the_readme_snippet_is_the_example_s_code():
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## The variance components in your own TorchRL pipeline")[1]
     snippet = section.split("```python")[1].split("```")[0]
     example = [
-        line.strip() for line in (ROOT / "examples" / "ppo_mujoco.py").read_text().splitlines()
+        line.replace("  # fmt: skip", "").strip()
+        for line in (ROOT / "examples" / "ppo_mujoco.py").read_text().splitlines()
     ]
     lines = [
         line.strip()

@@ -307,11 +307,15 @@ def test_perturbing_one_seeds_rollout_leaves_the_other_seeds_update_bitwise(tmp_
 
 #: How far a run made on another CPU may be from a committed record over its first 5
 #: cycles. Measured against the record (made on the developers' AVX-512 machine): on an
-#: AMD EPYC with AVX2, and here with ATEN_CPU_CAPABILITY=default, the episodes' returns and
-#: counts were equal and the losses and diagnostics within 2.6e-5 relative, but for
+#: AMD EPYC with AVX2 (and with ATEN_CPU_CAPABILITY=default there, which may leave MKL's
+#: code paths as they were), the counts and success fractions were equal, the returns
+#: within 1e-7 relative, the losses and diagnostics within 2.6e-5 relative, but for
 #: variance_term_mean (a mean of terms near zero: 2.6e-4 relative, 4e-8 absolute beyond
 #: 1e-4 relative). The tolerance is about 4x that; later cycles amplify the difference.
 CROSS_CPU = {"rel": 1e-3, "abs": 1e-6}
+#: Counts and the episodes' outcomes (fractions of 32 or of 32 episodes' successes) over
+#: those cycles: equal across the CPUs measured; returns and losses are floats that drift.
+EXACT_ACROSS_CPUS = ("cycle", "frames", "episodes", "cycle_success", "eval_success")
 
 
 def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
@@ -328,7 +332,10 @@ def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
     for a, b in zip(comparable(trainer.metrics.rows), comparable(committed), strict=True):
         assert a.keys() <= b.keys()
         for key, value in a.items():
-            assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
+            if key in EXACT_ACROSS_CPUS:  # what the episodes did: the same on every CPU
+                same_numbers({key: value}, {key: b[key]})
+            else:
+                assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
     with (
         pytest.raises(ConfigError, match="a pack has seeds >= 2"),
         pytest.warns(DeprecationWarning),

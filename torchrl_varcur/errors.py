@@ -28,6 +28,11 @@ class NonFiniteError(RuntimeError):
     """A non-finite loss, parameter or observation; the run stops at the last good checkpoint."""
 
 
+class DivergenceError(RuntimeError):
+    """A run that trained to its end while diverging (a loss term beyond any sane scale):
+    its record is complete and says so (``summary.json``'s ``warnings``); the app fails."""
+
+
 class PlanError(ValueError):
     """A ``study.yaml`` that does not describe a study, or a checkout that is not its code."""
 
@@ -35,6 +40,7 @@ class PlanError(ValueError):
 __all__ = [
     "CheckpointError",
     "ConfigError",
+    "DivergenceError",
     "NonFiniteError",
     "PlanError",
     "RunDirError",

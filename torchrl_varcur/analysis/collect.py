@@ -112,7 +112,10 @@ def _override_value(job: tuple[str, ...], key: str):
 
 def _run_dirs(sweep_dir: pathlib.Path) -> list[pathlib.Path]:
     """Directories holding a run's record, or Hydra's files of a job that wrote none."""
-    records = {p.parent for p in sweep_dir.rglob(CONFIG) if p.parent.name != ".hydra"}
+    # (Hydra's own config.yaml files, in .hydra/ and its accepted/ copies, are not records.)
+    records = {
+        p.parent for p in sweep_dir.rglob(CONFIG) if ".hydra" not in p.relative_to(sweep_dir).parts
+    }
     hydra_only = {p.parent for p in sweep_dir.rglob(".hydra") if (p / "config.yaml").is_file()}
     # A pack's job directory (seeds=K) holds Hydra's files and its seeds' runs below it: the
     # runs are the seeds'. A job that wrote no run at all is listed by its Hydra files.
@@ -137,12 +140,24 @@ def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
     plain = {k: v for k, v in OmegaConf.to_container(cfg).items() if k not in DERIVED_KEYS}
     return {
         "env": env_label(OmegaConf.select(cfg, "env.name"), env),
-        "variant": OmegaConf.select(cfg, "variant.name"),
+        "variant": _variant_label(plain.get("variant") or {}),
+        "variant_name": OmegaConf.select(cfg, "variant.name"),
         "form": OmegaConf.select(cfg, "form.name"),
         "seed": OmegaConf.select(cfg, "seed"),
         "seeds": OmegaConf.select(cfg, "seeds", default=1),
         "_config": number_changing_config(plain),
     }
+
+
+def _variant_label(variant: dict) -> str | None:
+    """The label a run of this ``variant`` config is filed under, as its record would say
+    (``evad[variance_coeff=0.3]``); its bare name where the config cannot be read as one."""
+    from torchrl_varcur.objectives.variants import VARIANTS, Variant, label
+
+    try:
+        return label(Variant(**variant), VARIANTS)
+    except (TypeError, ValueError):
+        return variant.get("name")
 
 
 #: The realised strengths a run's row carries: c3 (RND: ``c_int``) and c2.
@@ -162,7 +177,8 @@ def made_by(summary: dict) -> dict:
 
     def commit(a):
         sha = str(a.get("commit", UNRECORDED))
-        return sha[:12] + ("-dirty" if a.get("dirty") else "")
+        short = sha[:12] if len(sha) == 40 and all(c in "0123456789abcdef" for c in sha) else sha
+        return short + ("-dirty" if a.get("dirty") else "")
 
     def cpu(a):
         return f"{a.get('cpu', UNRECORDED)} ({a.get('cpu_capability', '?')})"
@@ -294,7 +310,7 @@ def _fmt_value(value) -> str:
     if isinstance(value, bool) or value is None:
         return str(value).lower()
     if isinstance(value, float):
-        return f"{value:g}"
+        return repr(value)  # the shortest string that is this float: distinct values stay apart
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_fmt_value(v) for v in value) + "]"
     return str(value)
@@ -308,20 +324,31 @@ def _with_keys(label: str, items: list[str]) -> str:
     return f"{label}[{','.join(items)}]"
 
 
+#: The variant every other is compared with: a key that splits its runs splits the env.
+REFERENCE = "original"
+#: Keys a PPO preset sets: where the preset (``ppo.name``) differs, it names them all.
+PRESET_KEYS = ("ppo.", "cycles", "num_envs")
+
+
 def label_groups(rows: list[dict]) -> None:
     """Relabel ``rows`` (dicts with ``env``, ``variant`` and, where a config is known,
     ``_config``: its number-changing keys) by their realised configuration, in place.
 
     Within each env, the setting keys (:func:`_key_kind`) on which any two runs differ are
-    appended to the env label; then, within each (setting, variant), the variant's keys on
-    which its runs differ are appended to the variant label. ``env_name`` keeps the env
-    label as it was, ``variant_name`` the variant's name (its label where none is given),
-    ``split_by`` the keys named.
+    appended to the env label, and so are the variant's keys on which :data:`REFERENCE`'s
+    own runs differ (every setting keeps its own ``original`` to compare with); where the
+    PPO preset differs, ``ppo.name`` stands for the keys it sets. Then, within each
+    (setting, variant), the variant's keys on which its runs differ are appended to the
+    variant label. ``env_name`` keeps the env label as it was, ``variant_name`` the variant's
+    name, ``split_by`` the keys that split the row's group (a realised label's own keys,
+    ``evad[variance_coeff=0.3]``, included).
     """
     for row in rows:
         row["env_name"] = row.get("env")
         row.setdefault("variant_name", row.get("variant"))
-        row["split_by"] = ""
+        label = str(row.get("variant") or "")
+        own = label[label.index("[") + 1 : -1].split(",") if label.endswith("]") else []
+        row["split_by"] = ",".join(item.partition("=")[0] for item in own)
 
     def differing(members, kind):
         configs = [r["_config"] for r in members if r.get("_config") is not None]
@@ -329,8 +356,23 @@ def label_groups(rows: list[dict]) -> None:
         absent = object()
         return [k for k in keys if len({repr(c.get(k, absent)) for c in configs}) > 1]
 
-    def apply(members, kind, column):
-        keys = differing(members, kind)
+    def preset_named(members, keys):
+        # Keys constant within each preset are the preset's: ppo.name says them all.
+        if "ppo.name" not in keys:
+            return keys
+        configs = [r["_config"] for r in members if r.get("_config") is not None]
+        presets: dict = {}
+        for c in configs:
+            presets.setdefault(c.get("ppo.name"), []).append(c)
+
+        def per_preset(key):
+            return all(len({repr(c.get(key)) for c in group}) == 1 for group in presets.values())
+
+        return [
+            k for k in keys if k == "ppo.name" or not (k.startswith(PRESET_KEYS) and per_preset(k))
+        ]
+
+    def apply(members, keys, column):
         for r in members:
             if keys and r.get("_config") is not None:
                 items = [f"{k}={_fmt_value(r['_config'].get(k, '<absent>'))}" for k in keys]
@@ -341,12 +383,14 @@ def label_groups(rows: list[dict]) -> None:
     for r in rows:
         by_env.setdefault(r.get("env"), []).append(r)
     for members in by_env.values():
-        apply(members, "setting", "env")
+        reference = [r for r in members if r.get("variant") == REFERENCE]
+        keys = differing(members, "setting") + differing(reference, "variant")
+        apply(members, preset_named(members, sorted(keys)), "env")
     by_variant: dict = {}
     for r in rows:
         by_variant.setdefault((r.get("env"), r.get("variant")), []).append(r)
     for members in by_variant.values():
-        apply(members, "variant", "variant")
+        apply(members, differing(members, "variant"), "variant")
     for r in rows:
         r.pop("_config", None)
 

@@ -26,8 +26,25 @@ def series_style(i: int) -> dict:
     }
 
 
+#: File names longer than this (a setting's label can be long) are cut and given a hash.
+MAX_NAME = 120
+
+
+def file_name(name: str) -> str:
+    """``name`` as a file name: unchanged up to :data:`MAX_NAME` characters, else its start
+    and a short hash of the whole (distinct names stay distinct; file systems allow 255 bytes)."""
+    import hashlib
+
+    if len(name.encode()) <= MAX_NAME:
+        return name
+    digest = hashlib.sha1(name.encode()).hexdigest()[:10]
+    return f"{name.encode()[: MAX_NAME - 11].decode(errors='ignore')}-{digest}"
+
+
 def save_figure(fig, out_dir: pathlib.Path, name: str) -> str:
-    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` in ``out_dir``; returns the PNG's name."""
+    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` in ``out_dir`` (long names cut,
+    :func:`file_name`); returns the PNG's name."""
+    name = file_name(name)
     for ext in ("png", "svg"):
         fig.savefig(out_dir / f"{name}.{ext}", dpi=100, bbox_inches="tight")
     plt.close(fig)

@@ -189,6 +189,29 @@ def group_table(runs: pd.DataFrame) -> pd.DataFrame:
     return table[columns]
 
 
+def split_reading(groups: pd.DataFrame) -> list[str]:
+    """One sentence per env split into settings, and one per variant split into groups
+    (:func:`group_table`): which labels the statistics keep apart."""
+    if not len(groups):
+        return []
+    parts = []
+    for env, d in groups.groupby("env_name", sort=True):
+        settings = sorted(set(d.env))
+        if len(settings) > 1:
+            parts.append(
+                f"{env}'s runs differ in a number-changing key outside the variants: each "
+                f"value is a setting analysed apart, with its own original ({', '.join(settings)})."
+            )
+    for (env, variant), d in groups.groupby(["env", "variant_name"], sort=True):
+        labels = sorted(set(d.variant))
+        if len(labels) > 1:
+            parts.append(
+                f"On {env}, the runs of {variant} are {len(labels)} groups, never pooled "
+                f"({', '.join(labels)})."
+            )
+    return parts
+
+
 def _frame(rows, columns) -> pd.DataFrame:
     return pd.DataFrame(rows).reindex(columns=columns)
 
@@ -245,16 +268,7 @@ def reading(tables: dict[str, pd.DataFrame]) -> list[str]:
             + ("; ..." if len(warned) > 5 else "")
             + "."
         )
-    groups = tables.get("groups", pd.DataFrame())
-    for (env, variant), d in (
-        groups.groupby(["env_name", "variant_name"], sort=True) if len(groups) else []
-    ):
-        keys = sorted({k for keys in d.split_by for k in keys.split(",")})
-        parts.append(
-            f"The runs of {variant} on {env} differ in {', '.join(keys)}: they are "
-            f"{len(d)} groups ({', '.join(f'{r.variant} on {r.env}' for r in d.itertuples())}), "
-            "never pooled."
-        )
+    parts += split_reading(tables.get("groups", pd.DataFrame()))
     for row in tables["anova"].itertuples():
         where = f"On {row.env}, {row.metric}"
         if row.df_between < 1:

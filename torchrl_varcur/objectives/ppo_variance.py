@@ -94,6 +94,10 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             terminal (as-run). Defaults to ``False``.
         bonus_norm (str): ``"none"`` (default) or ``"running_std"``: the value estimator
             divides ``sigma_hat`` by its running std (spec section 10).
+        td_error_norm (str): ``"none"`` (default) or ``"running_std"`` (TD variance only):
+            the TD error TD variance regresses on is divided by its running root mean
+            square, so that J's targets do not grow with the reward's squared scale (an
+            unnormalised reward: use it with ``bonus_norm="running_std"``).
         **kwargs: ``ClipPPOLoss``'s own arguments.
 
     Returns (``forward``): everything ``ClipPPOLoss`` returns, plus ``loss_variance`` (shaped
@@ -150,6 +154,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         network_loss_scale: str = "none",
         truncation_as_termination: bool = False,
         bonus_norm: str = "none",
+        td_error_norm: str = "none",
         variance_estimator: VarianceSignal | None = None,
         **kwargs,
     ):
@@ -190,6 +195,12 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         self.network_loss_scale = network_loss_scale.value
         self.truncation_as_termination = bool(truncation_as_termination)
         self.bonus_norm = bonus_norm.value
+        self.td_error_norm = BonusNorm.parse(td_error_norm, "td_error_norm").value
+        if self.td_error_norm != "none" and not getattr(signal, "needs_td_error", False):
+            raise ValueError(
+                "td_error_norm normalises the TD error that TD variance (tdv, tdvad) regresses "
+                f"on; signal {type(signal).__name__ if signal is not None else None} reads none"
+            )
         self._forward_value_estimator_keys()
 
     @property
@@ -359,6 +370,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             truncation_as_termination=self.truncation_as_termination,
             standardize_exclude_dims=standardize_exclude_dims,
             bonus_norm=self.bonus_norm,
+            td_error_norm=self.td_error_norm,
         )
         self._forward_value_estimator_keys()
         return self

@@ -89,6 +89,7 @@ class WithVarianceSignal(TensorDictModuleBase):
         variance_bonus: NestedKey = "variance_bonus"
         reward_extrinsic: NestedKey = "reward_extrinsic"
         td_error: NestedKey = "td_error"
+        td_error_raw: NestedKey = "td_error_raw"
         variance_bonus_raw: NestedKey = "variance_bonus_raw"
 
     default_keys = _AcceptedKeys
@@ -103,6 +104,7 @@ class WithVarianceSignal(TensorDictModuleBase):
         truncation_as_termination: bool = False,
         standardize_exclude_dims: tuple[int, ...] | None = None,
         bonus_norm: str = "none",
+        td_error_norm: str = "none",
         variance_estimator: TensorDictModuleBase | None = None,
     ):
         super().__init__()
@@ -136,6 +138,18 @@ class WithVarianceSignal(TensorDictModuleBase):
         # The running statistics of sigma_hat: a buffer of this module, so in the loss's
         # state_dict and every checkpoint.
         self.bonus_rms = RunningMeanStd(shape=()) if self.bonus_norm == "running_std" else None
+        # TD variance's meta-reward in the units of its running mean square: J's targets are
+        # then O(1 / (1 - (gamma lambda)^2)) whatever the reward's scale.
+        self.td_error_norm = BonusNorm.parse(td_error_norm, "td_error_norm")
+        self.td_rms = None
+        if self.td_error_norm == "running_std":
+            if signal is None or not getattr(signal, "needs_td_error", False):
+                raise ValueError(
+                    "td_error_norm normalises the TD error that TD variance (tdv, tdvad) "
+                    f"regresses on; {type(signal).__name__ if signal is not None else 'no signal'}"
+                    " reads none"
+                )
+            self.td_rms = RunningMeanStd(shape=())
         self._own_keys = self._AcceptedKeys()
         self._wire_signal()
 
@@ -198,6 +212,8 @@ class WithVarianceSignal(TensorDictModuleBase):
                 keys.append(self._own_keys.td_error)
             if self.bonus_rms is not None:
                 keys.append(self._own_keys.variance_bonus_raw)
+            if self.td_rms is not None:
+                keys.append(self._own_keys.td_error_raw)
         return keys
 
     def __getattr__(self, name: str):
@@ -261,7 +277,7 @@ class WithVarianceSignal(TensorDictModuleBase):
                 keys.advantage, standardize(advantage, exclude_dims=self.standardize_exclude_dims)
             )
         if signal is not None and signal.needs_td_error:
-            tensordict.set(self._own_keys.td_error, self.td_error(tensordict))
+            tensordict.set(self._own_keys.td_error, self._scaled_td_error(tensordict))
         if signal is not None and (self.placement != "reward" or signal.needs_td_error):
             # sigma_hat on the reward the loss sees (and the targets that need GAE's values;
             # with reward placement the signal itself is the one the reward was shaped with).
@@ -283,6 +299,16 @@ class WithVarianceSignal(TensorDictModuleBase):
         tensordict.set(keys.variance_bonus_raw, raw)
         std = self.bonus_rms.var.clamp_min(1e-8).sqrt().to(raw.dtype)
         tensordict.set(keys.variance_bonus, raw / std)
+
+    def _scaled_td_error(self, tensordict: TensorDictBase) -> torch.Tensor:
+        delta = self.td_error(tensordict)
+        if self.td_rms is None:
+            return delta
+        keys = self._own_keys
+        if keys.td_error_raw not in tensordict.keys(True):
+            self.td_rms.update(delta.pow(2))  # merged once per rollout, as bonus_norm
+        tensordict.set(keys.td_error_raw, delta)
+        return delta / self.td_rms.mean.clamp_min(1e-8).sqrt().to(delta.dtype)
 
     def td_error(self, tensordict: TensorDictBase) -> torch.Tensor:
         """``delta_t = r_t + gamma (1 - terminated_t) V(s_{t+1}) - V(s_t)`` from the reward,

@@ -272,12 +272,35 @@ def read_error(run_dir) -> str | None:
     return lines[-1] if lines else "unknown error"
 
 
+#: Hydra's files of a run, as the attempt that trained it last had them (``.hydra/accepted/``).
+HYDRA_FILES = ("config.yaml", "overrides.yaml", "hydra.yaml")
+ACCEPTED = ".hydra/accepted"
+
+
+def remember_hydra_files(run_dir) -> None:
+    """Keep a copy of ``.hydra/``'s files as this (accepted) attempt's Hydra wrote them, for
+    :func:`restore_hydra_record` to put back after a later attempt is refused."""
+    run_dir = pathlib.Path(run_dir)
+    for name in HYDRA_FILES:
+        src = run_dir / ".hydra" / name
+        if src.is_file():
+            atomic_write_text(run_dir / ACCEPTED / name, src.read_text())
+
+
 def restore_hydra_record(run_dir) -> None:
-    """Rewrite ``.hydra/config.yaml``, ``overrides.yaml`` and the task overrides in
-    ``hydra.yaml`` from the run's own record, after a refused attempt let Hydra write its own
-    there. A pack's job directory is restored from its first seed's record (with the pack's
+    """Put ``.hydra/``'s files back as the run had them, after a refused (or skipped) attempt
+    let Hydra write its own there: the copies the last accepted attempt kept
+    (:func:`remember_hydra_files`), all of ``hydra.yaml`` included; for a run made before
+    those copies, ``config.yaml``, ``overrides.yaml`` and ``hydra.yaml``'s task overrides
+    from the run's own record (a pack's job directory from its first seed's, with the pack's
     first seed). An unreadable record leaves the files as they are (the refusal names it)."""
     run_dir = pathlib.Path(run_dir)
+    if (run_dir / ACCEPTED).is_dir():
+        for name in HYDRA_FILES:
+            kept = run_dir / ACCEPTED / name
+            if kept.is_file():
+                atomic_write_text(run_dir / ".hydra" / name, kept.read_text())
+        return
     try:
         record = read_record_config(run_dir)
         if record is None and holds_pack(run_dir):

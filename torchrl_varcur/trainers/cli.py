@@ -11,8 +11,10 @@ says so first.
 
 from __future__ import annotations
 
-import os
 import pathlib
+
+from torchrl_varcur.errors import RunDirError
+from torchrl_varcur.records.files import check_writable
 
 #: The overrides whose values are paths.
 PATH_KEYS = ("resume", "hydra.run.dir", "hydra.sweep.dir")
@@ -37,17 +39,17 @@ def quote_path_overrides(argv: list[str]) -> list[str]:
 
 
 def unwritable_output(argv: list[str]) -> str | None:
-    """``cannot write <dir>: ...`` for the first existing output directory in ``argv``
+    """``cannot write <dir>: ...`` for the first output directory in ``argv``
     (``hydra.run.dir``, ``hydra.sweep.dir``, a ``resume=<run dir>`` path) that this process
-    cannot write, else None."""
+    cannot write into or create (:func:`~torchrl_varcur.records.files.check_writable`),
+    else None."""
     for arg in argv:
         key, value = _split(arg)
         if key is None or value.lower() in ("true", "false", ""):
             continue
         path = pathlib.Path(value.strip("'\""))
-        if path.is_dir() and not os.access(path, os.W_OK | os.X_OK):
-            return (
-                f"cannot write {path}: the directory is not writable (Hydra writes its "
-                "log and .hydra/ there, the run its record)"
-            )
+        try:
+            check_writable(path / ".hydra" / "config.yaml")  # Hydra's first file there
+        except RunDirError as err:
+            return f"{err.strerror} (Hydra writes its log and .hydra/ there, the run its record)"
     return None

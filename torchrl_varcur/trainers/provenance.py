@@ -15,14 +15,17 @@ import subprocess
 import sys
 
 NOT_A_CHECKOUT = "not a git checkout"
+#: What makes the numbers, relative to the checkout's root (as a study's checkout check).
+CODE_PATHS = (":/torchrl_varcur", ":/examples", ":/conf", ":/pyproject.toml")
 
 
 def code_version(path=None) -> dict:
     """``{"commit": <sha>, "dirty": bool}`` of the git checkout holding ``path`` (default:
     this package's source), or ``{"commit": "not a git checkout", "dirty": None}``.
 
-    ``dirty`` is true when tracked files differ from the commit or untracked, unignored
-    files are present (``git status --porcelain``): the numbers may not be the commit's.
+    ``dirty`` is true when the code (:data:`CODE_PATHS`) differs from the commit's: a
+    tracked file changed, or an untracked, unignored one is there (``git status
+    --porcelain``); records and docs written beside it do not count.
     """
     where = pathlib.Path(path) if path is not None else pathlib.Path(__file__).resolve().parent
 
@@ -35,7 +38,7 @@ def code_version(path=None) -> dict:
         head = git("rev-parse", "HEAD")
         if head.returncode != 0:
             return {"commit": NOT_A_CHECKOUT, "dirty": None}
-        status = git("status", "--porcelain")
+        status = git("status", "--porcelain", "--", *CODE_PATHS)
     except (OSError, subprocess.SubprocessError):
         return {"commit": NOT_A_CHECKOUT, "dirty": None}
     return {"commit": head.stdout.strip(), "dirty": bool(status.stdout.strip())}

@@ -2,7 +2,8 @@
 
 Writes runs.csv, anova.csv, tukey.csv, table1.csv, welch.csv, games_howell.csv, iqm.csv,
 improvement.csv, figures (PNG + SVG) and report.md / report.html (default
-``<sweep_dir>/analysis``), and prints the report's reading.
+``<sweep_dir>/analysis``), and prints the report's reading. ``pseudo_replicated=true`` adds
+the thesis' (wrong) statistics, every cycle of every run an observation, marked as such.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ def main() -> None:
     args = OmegaConf.from_cli()
     if "sweep_dir" not in args:
         sys.exit(__doc__)
-    unknown = set(args) - {"sweep_dir", "out_dir", "bootstrap_reps"}
+    unknown = set(args) - {"sweep_dir", "out_dir", "bootstrap_reps", "pseudo_replicated"}
     if unknown:
         sys.exit(f"error: unknown option(s) {sorted(unknown)}\n\n{__doc__}")
     try:
@@ -26,6 +27,7 @@ def main() -> None:
             args.sweep_dir,
             args.get("out_dir"),
             bootstrap_reps=int(args.get("bootstrap_reps", 2000)),
+            pseudo_replicated=bool(args.get("pseudo_replicated", False)),
         )
     except FileNotFoundError as err:
         sys.exit(f"error: {err}")

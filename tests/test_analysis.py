@@ -343,3 +343,41 @@ def test_a_pack_job_without_runs_is_listed_as_its_seeds(tmp_path):
     assert got == [("original", s, "failed") for s in (4, 5, 6)] + [
         ("tv", s, "missing") for s in (4, 5, 6)
     ]
+
+
+def test_pseudo_replication_is_the_thesis_df_and_overstates_significance():
+    from torchrl_varcur.analysis.stats import pseudo_replicated
+
+    # Two variants, no effect: each run has its own level (seed luck), cycles add small noise.
+    rng = np.random.default_rng(5)
+    curves, done = [], []
+    for variant in ("original", "tv"):
+        for seed in range(3):
+            run = f"{variant}/{seed}"
+            done.append({"run_dir": run, "env": "E", "variant": variant, "seed": seed})
+            level = rng.normal(0, 1)
+            for cycle in range(50):
+                value = level + rng.normal(0, 0.1)
+                curves.append(
+                    {
+                        "run_dir": run,
+                        "env": "E",
+                        "variant": variant,
+                        "cycle": cycle,
+                        "cycle_reward": value,
+                    }
+                )
+    curves, done = pd.DataFrame(curves), pd.DataFrame(done)
+    tables = pseudo_replicated(curves, done)
+    a = tables["anova_pseudo"].iloc[0]
+    assert (a.df_between, a.df_within) == (1, 2 * 3 * 50 - 2)  # every cycle an observation
+    ref = sps.f_oneway(*[d.cycle_reward for _, d in curves.groupby("variant")])
+    assert a.F == pytest.approx(ref.statistic, rel=1e-10)
+    per_run = curves.groupby(["variant", "run_dir"]).cycle_reward.mean().reset_index()
+    honest = one_way_anova(per_run, "cycle_reward")
+    assert honest["df_within"] == 6 - 2
+    # The same data: no effect by the honest test, "significant" by the thesis' method.
+    assert honest["p"] > 0.05 and a.p < 1e-6
+    t1 = tables["table1_pseudo"].set_index("variant")
+    means = curves.groupby("variant").cycle_reward.mean()
+    assert t1.loc["tv", "meandiff"] == pytest.approx(means["tv"] - means["original"])

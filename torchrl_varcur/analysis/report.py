@@ -36,6 +36,7 @@ from torchrl_varcur.analysis.stats import (
     tukey_hsd,
     welch_anova,
 )
+from torchrl_varcur.analysis.stats import pseudo_replicated as stats_pseudo_replicated
 from torchrl_varcur.records.files import atomic_write_text
 
 REFERENCE = "original"
@@ -44,8 +45,12 @@ OUTCOME_CURVES = ("cycle_success", "cycle_trapped", "touch_rate", "cube_moved")
 PROFILE_TAUS = tuple(i / 20 for i in range(21))  # final evaluation success thresholds
 
 
-def analyze(sweep_dir, out_dir=None, *, bootstrap_reps: int = 2000) -> dict[str, pd.DataFrame]:
-    """Collect ``sweep_dir`` and write the analysis (default ``<sweep_dir>/analysis``); returns the tables."""
+def analyze(
+    sweep_dir, out_dir=None, *, bootstrap_reps: int = 2000, pseudo_replicated: bool = False
+) -> dict[str, pd.DataFrame]:
+    """Collect ``sweep_dir`` and write the analysis (default ``<sweep_dir>/analysis``); returns
+    the tables. ``pseudo_replicated`` adds the thesis' (wrong) statistics, every cycle an
+    observation (:func:`~torchrl_varcur.analysis.stats.pseudo_replicated`), marked as such."""
     sweep_dir = pathlib.Path(sweep_dir)
     out_dir = pathlib.Path(out_dir) if out_dir is not None else sweep_dir / "analysis"
     runs, curves = collect_runs(sweep_dir)  # raises for a missing sweep_dir, before any write
@@ -55,6 +60,11 @@ def analyze(sweep_dir, out_dir=None, *, bootstrap_reps: int = 2000) -> dict[str,
         # those cases come out as inf/NaN and the reading says so.
         warnings.simplefilter("ignore", RuntimeWarning)
         tables, figures = _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps)
+        if pseudo_replicated and len(curves):
+            done = runs[runs.status == "complete"]
+            for name, table in stats_pseudo_replicated(curves, done, reference=REFERENCE).items():
+                tables[name] = table
+                atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
     blocks = _report_blocks(sweep_dir, tables, figures)
     write_report(blocks, out_dir, "Sweep report")
     return tables
@@ -404,6 +414,20 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         ]
     if len(bad):
         blocks += [("h3", "Failed, corrupt, incomplete and missing runs"), ("table", bad)]
+    if "anova_pseudo" in tables:
+        blocks += [
+            ("h2", "The thesis' method, which is wrong: every cycle an observation"),
+            (
+                "p",
+                "Pseudo-replication: each cycle of each run counted as an independent "
+                "observation, as the thesis' tables did (residual df = runs x cycles - groups). "
+                "A run's cycles are not independent: these p-values overstate significance "
+                "and are shown only to reproduce the thesis' numbers. The tests above, one "
+                "observation per run, are the ones to read.",
+            ),
+            ("table", fmt_table(tables["anova_pseudo"])),
+            ("table", fmt_table(tables["table1_pseudo"])),
+        ]
     blocks += [("h2", "Full tables")]
     blocks += [("details", (title, f"{name}.csv", table)) for title, name, table in details]
     blocks += [("h2", "Runs per variant (the thesis' Figure 6)")]

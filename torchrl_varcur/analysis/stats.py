@@ -154,3 +154,31 @@ def table1(
             }
         )
     return pd.DataFrame(rows)
+
+
+def pseudo_replicated(
+    curves: pd.DataFrame, done: pd.DataFrame, value: str = "cycle_reward", reference="original"
+) -> dict[str, pd.DataFrame]:
+    """The thesis' statistics, which are wrong: every cycle of every complete run taken as an
+    observation of its variant (pseudo-replication: a run's cycles are not independent, so
+    the residual df is runs x cycles - groups, not runs - groups, and p-values shrink).
+
+    Per env: the one-way ANOVA and Tukey HSD of ``value`` over all cycles, and each variant's
+    mean difference from ``reference`` (Table 1's form). Returned as ``anova_pseudo``,
+    ``tukey_pseudo`` and ``table1_pseudo``; shown only to reproduce how the thesis got its
+    p-values.
+    """
+    keep = curves[curves.run_dir.isin(set(done.run_dir))].dropna(subset=[value])
+    anova, tukey, t1 = [], [], []
+    for env, d in keep.groupby("env", sort=True):
+        a = one_way_anova(d, value)
+        anova.append({"env": env, "metric": value, **a, "observations": len(d)})
+        tk = tukey_hsd(d, value)
+        tukey.append(tk.assign(env=env, metric=value))
+        t1.append(table1(d, tk, value, reference).assign(env=env, metric=value))
+    frame = lambda rows: pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()  # noqa: E731
+    return {
+        "anova_pseudo": pd.DataFrame(anova),
+        "tukey_pseudo": frame(tukey),
+        "table1_pseudo": frame(t1),
+    }

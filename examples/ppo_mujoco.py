@@ -11,8 +11,10 @@ linearly to 0, a test env evaluated every ``test_interval`` frames, TorchRL's lo
 
 Every line that differs from the recipe ends in a ``pack:`` comment: ``was <the recipe's
 line>`` where it replaces one, ``new`` where it adds one. Those lines are the README's
-snippet; ``tests/test_loss.py`` holds the file to being the recipe (undoing them
-leaves a plain ``ClipPPOLoss`` script) and trains it. Without a signal (``variant=original``)
+snippet. ``tests/test_loss.py`` undoes them and checks that what is left is a plain
+``ClipPPOLoss`` script with the recipe's GAE and loss sum, and trains the port; TorchRL does
+not ship the recipe, so the rest of the port was compared with the recipe's text by hand
+(pytorch/rl main, 2026-12-17): its logger keeps the recipe's metrics but the timers. Without a signal (``variant=original``)
 the loss is ``ClipPPOLoss``, so a result compares with TorchRL's published baseline.
 
 The value estimator is GAE with the variance step: ``data["advantage"]`` stays plain GAE,
@@ -73,7 +75,7 @@ class Config:
     critic_coeff: float = 0.25
     entropy_coeff: float = 0.0
     loss_critic_type: str = "l2"
-    logger_backend: str = "csv"  # the recipe's default is wandb
+    logger_backend: str = "csv"  # the recipe's default is wandb; "" for none
     log_dir: str = "outputs/ppo_mujoco"
     variant: str = "evad"  # pack: new
 
@@ -162,7 +164,9 @@ def train(cfg: Config, log=print):
     signal_optims = [torch.optim.Adam(net.parameters(), lr=torch.tensor(cfg.lr), eps=1e-5) for net in [loss_module.variance_network] if net is not None]  # pack: new
     optim = group_optimizers(actor_optim, critic_optim, *signal_optims)  # pack: was optim = group_optimizers(actor_optim, critic_optim)
     # fmt: on
-    logger = get_logger(cfg.logger_backend, cfg.log_dir, "ppo_mujoco")
+    logger = None
+    if cfg.logger_backend:
+        logger = get_logger(cfg.logger_backend, logger_name=cfg.log_dir, experiment_name="ppo")
     test_env = make_env(cfg.env_name)
     test_env.eval()
 
@@ -178,7 +182,9 @@ def train(cfg: Config, log=print):
         collected_frames += frames_in_batch
         episode_rewards = data["next", "episode_reward"][data["next", "done"]]
         if len(episode_rewards):
+            episode_length = data["next", "step_count"][data["next", "done"]]
             metrics["train/reward"] = episode_rewards.mean().item()
+            metrics["train/episode_length"] = episode_length.sum().item() / len(episode_length)
         losses = []
         for _ in range(cfg.ppo_epochs):
             with torch.no_grad():
@@ -203,6 +209,9 @@ def train(cfg: Config, log=print):
             metrics[f"train/{key}"] = torch.stack([x[key] for x in losses]).mean().item()
         metrics["train/variance_bonus_mean"] = torch.stack([x.get("variance_bonus_mean", torch.tensor(float("nan"))) for x in losses]).mean().item()  # pack: new  # fmt: skip
         metrics["train/lr"] = alpha * cfg.lr
+        metrics["train/clip_epsilon"] = (
+            alpha * cfg.clip_epsilon if cfg.anneal_clip_epsilon else cfg.clip_epsilon
+        )
         previous = ((i - 1) * frames_in_batch) // cfg.test_interval
         current = (i * frames_in_batch) // cfg.test_interval
         if (i >= 1 and previous < current) or collected_frames >= cfg.total_frames:
@@ -213,6 +222,7 @@ def train(cfg: Config, log=print):
         if logger is not None:
             logger.log_metrics(metrics, collected_frames)
         log(f"iter {i:4d}  frames {collected_frames:8d}  {metrics}")
+        collector.update_policy_weights_()
     collector.shutdown()
     return loss_module, optim
 

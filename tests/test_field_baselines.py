@@ -312,3 +312,19 @@ def test_td_variance_on_a_reward_of_scale_100():
     assert torch.allclose(raw / raw.pow(2).mean().sqrt(), normed_100[0]["td_error"], rtol=1e-3)
     with pytest.raises(ValueError, match="td_error_norm normalises the TD error"):
         variant_loss("evad", *make_actor_critic(), td_error_norm="running_std", **KW)
+
+
+def test_td_error_norm_merges_once_per_rollout_and_is_checkpointed():
+    actor, critic, td = _scaled_pair(100.0)
+    loss = variant_loss("tdv", actor, critic, td_error_norm="running_std", **KW)
+    loss.value_estimator(td)
+    rms = loss.value_estimator.td_rms
+    count, mean = rms.count.clone(), rms.mean.clone()
+    loss.value_estimator(td)  # TorchRL's recipe re-estimates every epoch: no second merge
+    assert torch.equal(rms.count, count) and torch.equal(rms.mean, mean)
+    loss.value_estimator(make_rollout(actor))  # a new rollout merges
+    assert rms.count > count
+    other = variant_loss("tdv", *make_actor_critic(), td_error_norm="running_std", **KW)
+    other.load_state_dict(loss.state_dict())
+    assert torch.equal(other.value_estimator.td_rms.mean, rms.mean)
+    assert torch.equal(other.value_estimator.td_rms.count, rms.count)

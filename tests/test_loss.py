@@ -388,6 +388,9 @@ def test_a_bare_loss_uses_the_bonus_its_batch_carries():
     for a, b in zip(g_ref, g_ours, strict=True):
         assert torch.equal(a, b)
     assert out_ours["variance_bonus_mean"] == pytest.approx(bonus.mean().item())
+    assert "variance_bonus" in loss.in_keys  # td.select(*loss.in_keys) keeps it
+    _, out_selected = grads(loss, td.select(*loss.in_keys, strict=False), params)
+    assert torch.equal(out_selected["loss_objective"], out_ours["loss_objective"])
     # Without a bonus in the batch, it is ClipPPOLoss.
     del td["variance_bonus"]
     _, out_plain = grads(loss, td, params)

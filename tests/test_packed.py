@@ -50,6 +50,7 @@ from torchrl_varcur.trainers import ConfigError, PackedPPOTrainer, PPOTrainer, V
 from torchrl_varcur.trainers.components import env_options
 from torchrl_varcur.trainers.engines import seed_run_dir
 from torchrl_varcur.trainers.env_factory import make_transformed_env
+from torchrl_varcur.trainers.provenance import cpu_model
 
 RESULTS = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
 
@@ -335,6 +336,25 @@ def test_seeds_1_is_the_run_made_before_packing_existed(tmp_path):
             if key in EXACT_ACROSS_CPUS:  # what the episodes did: the same on every CPU
                 same_numbers({key: value}, {key: b[key]})
             else:
+                assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
+    # On the CPU type (and torch, threads) that made tests/data/seeds1_reference, bit for bit:
+    # a regression in the last bit of any number shows there.
+    reference = ROOT / "tests" / "data" / "seeds1_reference"
+    machine = json.loads((reference / "machine.json").read_text())
+    here = {
+        "cpu": cpu_model(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+    }
+    ours = comparable(trainer.metrics.rows)
+    same = comparable(read_metrics(reference / "metrics.csv"))
+    if here == machine:
+        for a, b in zip(ours, same, strict=True):
+            same_numbers(a, b)
+    else:  # another CPU: as against the committed record
+        for a, b in zip(ours, same, strict=True):
+            for key, value in a.items():
                 assert value == pytest.approx(b[key], nan_ok=True, **CROSS_CPU), (a["cycle"], key)
     with (
         pytest.raises(ConfigError, match="a pack has seeds >= 2"),

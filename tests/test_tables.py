@@ -38,6 +38,9 @@ def test_the_readme_table_is_the_code_s():
         cells = [c.strip() for c in line.strip("|").split("|")]
         names = re.findall(r"`(\w+)`", cells[0])
         divisions = [d.strip() for d in cells[4].split(",")]
+        signals = {"-": None, "abs(r)": "absolute", "U(0, 1)": "noise", "True Variance": "tv"}
+        signals |= {"Estimated Variance": "ev", "TD return variance": "tdv", "RND": "rnd"}
+        named = next((v for k, v in signals.items() if cells[3].startswith(k)), "?")
         for i, name in enumerate(names):
             v = VARIANTS[name]
             seen.add(name)
@@ -46,6 +49,7 @@ def test_the_readme_table_is_the_code_s():
             assert (not c3 and _coeff(v) == 0) or float(c3[0]) == _coeff(v), name
             division = divisions[i] if len(divisions) == len(names) else divisions[0]
             assert division == (v.division.value if v.signal else "-"), name
+            assert named == (v.signal.value if v.signal else None), (name, cells[3])
     assert seen == set(VARIANTS)
 
 

@@ -28,6 +28,10 @@ class NonFiniteError(RuntimeError):
     """A non-finite loss, parameter or observation; the run stops at the last good checkpoint."""
 
 
+class DegreesOfFreedomError(AssertionError):
+    """The residual degrees of freedom are not runs minus groups: not one observation per run."""
+
+
 class DivergenceError(RuntimeError):
     """A run that trained to its end while diverging (a loss term beyond any sane scale):
     its record is complete and says so (``summary.json``'s ``warnings``); the app fails."""
@@ -40,6 +44,7 @@ class PlanError(ValueError):
 __all__ = [
     "CheckpointError",
     "ConfigError",
+    "DegreesOfFreedomError",
     "DivergenceError",
     "NonFiniteError",
     "PlanError",

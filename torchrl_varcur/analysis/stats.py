@@ -23,12 +23,10 @@ except ImportError as err:  # pragma: no cover - the analysis extra is not insta
         "the sweep analysis needs pingouin: pip install 'torchrl_varcur[analysis]'"
     ) from err
 
+from torchrl_varcur.errors import DegreesOfFreedomError  # noqa: E402 (after pingouin's check)
+
 ALPHA = 0.05
 TUKEY_COLUMNS = ["group1", "group2", "meandiff", "p_adj", "lower", "upper", "reject"]
-
-
-class DegreesOfFreedomError(AssertionError):
-    """The residual degrees of freedom are not runs minus groups: not one observation per run."""
 
 
 def _groups(data: pd.DataFrame, value: str, group: str) -> dict[str, np.ndarray]:

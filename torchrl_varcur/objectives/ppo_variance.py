@@ -27,8 +27,8 @@ from torch import nn
 from torchrl.modules.distributions.utils import has_analytic_entropy
 from torchrl.objectives import ClipPPOLoss
 
-from torchrl_varcur.checks import check_coefficient
-from torchrl_varcur.objectives.value import WithVarianceSignal
+from torchrl_varcur.checks import check_coefficient, check_number
+from torchrl_varcur.objectives.value import WithVarianceSignal, check_td_error_norm
 from torchrl_varcur.objectives.variants import (
     KAPPA,
     THESIS_C3,
@@ -172,8 +172,7 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         placement = Placement.parse(placement, "placement")
         division = Division.parse(division, "division")
         check_placement(placement, division)
-        if not eps > 0:
-            raise ValueError(f"eps must be > 0, got {eps!r}")
+        check_number(eps, "eps", low=0, strict_low=True)
         check_sign(objective_sign, "objective_sign")
         network_loss_scale = NetworkLossScale.parse(network_loss_scale, "network_loss_scale")
         if signal is not None and not isinstance(signal, nn.Module):
@@ -195,13 +194,9 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         self.network_loss_scale = network_loss_scale.value
         self.truncation_as_termination = bool(truncation_as_termination)
         self.bonus_norm = bonus_norm.value
-        self.td_error_norm = BonusNorm.parse(td_error_norm, "td_error_norm").value
-        if self.td_error_norm != "none" and not getattr(signal, "needs_td_error", False):
-            raise ValueError(
-                "td_error_norm normalises the TD error that TD variance (tdv, tdvad) regresses "
-                f"on; signal {type(signal).__name__ if signal is not None else None} reads none"
-            )
+        self.td_error_norm = check_td_error_norm(td_error_norm, signal).value
         self._forward_value_estimator_keys()
+        self._in_keys = None  # recomputed with this loss's own attributes set
 
     @property
     def variance_estimator(self) -> VarianceSignal | None:
@@ -296,6 +291,13 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
         """
         actor_network = kwargs.pop("actor", actor_network)
         critic_network = kwargs.pop("critic", critic_network)
+        if "variance_estimator" in kwargs:  # its name before signal=: the caller's wins
+            warnings.warn(
+                "from_spec/from_variant(variance_estimator=...) is now signal=...",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+            kwargs["signal"] = kwargs.pop("variance_estimator")
         estimator = None
         if spec.signal is not None:
             if spec.signal in (Signal.ev, Signal.tdv) and variance_network is None:
@@ -403,6 +405,13 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             ]
             if self.placement == "reward":
                 extra.append(("next", keys.reward_extrinsic))
+        elif getattr(self, "variance_coeff", 0.0) > 0 and getattr(self, "placement", "") in (
+            "advantage",
+            "objective",
+        ):
+            # No signal module, a strength, a placement where a carried sigma_hat acts: the
+            # loss reads one if the batch has it (td.select(*loss.in_keys) keeps it).
+            extra.append(keys.variance_bonus)
         self._in_keys = list(dict.fromkeys([*self._in_keys, *extra]))
 
     @property

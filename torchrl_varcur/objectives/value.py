@@ -22,6 +22,18 @@ from torchrl_varcur.objectives.variants import BonusNorm, Placement
 from torchrl_varcur.variance.functional import standardize
 
 
+def check_td_error_norm(td_error_norm, signal) -> BonusNorm:
+    """``td_error_norm`` parsed (``none`` or ``running_std``); ``running_std`` needs a signal
+    that regresses on the TD error (TD variance)."""
+    norm = BonusNorm.parse(td_error_norm, "td_error_norm")
+    if norm == BonusNorm.running_std and not getattr(signal, "needs_td_error", False):
+        raise ValueError(
+            "td_error_norm normalises the TD error that TD variance (tdv, tdvad) regresses on; "
+            f"signal {type(signal).__name__ if signal is not None else None} reads none"
+        )
+    return norm
+
+
 class WithVarianceSignal(TensorDictModuleBase):
     """TorchRL's advantage estimator with the variance step, in the one order every form needs.
 
@@ -140,16 +152,8 @@ class WithVarianceSignal(TensorDictModuleBase):
         self.bonus_rms = RunningMeanStd(shape=()) if self.bonus_norm == "running_std" else None
         # TD variance's meta-reward in the units of its running mean square: J's targets are
         # then O(1 / (1 - (gamma lambda)^2)) whatever the reward's scale.
-        self.td_error_norm = BonusNorm.parse(td_error_norm, "td_error_norm")
-        self.td_rms = None
-        if self.td_error_norm == "running_std":
-            if signal is None or not getattr(signal, "needs_td_error", False):
-                raise ValueError(
-                    "td_error_norm normalises the TD error that TD variance (tdv, tdvad) "
-                    f"regresses on; {type(signal).__name__ if signal is not None else 'no signal'}"
-                    " reads none"
-                )
-            self.td_rms = RunningMeanStd(shape=())
+        self.td_error_norm = check_td_error_norm(td_error_norm, signal)
+        self.td_rms = RunningMeanStd(shape=()) if self.td_error_norm == "running_std" else None
         self._own_keys = self._AcceptedKeys()
         self._wire_signal()
 
@@ -168,6 +172,14 @@ class WithVarianceSignal(TensorDictModuleBase):
         if signal.needs_td_error:
             keys["td_error"] = self._own_keys.td_error
         signal.set_keys(**keys)
+
+    @property
+    def variance_estimator(self):
+        """The signal module under its name before ``signal`` (kept for one release)."""
+        warnings.warn(
+            "WithVarianceSignal.variance_estimator is now .signal", DeprecationWarning, stacklevel=2
+        )
+        return self.signal
 
     @property
     def tensor_keys(self):

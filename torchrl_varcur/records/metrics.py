@@ -122,3 +122,11 @@ def plot_learning_curve(rows: list[dict], path, title: str) -> None:
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
+
+
+__all__ = [
+    "MetricsTable",
+    "TIMING_COLUMNS",
+    "plot_learning_curve",
+    "read_metrics",
+]

@@ -325,3 +325,39 @@ def restore_hydra_record(run_dir) -> None:
     except Exception:  # absent or not Hydra's: nothing to restore there
         return
     atomic_write_text(hydra_yaml, OmegaConf.to_yaml(hydra_cfg))
+
+
+__all__ = [
+    "ACCEPTED",
+    "CheckpointError",
+    "ConfigError",
+    "SummaryError",
+    "ADDED_KEYS",
+    "CHECKPOINT",
+    "CONFIG",
+    "DERIVED_KEYS",
+    "ERROR",
+    "HYDRA_FILES",
+    "NUMBER_NEUTRAL_KEYS",
+    "PACK_CHECKPOINT",
+    "PACK_SEED_DIR",
+    "RunDirState",
+    "SUMMARY",
+    "check_run_dir",
+    "clear_error",
+    "config_differences",
+    "discard_attempt",
+    "has_checkpoint",
+    "has_record",
+    "holds_pack",
+    "is_complete",
+    "number_changing_config",
+    "pack_seed_dirs",
+    "read_error",
+    "read_record_config",
+    "read_summary",
+    "remember_hydra_files",
+    "restore_hydra_record",
+    "run_identity",
+    "write_error",
+]

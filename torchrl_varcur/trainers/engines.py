@@ -70,6 +70,26 @@ def _update_normaliser(env, rollout: TensorDictBase) -> None:
         norm.update(rollout.get(RAW_POLICY_INPUT))
 
 
+def _shared_state(engine) -> dict:
+    # What an engine holds for its seeds: the optimizer, the env's transforms (normalisers,
+    # reward scalers) and random states, and torch's stream.
+    return {
+        "optimizer": engine.optim.state_dict(),
+        "env_transform": engine.env.transform.state_dict(),
+        "env_random": engine.env.base_env.get_random_state(),
+        "eval_random": engine.eval_env.base_env.get_random_state(),
+        "torch_rng": torch.get_rng_state(),
+    }
+
+
+def _restore_shared(engine, state: dict) -> None:
+    engine.optim.load_state_dict(state["optimizer"])
+    engine.env.transform.load_state_dict(state["env_transform"])
+    engine.env.base_env.set_random_state(state["env_random"])
+    engine.eval_env.base_env.set_random_state(state["eval_random"])
+    torch.set_rng_state(state["torch_rng"])
+
+
 class SingleSeed:
     """One seed alone (module docstring): the run a single ``train.py`` job is."""
 
@@ -129,6 +149,11 @@ class SingleSeed:
         """Run ``k``'s part of the rollout (alone: all of it)."""
         return rollout
 
+    def fail(self, err: NonFiniteError) -> None:
+        """A non-finite rollout, loss or parameter: the run stops (``error.txt``,
+        ``summary.json`` saying why; its last good checkpoint stays)."""
+        self.run.record_stop(err)
+
     # ---- a cycle's steps ----------------------------------------------------------------
     def _check_finite_rollout(self, rollout: TensorDictBase) -> None:
         self.run.check_finite_rollout(rollout)  # a single run stops by failing
@@ -185,13 +210,7 @@ class SingleSeed:
     # ---- checkpoints --------------------------------------------------------------------
     def shared_state(self) -> dict:
         """What the engine holds of the run: optimizer, env transforms and random states."""
-        return {
-            "optimizer": self.optim.state_dict(),
-            "env_transform": self.env.transform.state_dict(),
-            "env_random": self.env.base_env.get_random_state(),
-            "eval_random": self.eval_env.base_env.get_random_state(),
-            "torch_rng": torch.get_rng_state(),
-        }
+        return _shared_state(self)
 
     def save_checkpoint(self, cycle: int, wall_time: float, config: dict) -> None:
         """The run's ``checkpoints/last.pt`` (its cycle and config are the run's own)."""
@@ -200,11 +219,7 @@ class SingleSeed:
     def restore(self, state: dict) -> tuple[int, float]:
         """Restore a single run's checkpoint; returns its cycle and wall time."""
         self.run.restore(state)
-        self.optim.load_state_dict(state["optimizer"])
-        self.env.transform.load_state_dict(state["env_transform"])
-        self.env.base_env.set_random_state(state["env_random"])
-        self.eval_env.base_env.set_random_state(state["eval_random"])
-        torch.set_rng_state(state["torch_rng"])
+        _restore_shared(self, state)
         return state["cycle"], state["wall_time"]
 
 
@@ -228,7 +243,7 @@ class SeedPack:
         template = make_transformed_env(cfg.env.name.value, 1, 0, **{**options, "num_threads": 1})
         self._single_shapes = {k: v.shape for k, v in template.transform.state_dict().items()}
         template.close()
-        in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
+        self.in_features = in_features = self.env.observation_spec[POLICY_INPUT].shape[-1]
         flags = self.env.base_env.tasks[0].flags
         self.runs = []
         self.streams = []
@@ -290,6 +305,10 @@ class SeedPack:
     def part(rollout: TensorDictBase, k: int) -> TensorDictBase:
         """Seed ``k``'s ``[N, T]`` part of the pack's ``[K, N, T]`` rollout."""
         return rollout[k]
+
+    def fail(self, err: NonFiniteError) -> None:
+        """Nothing to do: a pack stops its non-finite seeds one by one (:meth:`stop`) and
+        never raises for one of them."""
 
     # ---- a cycle's steps ----------------------------------------------------------------
     def _check_finite_rollout(self, rollout: TensorDictBase) -> None:
@@ -434,30 +453,13 @@ class SeedPack:
         }
 
     def pack_state(self, cycle: int, wall_time: float, config: dict) -> dict:
-        """The pack's own checkpoint: every seed's state, the shared optimizer, env and streams."""
+        """The pack's own checkpoint: every seed's own state and stream, and what the seeds
+        share (the optimizer, the env, torch's stream)."""
         return {
             "cycle": cycle,
             "wall_time": wall_time,
-            "members": [
-                {
-                    "loss": r.loss.state_dict(),
-                    "frames": r.frames,
-                    "metrics": r.metrics.rows,
-                    "logger": r.logger.state_dict()
-                    if r.logger is not None and hasattr(r.logger, "state_dict")
-                    else None,
-                    "stopped": r.stopped,
-                    "stream": r.stream.state,
-                    "attempts": r.attempts,
-                    "warnings": r.warnings,
-                }
-                for r in self.runs
-            ],
-            "optimizer": self.optim.state_dict(),
-            "env_transform": self.env.transform.state_dict(),
-            "env_random": self.env.base_env.get_random_state(),
-            "eval_random": self.eval_env.base_env.get_random_state(),
-            "torch_rng": torch.get_rng_state(),
+            "members": [{**r.own_state(), "stream": r.stream.state} for r in self.runs],
+            **_shared_state(self),
             "config": config,
             "seeds": self.seeds,
             "versions": library_versions(),
@@ -478,16 +480,10 @@ class SeedPack:
         """Restore the pack's checkpoint; returns its cycle and wall time."""
         for run, saved in zip(self.runs, state["members"], strict=True):
             run.restore(saved)
-            run.cycle, run.wall_time = state["cycle"], state["wall_time"]
-            run.stopped = saved["stopped"]
             run.stream.state = saved["stream"]
             if run.stopped is not None:
                 self.policy.frozen[run.index] = True
-        self.optim.load_state_dict(state["optimizer"])
-        self.env.transform.load_state_dict(state["env_transform"])
-        self.env.base_env.set_random_state(state["env_random"])
-        self.eval_env.base_env.set_random_state(state["eval_random"])
-        torch.set_rng_state(state["torch_rng"])
+        _restore_shared(self, state)
         self.policy.refresh()
         return state["cycle"], state["wall_time"]
 

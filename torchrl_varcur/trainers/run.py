@@ -284,24 +284,32 @@ class SeedRun:
         return summary
 
     # ---- its checkpoint (one format, alone or packed) -------------------------------------
-    def state(self, shared: dict) -> dict:
-        """``checkpoints/last.pt``'s content: this run's own state plus ``shared``, its part
-        of what the engine holds (``optimizer``, ``env_transform``, ``env_random``,
-        ``eval_random``, ``torch_rng``: its random stream)."""
+    def own_state(self) -> dict:
+        """What this run holds of its own: its loss (networks, signal, running statistics),
+        frames, metrics, logger, attempts, warnings and whether it stopped."""
         return {
-            "warnings": self.warnings,
-            "cycle": self.cycle,
-            "frames": self.frames,
-            "wall_time": self.wall_time,
             "loss": self.loss.state_dict(),
-            **shared,
+            "frames": self.frames,
             "metrics": self.metrics.rows,
             "logger": self.logger.state_dict()
             if self.logger is not None and hasattr(self.logger, "state_dict")
             else None,
+            "stopped": self.stopped,
+            "attempts": self.attempts,
+            "warnings": self.warnings,
+        }
+
+    def state(self, shared: dict) -> dict:
+        """``checkpoints/last.pt``'s content: :meth:`own_state` plus ``shared``, its part of
+        what the engine holds (``optimizer``, ``env_transform``, ``env_random``,
+        ``eval_random``, ``torch_rng``: its random stream)."""
+        return {
+            "cycle": self.cycle,
+            "wall_time": self.wall_time,
+            **self.own_state(),
+            **shared,
             "config": self.config_dict(),
             "versions": library_versions(),
-            "attempts": self.attempts,
         }
 
     def restore(self, state: dict) -> None:
@@ -309,6 +317,7 @@ class SeedRun:
         self.loss.load_state_dict(state["loss"])
         self.metrics = MetricsTable(state["metrics"])
         self.frames = state["frames"]
+        self.stopped = state.get("stopped")
         self.attempts = list(state.get("attempts", []))  # none in records made before them
         self.warnings = list(state.get("warnings", []))
 

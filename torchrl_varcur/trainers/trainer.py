@@ -84,17 +84,17 @@ class VarianceTrainer:
         self.cfg = cfg = validate_config(cfg)
         self.spec = realise(cfg.variant, cfg.form)
         self.job_dir = pathlib.Path(run_dir)
-        self.overrides = list(overrides) if overrides is not None else None
+        overrides = list(overrides) if overrides is not None else None
         self.seeds = [cfg.seed + k for k in range(cfg.seeds)]
         if cfg.seeds == 1:
             found = run_state or check_run_dir(self.job_dir, self.config_dict(), bool(cfg.resume))
             self.status, self.state = found.status, found.checkpoint
             torch.set_num_threads(cfg.torch_threads)
-            self.engine = SingleSeed(cfg, self.spec, self.job_dir, found, self.overrides)
+            self.engine = SingleSeed(cfg, self.spec, self.job_dir, found, overrides)
         else:
             self.status, self.state, states = self._check_pack_dirs()
             torch.set_num_threads(cfg.torch_threads)
-            self.engine = SeedPack(cfg, self.spec, self.job_dir, self.seeds, states, self.overrides)
+            self.engine = SeedPack(cfg, self.spec, self.job_dir, self.seeds, states, overrides)
         self.cycle, self.wall_time = 0, 0.0
 
     # ---- what it holds ------------------------------------------------------------------
@@ -131,38 +131,45 @@ class VarianceTrainer:
             saved = [r.stopped for r in self.runs]
         return {s: why for s, why in zip(self.seeds, saved, strict=True) if why is not None}
 
-    #: The trainer's own attributes; with one seed, any other its run has is the run's.
-    _OWN = frozenset(
-        {"cfg", "spec", "job_dir", "overrides", "seeds", "status", "state", "engine", "cycle"}
-        | {"wall_time"}
-    )
+    @property
+    def overrides(self) -> list[str] | None:
+        """The job's overrides as its record keeps them (a resumed run keeps its own)."""
+        return self.runs[0].overrides
 
-    def __setattr__(self, name: str, value) -> None:
-        engine = self.__dict__.get("engine")
-        if (
-            name not in self._OWN
-            and engine is not None
-            and not engine.packed
-            and hasattr(engine.run, name)
-        ):
-            setattr(engine.run, name, value)  # trainer.logger = ... is the run's logger
-        else:
-            object.__setattr__(self, name, value)
+    @overrides.setter
+    def overrides(self, value) -> None:
+        for run in self.runs:
+            run.overrides = list(value) if value is not None else None
 
-    def __getattr__(self, name: str):
-        # One seed: its run's attributes read through the trainer, then the engine's (a pack:
-        # the engine's), as the single-run trainer's and the pack's always did.
+    #: The trainer's own attributes; any other is its one seed's run's, then its engine's.
+    _OWN = frozenset({"cfg", "spec", "job_dir", "seeds", "status", "state", "engine"})
+    _OWN |= {"cycle", "wall_time"}
+
+    def _owner(self, name: str):
+        # Where an attribute the trainer does not hold itself lives: one seed's run, then the
+        # engine (which holds the env, the optimizer, the policy; a pack's update).
         engine = self.__dict__.get("engine")
         if engine is None:
-            raise AttributeError(name)
+            return None
         if not engine.packed and hasattr(engine.run, name):
-            return getattr(engine.run, name)
-        try:
-            return getattr(engine, name)
-        except AttributeError:
-            raise AttributeError(
-                f"{type(self).__name__!r} object has no attribute {name!r}"
-            ) from None
+            return engine.run
+        return engine if hasattr(engine, name) else None
+
+    def __setattr__(self, name: str, value) -> None:
+        # A name the class defines (a method, a property) or the trainer's own is set here;
+        # any other goes where it is read from (trainer.optim = ... is the engine's optimizer,
+        # trainer.logger = ... the run's logger), so that the loop uses what was set.
+        owner = None if name in self._OWN or hasattr(type(self), name) else self._owner(name)
+        if owner is None:
+            object.__setattr__(self, name, value)
+        else:
+            setattr(owner, name, value)
+
+    def __getattr__(self, name: str):
+        owner = self._owner(name)
+        if owner is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return getattr(owner, name)
 
     def config_dict(self) -> dict:
         """The config as plain values (choices as strings; a pack's ``seed`` is its first)."""
@@ -234,15 +241,19 @@ class VarianceTrainer:
             while self.cycle < cfg.cycles:
                 try:
                     rollout, losses, timings = train_cycle(self, batches)
-                except NonFiniteError as err:  # one seed alone stops by failing
-                    self.runs[0].record_stop(err)
+                except NonFiniteError as err:  # a seed alone stops by failing the run
+                    self.engine.fail(err)
                     raise
+                if isinstance(losses, dict):  # the one-seed alias returns its seed's means
+                    losses = [losses]
                 self.wall_time = time.perf_counter() - started
                 self.cycle += 1
                 final = self.cycle == cfg.cycles
                 evaluation = None
                 if final or self.cycle % cfg.eval_every == 0:
                     evaluation = self.evaluate()
+                    if isinstance(evaluation, dict):
+                        evaluation = [evaluation]
                 for k, run in enumerate(self.runs):
                     if run.stopped is not None:
                         continue
@@ -385,6 +396,14 @@ class PPOTrainer(VarianceTrainer):
         if cfg.seeds != 1:
             cfg = dataclasses.replace(cfg, seeds=1)
         super().__init__(cfg, run_dir, overrides=overrides, run_state=run_state)
+
+    def optimise(self, rollout: TensorDictBase) -> dict[str, float]:
+        """The mean of each loss term over the update (one seed's: a dict, as before)."""
+        return super().optimise(rollout)[0]
+
+    def evaluate(self) -> dict[str, float]:
+        """The evaluation's row (one seed's: a dict, as before)."""
+        return super().evaluate()[0]
 
 
 class PackedPPOTrainer(VarianceTrainer):

@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_varcur.checks import check_number
 from torchrl_varcur.variance.functional import (
     discounted_segment_sum,
     pooled_variance,
@@ -524,8 +525,7 @@ class TDVarianceEstimator(VarianceSignal):
 
 
 def _check_unit(value, name: str) -> None:
-    if not 0.0 <= value <= 1.0:
-        raise ValueError(f"{name} must be in [0, 1], got {value}")
+    check_number(value, name, low=0, high=1)
 
 
 def _clipped_half_se(pred, old, target, clip: float) -> torch.Tensor:

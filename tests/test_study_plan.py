@@ -31,6 +31,9 @@ stages:
     seeds: {first: 400, count: 10}
     variants: [original, rnd]
     overrides: [env=panda_reach_decoy_sparse]
+  disjoint:
+    seeds: {first: 1000, count: 10, stride: 10}
+    grid: all
 """
 
 
@@ -75,6 +78,10 @@ def test_each_stage_becomes_one_multirun_per_variant(tmp_path):
     assert cmd[:3] == ["py", "train.py", "-m"] and cmd[-1] == "hydra.sweep.dir=/runs/sparse/rnd"
     with pytest.raises(PlanError, match="unknown stage"):
         plan.sweeps("nope")
+    # Seeds disjoint across variants (the thesis' unseeded runs): variant i at 1000 + 10 i.
+    disjoint = {s.variant: s.overrides for s in plan.sweeps("disjoint")}
+    assert "seed=1000" in disjoint["original"] and "seed=1010" in disjoint["evad"]
+    assert "seed=range(1020,1030)" in disjoint["rnd"]
 
 
 @pytest.mark.parametrize(
@@ -85,6 +92,7 @@ def test_each_stage_becomes_one_multirun_per_variant(tmp_path):
         (("    grid_key: variant.c_int\n", ""), "needs both grid_key and grid"),
         (("count: 20", "count: 0"), "seeds.count >= 1"),
         (("variants: [original, rnd]", "variants: [original, tdv]"), "unknown variants"),
+        (("stride: 10", "stride: 5"), "variants would share seeds"),
         (("code_commit: abc\n", ""), "missing"),
     ],
 )

@@ -9,7 +9,9 @@ A study (spec section 13) is fixed before its first run: ``PLAN.md`` says why an
 * ``budget``: the cycles of every run; ``common``: overrides every job gets;
 * ``variants``: per variant its fixed overrides, the key its strength grid varies and the
   grid (none for ``original``), and whether it packs (``rnd`` does not);
-* ``stages``: per stage its seeds (``first``, ``count``), its variants (``all``, or a list),
+* ``stages``: per stage its seeds (``first``, ``count`` and, for seeds disjoint across
+  variants, ``stride``: variant ``i`` starts at ``first + i * stride``), its variants
+  (``all``, or a list),
   whether they run at every grid value (screening) or at the selected one, and extra
   overrides (the sparse task's env), which replace the common ones of the same key.
 
@@ -113,6 +115,12 @@ class StudyPlan:
             seeds = s.get("seeds", {})
             if not {"first", "count"} <= set(seeds) or int(seeds["count"]) < 1:
                 raise PlanError(f"{path}: stage {stage} needs seeds.first and seeds.count >= 1")
+            stride = int(seeds.get("stride", 0))
+            if stride and stride < int(seeds["count"]):
+                raise PlanError(
+                    f"{path}: stage {stage}'s seeds.stride ({stride}) is below seeds.count: "
+                    "variants would share seeds"
+                )
             listed = s.get("variants", "all")
             unknown = set() if listed == "all" else set(listed) - set(variants)
             if unknown:
@@ -139,8 +147,12 @@ class StudyPlan:
         variants = self.stage_variants(stage)  # refuses an unknown stage
         spec = self.stages[stage]
         first, count = int(spec["seeds"]["first"]), int(spec["seeds"]["count"])
+        # stride: variant i's seeds start at first + i * stride (disjoint across variants, as
+        # the thesis' unseeded runs were); 0, the default: every variant on the same seeds.
+        stride = int(spec["seeds"].get("stride", 0))
         out = []
-        for v in variants:
+        for i, v in enumerate(variants):
+            start = first + i * stride
             overrides = [*self.common, f"cycles={self.budget}", *spec.get("overrides", [])]
             overrides += list(v.overrides)
             if v.grid_key is not None:
@@ -152,10 +164,10 @@ class StudyPlan:
                     values = (selected[v.name],)
                 overrides.append(f"{v.grid_key}={','.join(_fmt(x) for x in values)}")
             if v.packed and count > 1:
-                overrides += [f"seed={first}", f"seeds={count}", "env.num_threads=2"]
+                overrides += [f"seed={start}", f"seeds={count}", "env.num_threads=2"]
             else:
                 overrides += [
-                    f"seed=range({first},{first + count})",
+                    f"seed=range({start},{start + count})",
                     "env.num_threads=1",
                     "hydra/launcher=joblib",
                     "hydra.launcher.n_jobs=2",

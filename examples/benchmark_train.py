@@ -16,7 +16,8 @@ of each and its ratio to the first variant's.
 ``--seeds 1,4,8,16 [--repeats 3]`` measures packs (spec section 12): seed-frames/s of
 ``seeds=K`` for each K (K = 1 is the single run; interleaved rounds, medians) against the
 single run and the stock pipeline, the peak memory of the process, and where a pack's cycle
-goes.
+goes, and MuJoCo alone on the largest pack's copies (``mj_step``, the same substeps and
+threads, no IK or TorchRL): the floor, and the share of it the pack reaches.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from torchrl.envs import (
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from torchrl_varcur.envs import copy_seeds, load
+from torchrl_varcur.envs import PandaBatchEnv, copy_seeds, load
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.trainers import VarianceTrainer, register_configs
 from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
@@ -122,12 +123,33 @@ def pack_costs(
             f"{per_cycle:7.3f}  {minutes:27.2f}  {peak[k]:8.2f}"
         )
     k = max(seeds)
+    floor = statistics.median(physics_floor(cfg, k, threads) for _ in range(repeats))
+    per_cycle = statistics.median(cycle[k])
+    print(
+        f"  MuJoCo alone (mj_step x {cfg.num_envs * k} copies, same substeps and {threads} "
+        f"threads, no IK or TorchRL): {floor:8.0f} frames/s; seeds={k} reaches "
+        f"{k * frames / per_cycle / floor:.2f} of it per training cycle, "
+        f"{statistics.median(fps[k]) / floor:.2f} over whole fits"
+    )
     per_cycle = cycle[k][-1]
     print(
         f"  seconds per cycle of seeds={k}, last round ({per_cycle:.3f}; physics summed over threads):"
     )
     for name, seconds in stages[k].items():
         print(f"    {name:<48s} {seconds:6.3f}  ({seconds / per_cycle:4.0%})")
+
+
+def physics_floor(cfg, seeds: int, threads: int) -> float:
+    """Frames/s of a pack's copies stepped by MuJoCo alone, one cycle's steps
+    (:meth:`~torchrl_varcur.envs.PandaBatchEnv.physics_floor`)."""
+    env = PandaBatchEnv(
+        cfg.env.name.value, num_envs=cfg.num_envs, pack=list(range(seeds)), num_threads=threads
+    )
+    env.reset()
+    try:
+        return env.physics_floor(cfg.ppo.frames_per_cycle // cfg.num_envs)
+    finally:
+        env.close()
 
 
 def variant_costs(overrides: list[str], variants: list[str], repeats: int) -> None:

@@ -7,9 +7,10 @@ from dm_control import mjcf
 from torchrl.envs import DMControlWrapper
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_varcur.envs import EPISODE_STEPS, TASKS, copy_seeds, load, make_env
+from torchrl_varcur.envs import EPISODE_STEPS, TASKS, PandaBatchEnv, copy_seeds, load, make_env
 from torchrl_varcur.envs.panda_model import JOINT_RANGES
 from torchrl_varcur.envs.scripted import scripted_policy
+from torchrl_varcur.envs.suite import N_SUB_STEPS
 from torchrl_varcur.envs.tasks import (
     DECOY_DELTA,
     DECOY_WORKSPACE,
@@ -306,6 +307,54 @@ def test_decoy_and_goal_are_drawn_as_the_spec_says():
         "observation": np.concatenate([start, np.zeros(3), decoy])[None],
     }
     assert task.reward_of(obs)[0] == pytest.approx(-(np.linalg.norm(decoy - start) + DECOY_DELTA))
+
+
+def _draw_targets_as_first_written(task, random):
+    # sample_targets as first committed (np.cross, every draw's goal computed): the faster
+    # draw must give the same goals and decoys, bit for bit, and leave the stream as this does.
+    start = np.asarray(START_TCP)
+    low, high = (np.asarray(b) for b in DECOY_WORKSPACE)
+    cos_max = np.cos(np.radians(180.0 - task.min_angle))
+    while True:
+        u = random.normal(size=3)
+        u /= np.linalg.norm(u)
+        decoy = start + random.uniform(*task.decoy_distance) * u
+        cos = random.uniform(cos_max, 1.0)
+        phi = random.uniform(0.0, 2 * np.pi)
+        e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        sin = np.sqrt(max(0.0, 1.0 - cos * cos))
+        w = -cos * u + sin * (np.cos(phi) * e1 + np.sin(phi) * e2)
+        goal = start + random.uniform(*task.goal_distance) * w
+        if all(((p >= low) & (p <= high)).all() for p in (goal, decoy)):
+            return goal, decoy
+
+
+@pytest.mark.parametrize("num_threads", [1, 2])
+def test_physics_floor_steps_every_copy_by_the_control_period(num_threads):
+    env = PandaBatchEnv("PandaReachDense", num_envs=3, pack=[0, 1], num_threads=num_threads)
+    env.reset()
+    before = np.array([p.data.time for p in env.physics])
+    assert env.physics_floor(steps=4) > 0
+    after = np.array([p.data.time for p in env.physics])
+    # 4 control periods of 20 substeps, every copy of every row
+    np.testing.assert_allclose(
+        after - before, 4 * N_SUB_STEPS * env.physics[0].model.opt.timestep, rtol=1e-9
+    )
+    env.close()
+
+
+@pytest.mark.parametrize("min_angle", [135.0, 90.0, 180.0])
+def test_decoy_draw_equals_its_first_version_bit_for_bit(min_angle):
+    task = PandaReachDecoy(min_angle=min_angle)
+    ours, reference = np.random.RandomState(7), np.random.RandomState(7)
+    for _ in range(3000):
+        goal, decoy = task.sample_targets(ours)
+        goal_ref, decoy_ref = _draw_targets_as_first_written(task, reference)
+        assert goal.tobytes() == goal_ref.tobytes() and decoy.tobytes() == decoy_ref.tobytes()
+    state, state_ref = ours.get_state(), reference.get_state()  # the streams end alike
+    assert (state[1] == state_ref[1]).all() and state[2:] == state_ref[2:]
 
 
 def test_scripted_goal_policy_succeeds_and_earns_more_than_the_decoy_policy():

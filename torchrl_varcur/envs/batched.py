@@ -23,7 +23,6 @@ from torchrl_varcur.envs.suite import EPISODE_STEPS, N_SUB_STEPS, make_physics, 
 from torchrl_varcur.envs.tasks import (
     check_action,
     contact_sensor_address,
-    gather,
     step_holding_contacts,
 )
 
@@ -94,6 +93,11 @@ class PandaBatchEnv(EnvBase):
         self._model = base.model.ptr
         self._datas = [p.data.ptr for p in self.physics]
         self._controller = self.tasks[0].controller(base.model.ptr)
+        # Views of the arrays a step reads and writes, taken once (MuJoCo's arrays live as
+        # long as their MjData): no per-copy attribute lookups at every step.
+        self._arm = self._controller.bind(self._datas)
+        self._sensordata = [d.sensordata for d in self._datas]
+        self._goal_pos = [d.mocap_pos[0] for d in self._datas]
         self._contact_address = contact_sensor_address(base.model.ptr)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         # The caller steps the first chunk itself: one pool hand-off per step, not two.
@@ -160,8 +164,8 @@ class PandaBatchEnv(EnvBase):
         self._steps[idx] = 0
 
     def _observe(self) -> dict[str, np.ndarray]:
-        sensordata, goal = gather(self.physics)
-        return self.tasks[0].observe(sensordata, goal)
+        # gather(self.physics)'s arrays, from the views
+        return self.tasks[0].observe(np.stack(self._sensordata), np.stack(self._goal_pos))
 
     def _to_tensordict(self, obs, **extra) -> TensorDict:
         out = {k: torch.as_tensor(obs[k], dtype=torch.float32) for k in _OBS_KEYS}
@@ -198,9 +202,9 @@ class PandaBatchEnv(EnvBase):
         if self.pack is not None and action.shape == (*self.batch_size, 3):
             action = action.reshape(self.num_envs, 3)  # the copies in order, row by row
         action = check_action(action, self.num_envs)
-        targets = self._controller.joint_targets(action, self._datas)
-        for data, q in zip(self._datas, targets, strict=True):
-            data.ctrl[:7] = q
+        targets = self._controller.joint_targets(action, self._arm)
+        for ctrl, q in zip(self._arm.ctrl, targets, strict=True):
+            ctrl[:] = q
         if self._pool is None:
             self._step_physics(self._chunks[0])
         else:
@@ -224,6 +228,31 @@ class PandaBatchEnv(EnvBase):
             terminated=torch.zeros_like(truncated),
             truncated=truncated.clone(),
         )
+
+    def physics_floor(self, steps: int) -> float:
+        """Frames/s of these copies stepped by MuJoCo alone: ``steps`` x ``mj_step`` of the
+        same substeps per copy, on the same threads and chunks, with no IK, observation or
+        TorchRL (the floor a training step's physics can reach). Advances the copies'
+        physics: measure on an env made for it."""
+        import time
+
+        import mujoco
+
+        model, datas = self._model, self._datas
+
+        def step(idx):
+            for i in idx:
+                mujoco.mj_step(model, datas[i], N_SUB_STEPS)
+
+        start = time.perf_counter()
+        for _ in range(steps):
+            futures = (
+                [] if self._pool is None else [self._pool.submit(step, c) for c in self._chunks[1:]]
+            )
+            step(self._chunks[0])
+            for future in futures:
+                future.result()
+        return steps * self.num_envs / (time.perf_counter() - start)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         if self._pool is not None:

@@ -49,19 +49,23 @@ class DifferentialIK:
             raise ValueError("the arm's joints must be the model's first joints")
 
     def read(self, datas) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Gather ``qpos [N,7]``, Jacobian ``[N,6,7]``, TCP ``[N,3]`` and its frame ``[N,3,3]``."""
-        n = len(datas)
+        """Gather ``qpos [N,7]``, Jacobian ``[N,6,7]``, TCP ``[N,3]`` and its frame ``[N,3,3]``
+        (``datas``: the copies' ``MjData``, or their :meth:`bind` views, read faster)."""
+        views = datas if isinstance(datas, ArmViews) else self.bind(datas)
+        n = len(views.rows)
         jac = np.empty((n, 6, self.model.nv))
         qpos = np.empty((n, self.n_arm))
         pos = np.empty((n, 3))
         xmat = np.empty((n, 9))
-        sid, arm = self.site_id, slice(0, self.n_arm)
-        for i, d in enumerate(datas):
-            mujoco.mj_jacSite(self.model, d, jac[i, :3], jac[i, 3:], sid)
-            qpos[i] = d.qpos[arm]
-            pos[i] = d.site_xpos[sid]
-            xmat[i] = d.site_xmat[sid]
-        return qpos, jac[:, :, arm], pos, xmat.reshape(n, 3, 3)
+        jac_site, model, sid = mujoco.mj_jacSite, self.model, self.site_id
+        for i, (d, q, p, x) in enumerate(views.rows):
+            jac_site(model, d, jac[i, :3], jac[i, 3:], sid)
+            qpos[i], pos[i], xmat[i] = q, p, x
+        return qpos, jac[:, :, : self.n_arm], pos, xmat.reshape(n, 3, 3)
+
+    def bind(self, datas) -> ArmViews:
+        """The copies' arrays this controller reads, as views taken once (:class:`ArmViews`)."""
+        return ArmViews(datas, self.site_id, self.n_arm)
 
     def joint_targets(self, action: np.ndarray, datas) -> np.ndarray:
         """Joint position targets ``[N, 7]`` for actions ``[N, 3]`` (clipped to [-1, 1])."""
@@ -77,6 +81,20 @@ class DifferentialIK:
         dq = (jac_t @ np.linalg.solve(jjt, err[..., None]))[..., 0]
         dq /= np.maximum(1.0, np.abs(dq / self.max_step).max(axis=1, keepdims=True))
         return np.clip(qpos + dq, JOINT_RANGES[:, 0], JOINT_RANGES[:, 1])
+
+
+class ArmViews:
+    """Per copy: its ``MjData`` and numpy views of the arm's ``qpos``, the TCP site's
+    position and frame, taken once (MuJoCo's arrays live as long as their ``MjData``): a
+    step's read then costs no attribute lookups per copy. ``ctrl`` holds views of each
+    copy's arm controls, for writing the targets."""
+
+    def __init__(self, datas, site_id: int, n_arm: int):
+        self.rows = [(d, d.qpos[:n_arm], d.site_xpos[site_id], d.site_xmat[site_id]) for d in datas]
+        self.ctrl = [d.ctrl[:n_arm] for d in datas]
+
+    def __len__(self) -> int:
+        return len(self.rows)
 
 
 def _levi_civita() -> np.ndarray:

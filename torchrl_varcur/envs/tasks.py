@@ -319,9 +319,9 @@ class PandaReachDecoy(PandaReach):
     def sample_targets(self, random: np.random.RandomState) -> tuple[np.ndarray, np.ndarray]:
         """``(goal, decoy)``: directions uniform on the sphere (the goal's on the cap of
         half-angle ``180 - min_angle`` around the decoy's opposite), distances uniform in
-        their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``."""
+        their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``. Each try draws its
+        five numbers first (the stream's order); a decoy outside skips the goal's arithmetic."""
         start = np.asarray(START_TCP)
-        low, high = (np.asarray(b) for b in DECOY_WORKSPACE)
         cos_max = np.cos(np.radians(180.0 - self.min_angle))
         for _ in range(10_000):
             u = random.normal(size=3)
@@ -330,13 +330,15 @@ class PandaReachDecoy(PandaReach):
             # A direction on the cap around -u: cos of its angle to -u uniform in [cos_max, 1].
             cos = random.uniform(cos_max, 1.0)
             phi = random.uniform(0.0, 2 * np.pi)
-            e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+            reach = random.uniform(*self.goal_distance)
+            if not _in_decoy_workspace(decoy):
+                continue
+            e1 = _cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
             e1 /= np.linalg.norm(e1)
-            e2 = np.cross(u, e1)
+            e2 = _cross(u, e1)
             sin = np.sqrt(max(0.0, 1.0 - cos * cos))
-            w = -cos * u + sin * (np.cos(phi) * e1 + np.sin(phi) * e2)
-            goal = start + random.uniform(*self.goal_distance) * w
-            if all(((p >= low) & (p <= high)).all() for p in (goal, decoy)):
+            goal = start + reach * (-cos * u + sin * (np.cos(phi) * e1 + np.sin(phi) * e2))
+            if _in_decoy_workspace(goal):
                 return goal, decoy
         raise RuntimeError(
             "no goal and decoy inside the workspace in 10,000 draws: check the ranges"
@@ -370,6 +372,19 @@ class PandaReachDecoy(PandaReach):
             )
             return np.where(near_goal, 0.0, np.where(near_decoy, -self.delta_sparse, -1.0))
         return -np.minimum(to_goal, to_decoy + self.delta)
+
+
+def _cross(a, b) -> np.ndarray:
+    """``a x b`` of two 3-vectors: ``numpy.cross``'s arithmetic (the same products and
+    differences, so the same bits) without its per-call axis handling."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _in_decoy_workspace(p: np.ndarray) -> bool:
+    low, high = DECOY_WORKSPACE
+    return all(lo <= x <= hi for x, lo, hi in zip(p.tolist(), low, high, strict=True))
 
 
 def _range(value, what: str) -> tuple[float, float]:

@@ -205,10 +205,12 @@ def test_bad_input_raises():
         dm_env.step(np.zeros(4))
 
 
-@pytest.mark.parametrize("num_threads", [2, 3])
-def test_threaded_stepping_matches_serial(num_threads):
-    serial = make_env("PandaPushDense", num_envs=4, seed=9)
-    threaded = make_env("PandaPushDense", num_envs=4, seed=9, num_threads=num_threads)
+@pytest.mark.parametrize("num_threads,num_envs", [(2, 4), (3, 4), (2, 7), (5, 3)])
+def test_threaded_stepping_matches_serial(num_threads, num_envs):
+    # each thread computes its chunk's IK targets and steps its physics: bit for bit the
+    # serial env, also with uneven chunks and more threads than copies
+    serial = make_env("PandaPushDense", num_envs=num_envs, seed=9)
+    threaded = make_env("PandaPushDense", num_envs=num_envs, seed=9, num_threads=num_threads)
 
     torch.manual_seed(1)
     a = serial.rollout(15, policy=lambda td: td.set("action", serial.action_spec.rand()))

@@ -45,9 +45,10 @@ class PandaBatchEnv(EnvBase):
         num_envs: number of copies (>= 1).
         seed: seeds copy ``i`` with ``copy_seeds(seed, num_envs)[i]``; ``None`` draws fresh entropy.
         device: device of the output tensors (simulation runs on the CPU).
-        num_threads: threads stepping the physics (MuJoCo releases the GIL): the calling
-            thread steps one share of the copies, ``num_threads - 1`` pool threads the rest;
-            1 = serial. The result does not depend on it.
+        num_threads: threads advancing the copies (IK, controls and physics; MuJoCo releases
+            the GIL, so one thread's Python work overlaps another's physics): the calling
+            thread advances one contiguous share of the copies, ``num_threads - 1`` pool
+            threads the rest; 1 = serial. The result does not depend on it.
         pack (sequence of int, optional): a pack of seeds (spec section 12): the env holds
             ``len(pack) x num_envs`` copies, ``batch_size=[len(pack), num_envs]``, and copy
             ``i`` of row ``k`` is seeded as copy ``i`` of a single env with ``seed=pack[k]``
@@ -95,14 +96,18 @@ class PandaBatchEnv(EnvBase):
         self._controller = self.tasks[0].controller(base.model.ptr)
         # Views of the arrays a step reads and writes, taken once (MuJoCo's arrays live as
         # long as their MjData): no per-copy attribute lookups at every step.
-        self._arm = self._controller.bind(self._datas)
         self._sensordata = [d.sensordata for d in self._datas]
         self._goal_pos = [d.mocap_pos[0] for d in self._datas]
         self._contact_address = contact_sensor_address(base.model.ptr)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         # The caller steps the first chunk itself: one pool hand-off per step, not two.
         self._pool = ThreadPoolExecutor(num_threads - 1) if num_threads > 1 else None
-        self._chunks = np.array_split(np.arange(num_envs), num_threads)
+        # Each thread advances its chunk of copies (a contiguous range): IK, controls and
+        # physics, so that one thread's Python work overlaps the other's physics.
+        self._chunks = [c for c in np.array_split(np.arange(num_envs), num_threads) if len(c)]
+        self._chunk_arms = [
+            self._controller.bind([self._datas[i] for i in chunk]) for chunk in self._chunks
+        ]
         self._make_specs()
         self.set_seed(seed)
 
@@ -196,24 +201,28 @@ class PandaBatchEnv(EnvBase):
         for i in idx:
             step_holding_contacts(model, datas[i], N_SUB_STEPS, address)
 
+    def _advance(self, k: int, action: np.ndarray) -> None:
+        # Chunk k's control step: the IK targets of its copies (from their current state),
+        # their controls, their physics.
+        chunk, arm = self._chunks[k], self._chunk_arms[k]
+        targets = self._controller.joint_targets(action[chunk[0] : chunk[-1] + 1], arm)
+        for ctrl, q in zip(arm.ctrl, targets, strict=True):
+            ctrl[:] = q
+        self._step_physics(chunk)
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         action = action.detach().cpu().numpy().astype(np.float64, copy=False)
         if self.pack is not None and action.shape == (*self.batch_size, 3):
             action = action.reshape(self.num_envs, 3)  # the copies in order, row by row
         action = check_action(action, self.num_envs)
-        targets = self._controller.joint_targets(action, self._arm)
-        for ctrl, q in zip(self._arm.ctrl, targets, strict=True):
-            ctrl[:] = q
-        if self._pool is None:
-            self._step_physics(self._chunks[0])
-        else:
-            futures = [self._pool.submit(self._step_physics, c) for c in self._chunks[1:]]
-            try:
-                self._step_physics(self._chunks[0])
-            finally:
-                for future in futures:
-                    future.result()
+        # The caller advances the first chunk, the pool the others (MuJoCo releases the GIL).
+        futures = [self._pool.submit(self._advance, k, action) for k in range(1, len(self._chunks))]
+        try:
+            self._advance(0, action)
+        finally:
+            for future in futures:
+                future.result()
         self._steps += 1
         obs = self._observe()
         if not np.isfinite(obs["observation"]).all():

@@ -6,11 +6,13 @@
     python examples/run_study.py plan=<study.yaml> stage=export runs=<dir>        # records -> beside the plan
     python examples/run_study.py plan=<study.yaml> stage=report                   # from the committed records
 
-A training stage runs the plan's Hydra multiruns one after another (one sweep directory per
+Every stage the plan names is a training stage (the decoy study's are ``screening``,
+``confirmation`` and ``sparse``; the Table 1 study's ``reach``, ``push`` and their
+controls). A training stage runs the plan's Hydra multiruns one after another (one sweep directory per
 variant under ``<runs>/<stage>/``) from a clean checkout of the plan's code (refused
 otherwise: ``git worktree add <dir> <plan commit>``); re-running it skips complete jobs and
-resumes interrupted ones, and a failed sweep does not stop the others. ``confirmation`` and
-``sparse`` run each variant at the coefficient the screening selected (written to
+resumes interrupted ones, and a failed sweep does not stop the others. A stage without
+``grid: all`` runs each variant at the coefficient the screening selected (written to
 ``<runs>/selection.csv``). ``export`` copies every sweep's records (no checkpoints) to the
 plan's directory; ``report`` writes the study's report there from those records.
 ``dry_run=true`` prints the commands.
@@ -32,7 +34,6 @@ from torchrl_varcur.records.files import atomic_write_text
 from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-TRAINING = ("screening", "confirmation", "sparse")
 OPTIONS = {"plan", "stage", "runs", "dry_run"}
 
 
@@ -63,11 +64,11 @@ def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool) -
     return 1 if failed else 0
 
 
-def export(runs_root: pathlib.Path, out: pathlib.Path) -> None:
+def export(plan: StudyPlan, runs_root: pathlib.Path, out: pathlib.Path) -> None:
     """Each sweep's records to ``out/<stage>/<variant>``, replacing an earlier export of it."""
     import shutil
 
-    for stage in TRAINING:
+    for stage in plan.stages:
         for sweep in sorted(p for p in (runs_root / stage).glob("*") if p.is_dir()):
             dst = out / stage / sweep.name
             tmp = dst.with_name(dst.name + ".exporting")
@@ -97,9 +98,9 @@ def main() -> int:
             raise PlanError(f"stage={stage} needs runs=<directory of the study's sweeps>")
         runs_root = pathlib.Path(args.runs).resolve()
         if stage == "export":
-            export(runs_root, plan_path.parent)
+            export(plan, runs_root, plan_path.parent)
             return 0
-        if stage not in TRAINING or stage not in plan.stages:
+        if stage not in plan.stages:
             raise PlanError(
                 f"unknown stage {stage!r}: {', '.join([*plan.stages, 'export', 'report'])}"
             )

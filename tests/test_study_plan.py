@@ -2,6 +2,7 @@
 
 import pathlib
 import subprocess
+import sys
 
 import pytest
 
@@ -94,6 +95,7 @@ def test_each_stage_becomes_one_multirun_per_variant(tmp_path):
         (("variants: [original, rnd]", "variants: [original, tdv]"), "unknown variants"),
         (("stride: 10", "stride: 5"), "variants would share seeds"),
         (("code_commit: abc\n", ""), "missing"),
+        (("  disjoint:", "  export:"), "a command of run_study.py"),
     ],
 )
 def test_a_bad_plan_is_refused_before_anything_runs(tmp_path, edit, message):
@@ -127,3 +129,21 @@ def test_the_study_runs_only_from_a_clean_checkout_of_its_code(tmp_path):
         check_checkout(tmp_path, code)
     with pytest.raises(PlanError, match="does not hold"):
         check_checkout(tmp_path, "0" * 40)
+
+
+def test_run_study_runs_any_stage_its_plan_names(tmp_path):
+    # a plan's own stage names (the Table 1 study's reach, push, controls) are training stages
+    plan = tmp_path / "study.yaml"
+    plan.write_text(PLAN)
+    cmd = [sys.executable, str(ROOT / "examples" / "run_study.py"), f"plan={plan}"]
+    out = subprocess.run(
+        [*cmd, "stage=disjoint", f"runs={tmp_path}", "dry_run=true"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert out.count("train.py -m") == 3 and "seed=1010" in out and "disjoint/evad" in out
+    refused = subprocess.run(
+        [*cmd, "stage=nope", f"runs={tmp_path}"], capture_output=True, text=True
+    )
+    assert refused.returncode != 0 and "unknown stage 'nope'" in refused.stderr

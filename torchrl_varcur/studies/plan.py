@@ -31,6 +31,9 @@ from omegaconf import OmegaConf
 
 from torchrl_varcur.errors import PlanError
 
+#: Names of run_study.py's own commands, which a plan's stage may not take.
+RESERVED_STAGES = ("export", "report")
+
 #: What must be the recorded commit's in the checkout a study runs from.
 CODE_PATHS = ("torchrl_varcur", "examples", "conf", "pyproject.toml")
 
@@ -112,6 +115,8 @@ class StudyPlan:
                 bool(v.get("packed", True)),
             )
         for stage, s in raw["stages"].items():
+            if stage in RESERVED_STAGES:
+                raise PlanError(f"{path}: {stage!r} is a command of run_study.py, not a stage name")
             seeds = s.get("seeds", {})
             if not {"first", "count"} <= set(seeds) or int(seeds["count"]) < 1:
                 raise PlanError(f"{path}: stage {stage} needs seeds.first and seeds.count >= 1")

@@ -335,28 +335,93 @@ def _draw_targets_as_first_written(task, random):
 
 @pytest.mark.parametrize("num_threads", [1, 2])
 def test_physics_floor_steps_every_copy_by_the_control_period(num_threads):
+    import time
+
     env = PandaBatchEnv("PandaReachDense", num_envs=3, pack=[0, 1], num_threads=num_threads)
     env.reset()
     before = np.array([p.data.time for p in env.physics])
-    assert env.physics_floor(steps=4) > 0
+    start = time.perf_counter()
+    fps = env.physics_floor(steps=4)
+    outside = time.perf_counter() - start
     after = np.array([p.data.time for p in env.physics])
     # 4 control periods of 20 substeps, every copy of every row
     np.testing.assert_allclose(
         after - before, 4 * N_SUB_STEPS * env.physics[0].model.opt.timestep, rtol=1e-9
     )
+    assert fps >= 4 * 6 / outside  # frames of all 6 copies, timed inside this call
     env.close()
 
 
-@pytest.mark.parametrize("min_angle", [135.0, 90.0, 180.0])
-def test_decoy_draw_equals_its_first_version_bit_for_bit(min_angle):
-    task = PandaReachDecoy(min_angle=min_angle)
+def _step_alike(envs, steps, num_envs):
+    # step every env with the same actions from its own reset; their outputs must be equal
+    tds = [env.reset() for env in envs]
+    for action in _random_actions(steps, num_envs):
+        action = torch.as_tensor(action, dtype=torch.float32)
+        tds = [
+            env.step(td.set("action", action))["next"] for env, td in zip(envs, tds, strict=True)
+        ]
+        for td in tds[1:]:
+            torch.testing.assert_close(td, tds[0], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("num_threads", [1, 2])
+def test_a_copied_or_pickled_env_steps_as_the_original(num_threads):
+    import copy
+    import pickle
+
+    # copies take views of their own physics (numpy views would be copied into arrays tied
+    # to no MjData) and a pool of their own; 60 steps cross an episode's end (decoy draws)
+    env = make_env("PandaReachDecoyDense", num_envs=3, seed=4, num_threads=num_threads)
+    copies = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    _step_alike([env, *copies], 60, 3)
+    for e in (env, *copies):
+        e.close()
+
+
+def test_an_env_steps_whole_after_close():
+    env = make_env("PandaPushDense", num_envs=4, seed=2, num_threads=2)
+    env.close()  # its pool is gone: the copies step serially, all of them
+    _step_alike([env, make_env("PandaPushDense", num_envs=4, seed=2)], 5, 4)
+
+
+class _CountingRandom:
+    # a RandomState that counts its tries (one normal draw per try)
+    def __init__(self, random):
+        self.random, self.tries = random, 0
+
+    def normal(self, *args, **kwargs):
+        self.tries += 1
+        return self.random.normal(*args, **kwargs)
+
+    def uniform(self, *args, **kwargs):
+        return self.random.uniform(*args, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"min_angle": 135.0},
+        {"min_angle": 90.0},
+        {"min_angle": 180.0},
+        # decoys often outside the workspace: the branch that skips the goal's arithmetic
+        {"decoy_distance": (0.2, 0.3)},
+    ],
+)
+def test_decoy_draw_equals_its_first_version_bit_for_bit(options):
+    task = PandaReachDecoy(**options)
     ours, reference = np.random.RandomState(7), np.random.RandomState(7)
+    counting = _CountingRandom(ours)
+    rejected = 0
     for _ in range(3000):
-        goal, decoy = task.sample_targets(ours)
+        tries = counting.tries
+        goal, decoy = task.sample_targets(counting)
         goal_ref, decoy_ref = _draw_targets_as_first_written(task, reference)
         assert goal.tobytes() == goal_ref.tobytes() and decoy.tobytes() == decoy_ref.tobytes()
+        rejected += counting.tries - tries - 1
     state, state_ref = ours.get_state(), reference.get_state()  # the streams end alike
     assert (state[1] == state_ref[1]).all() and state[2:] == state_ref[2:]
+    if "decoy_distance" in options:
+        assert rejected > 1000  # tries rejected, most for their decoy at this distance
 
 
 def test_scripted_goal_policy_succeeds_and_earns_more_than_the_decoy_policy():

@@ -11,7 +11,7 @@ physics (``mj_step``) dominates from 16 copies on.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 import torch
@@ -92,24 +92,49 @@ class PandaBatchEnv(EnvBase):
         base = make_physics(self.tasks[0])
         self.physics = [base] + [base.copy(share_model=True) for _ in range(num_envs - 1)]
         self._model = base.model.ptr
-        self._datas = [p.data.ptr for p in self.physics]
         self._controller = self.tasks[0].controller(base.model.ptr)
-        # Views of the arrays a step reads and writes, taken once (MuJoCo's arrays live as
-        # long as their MjData): no per-copy attribute lookups at every step.
-        self._sensordata = [d.sensordata for d in self._datas]
-        self._goal_pos = [d.mocap_pos[0] for d in self._datas]
         self._contact_address = contact_sensor_address(base.model.ptr)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         # The caller steps the first chunk itself: one pool hand-off per step, not two.
         self._pool = ThreadPoolExecutor(num_threads - 1) if num_threads > 1 else None
-        # Each thread advances its chunk of copies (a contiguous range): IK, controls and
-        # physics, so that one thread's Python work overlaps the other's physics.
-        self._chunks = [c for c in np.array_split(np.arange(num_envs), num_threads) if len(c)]
+        self._num_threads = num_threads
+        self._bind_views()
+        self._make_specs()
+        self.set_seed(seed)
+
+    def _bind_views(self) -> None:
+        # Views of the arrays a step reads and writes, taken once (MuJoCo's arrays live as
+        # long as their MjData): no per-copy attribute lookups at every step. Each thread
+        # advances its chunk of copies (a contiguous range): IK, controls and physics, so
+        # that one thread's Python work overlaps the other's physics.
+        self._model = self.physics[0].model.ptr
+        self._datas = [p.data.ptr for p in self.physics]
+        self._sensordata = [d.sensordata for d in self._datas]
+        self._goal_pos = [d.mocap_pos[0] for d in self._datas]
+        threads = self._num_threads if self._pool is not None else 1
+        split = np.array_split(np.arange(len(self._datas)), threads)
+        self._chunks = [c for c in split if len(c)]
         self._chunk_arms = [
             self._controller.bind([self._datas[i] for i in chunk]) for chunk in self._chunks
         ]
-        self._make_specs()
-        self.set_seed(seed)
+
+    _VIEWS = ("_model", "_datas", "_sensordata", "_goal_pos", "_chunks", "_chunk_arms", "_pool")
+
+    def __getstate__(self):
+        # Views do not survive a copy or a pickle (they would become arrays of their own,
+        # tied to no MjData), nor does a thread pool: a copy takes fresh views of its own
+        # physics and a pool of its own.
+        state = self.__dict__.copy()
+        state["_pooled"] = self._pool is not None
+        for name in self._VIEWS:
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state) -> None:
+        pooled = state.pop("_pooled")
+        self.__dict__.update(state)
+        self._pool = ThreadPoolExecutor(self._num_threads - 1) if pooled else None
+        self._bind_views()
 
     @property
     def num_envs(self) -> int:
@@ -221,8 +246,7 @@ class PandaBatchEnv(EnvBase):
         try:
             self._advance(0, action)
         finally:
-            for future in futures:
-                future.result()
+            _join(futures)
         self._steps += 1
         obs = self._observe()
         if not np.isfinite(obs["observation"]).all():
@@ -240,9 +264,10 @@ class PandaBatchEnv(EnvBase):
 
     def physics_floor(self, steps: int) -> float:
         """Frames/s of these copies stepped by MuJoCo alone: ``steps`` x ``mj_step`` of the
-        same substeps per copy, on the same threads and chunks, with no IK, observation or
-        TorchRL (the floor a training step's physics can reach). Advances the copies'
-        physics: measure on an env made for it."""
+        same substeps per copy, on the same threads and chunks, with no IK, observation,
+        episode resets or TorchRL, the arm holding its controls (the floor of a training
+        step's physics; Push's per-substep contact reads are left out too). Advances the
+        copies' physics: measure on an env made for it."""
         import time
 
         import mujoco
@@ -255,19 +280,26 @@ class PandaBatchEnv(EnvBase):
 
         start = time.perf_counter()
         for _ in range(steps):
-            futures = (
-                [] if self._pool is None else [self._pool.submit(step, c) for c in self._chunks[1:]]
-            )
-            step(self._chunks[0])
-            for future in futures:
-                future.result()
+            futures = [self._pool.submit(step, c) for c in self._chunks[1:]]
+            try:
+                step(self._chunks[0])
+            finally:
+                _join(futures)
         return steps * self.num_envs / (time.perf_counter() - start)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+            self._bind_views()  # one chunk: stepping on stays whole (serial)
         super().close(raise_if_closed=raise_if_closed)
+
+
+def _join(futures) -> None:
+    # Wait for every chunk before raising any chunk's error: none is left stepping.
+    wait(futures)
+    for future in futures:
+        future.result()
 
 
 def make_env(

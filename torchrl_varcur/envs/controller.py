@@ -87,7 +87,8 @@ class ArmViews:
     """Per copy: its ``MjData`` and numpy views of the arm's ``qpos``, the TCP site's
     position and frame, taken once (MuJoCo's arrays live as long as their ``MjData``): a
     step's read then costs no attribute lookups per copy. ``ctrl`` holds views of each
-    copy's arm controls, for writing the targets."""
+    copy's arm controls, for writing the targets. Views are not copied with their data: after
+    a copy or a pickle take new ones (:class:`~torchrl_varcur.envs.PandaBatchEnv` does)."""
 
     def __init__(self, datas, site_id: int, n_arm: int):
         self.rows = [(d, d.qpos[:n_arm], d.site_xpos[site_id], d.site_xmat[site_id]) for d in datas]

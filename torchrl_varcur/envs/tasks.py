@@ -319,8 +319,8 @@ class PandaReachDecoy(PandaReach):
     def sample_targets(self, random: np.random.RandomState) -> tuple[np.ndarray, np.ndarray]:
         """``(goal, decoy)``: directions uniform on the sphere (the goal's on the cap of
         half-angle ``180 - min_angle`` around the decoy's opposite), distances uniform in
-        their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``. Each try draws its
-        five numbers first (the stream's order); a decoy outside skips the goal's arithmetic."""
+        their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``. Each try makes all its
+        draws first, in the stream's order; a decoy outside skips the goal's arithmetic."""
         start = np.asarray(START_TCP)
         cos_max = np.cos(np.radians(180.0 - self.min_angle))
         for _ in range(10_000):

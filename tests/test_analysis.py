@@ -381,3 +381,89 @@ def test_pseudo_replication_is_the_thesis_df_and_overstates_significance():
     t1 = tables["table1_pseudo"].set_index("variant")
     means = curves.groupby("variant").cycle_reward.mean()
     assert t1.loc["tv", "meandiff"] == pytest.approx(means["tv"] - means["original"])
+
+
+def test_three_way_table1_puts_the_thesis_beside_both_analyses():
+    from torchrl_varcur.analysis import three_way_table1
+    from torchrl_varcur.analysis.thesis import THESIS_TABLE1
+
+    per_run = pd.DataFrame(
+        {
+            "env": ["PandaReachDense"] * 2,
+            "variant": ["tvad", "original_entropy"],
+            "meandiff": [-1.0, 4.0],
+            "p_adj": [0.8, 0.01],
+            "significant": [False, True],
+        }
+    )
+    pseudo = per_run.assign(meandiff=[-0.2, 0.3], p_adj=[1e-9, 0.5], significant=[True, False])
+    out = three_way_table1(per_run, pseudo).set_index("variant")
+    # Reach only (ours has no Push): the thesis' 6 models plus the model only ours has
+    assert set(out.env) == {"PandaReachDense"}
+    assert set(out.index) == set(THESIS_TABLE1[THESIS_TABLE1.env == "PandaReachDense"].variant) | {
+        "original_entropy"
+    }
+    tvad = out.loc["tvad"]
+    assert (tvad.thesis_meandiff, tvad.thesis_significant) == (-9.3, True)  # the thesis' print
+    assert (tvad.per_run_meandiff, tvad.per_run_p_adj) == (-1.0, 0.8)
+    assert (tvad.pseudo_meandiff, tvad.pseudo_p_adj) == (-0.2, 1e-9)
+    assert np.isnan(out.loc["original_entropy", "thesis_meandiff"])
+    assert np.isnan(out.loc["ev", "per_run_meandiff"]) and out.loc["ev", "thesis_meandiff"] == -1.7
+
+
+def test_same_seed_control_finds_the_one_number_that_differs():
+    from torchrl_varcur.analysis import same_seed_control
+
+    curves, done = [], []
+    for variant, seed, shift in [
+        ("original", 0, 0.0),
+        ("original", 1, 0.0),
+        ("tv", 0, 0.0),  # equal to original on seed 0, NaN evaluations included
+        ("tv", 1, 0.0),
+        ("evad", 0, 0.5),  # one cycle's reward 0.5 off
+        ("evad", 2, 0.0),  # original never ran seed 2: nothing to compare
+    ]:
+        run = f"{variant}/{seed}"
+        rewards = [-(seed + 1.0) * c for c in range(4)]
+        rewards[3] += shift
+        for cycle, r in enumerate(rewards):
+            curves.append(
+                {
+                    "run_dir": run,
+                    "env": "E",
+                    "variant": variant,
+                    "seed": seed,
+                    "cycle": cycle,
+                    "cycle_reward": r,
+                    "eval_return": np.nan if cycle < 3 else r,
+                }
+            )
+        best = int(np.argmax(rewards))
+        done.append(
+            {
+                "run_dir": run,
+                "env": "E",
+                "variant": variant,
+                "seed": seed,
+                "best_iteration": best,
+                "best_reward": max(rewards),
+            }
+        )
+    out = same_seed_control(pd.DataFrame(curves), pd.DataFrame(done))
+    got = {(r.variant, r.seed): (r.max_abs_diff, r.identical) for r in out.itertuples()}
+    assert got == {("tv", 0): (0.0, True), ("tv", 1): (0.0, True), ("evad", 0): (0.5, False)}
+
+
+def test_as_run_models_behave_as_original_on_its_seeds_through_the_report(tmp_path):
+    # The thesis' form: the variance term never reaches the gradient, so tv and evad on
+    # original's seeds are original, number for number (the Table 1 study's control).
+    out = _sweep(tmp_path, [], ["form=thesis_as_run", "variant=original,tv,evad", "seed=0,1"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    tables = analyze(tmp_path, bootstrap_reps=20, pseudo_replicated=True)
+    same = tables["same_seed"]
+    assert len(same) == 4 and same.identical.all(), same
+    three = tables["table1_three_way"].set_index("variant")
+    assert three.loc["tv", "per_run_meandiff"] == 0.0 and three.loc["tv", "pseudo_meandiff"] == 0.0
+    assert three.loc["tv", "thesis_meandiff"] == -2.6  # the thesis' row beside ours
+    report = (tmp_path / "analysis" / "report.md").read_text()
+    assert "The thesis' Table 1 beside ours" in report and "4 of 4 runs equal" in report

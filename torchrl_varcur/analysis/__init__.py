@@ -26,6 +26,8 @@ _WHERE = {
     "table1": "stats",
     "tukey_hsd": "stats",
     "welch_anova": "stats",
+    "same_seed_control": "thesis",
+    "three_way_table1": "thesis",
 }
 
 

@@ -37,6 +37,7 @@ from torchrl_varcur.analysis.stats import (
     welch_anova,
 )
 from torchrl_varcur.analysis.stats import pseudo_replicated as stats_pseudo_replicated
+from torchrl_varcur.analysis.thesis import same_seed_control, three_way_table1
 from torchrl_varcur.records.files import atomic_write_text
 
 REFERENCE = "original"
@@ -62,7 +63,10 @@ def analyze(
         tables, figures = _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps)
         if pseudo_replicated and len(curves):
             done = runs[runs.status == "complete"]
-            for name, table in stats_pseudo_replicated(curves, done, reference=REFERENCE).items():
+            thesis = stats_pseudo_replicated(curves, done, reference=REFERENCE)
+            thesis["table1_three_way"] = three_way_table1(tables["table1"], thesis["table1_pseudo"])
+            thesis["same_seed"] = same_seed_control(curves, done, reference=REFERENCE)
+            for name, table in thesis.items():
                 tables[name] = table
                 atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
     blocks = _report_blocks(sweep_dir, tables, figures)
@@ -427,7 +431,29 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
             ),
             ("table", fmt_table(tables["anova_pseudo"])),
             ("table", fmt_table(tables["table1_pseudo"])),
+            ("h3", "The thesis' Table 1 beside ours"),
+            (
+                "p",
+                "Each model's mean difference from original in best_iteration: the thesis' "
+                "(500 cycles, 20 runs, its significance); ours with one observation per run "
+                "(Tukey HSD); and the thesis' method on our runs (cycle reward, every cycle an "
+                "observation). Only the middle one is a valid test.",
+            ),
+            ("table", fmt_table(tables["table1_three_way"])),
         ]
+        if len(tables["same_seed"]):
+            same = tables["same_seed"]
+            blocks += [
+                ("h3", "Models on original's seeds: did they behave as original?"),
+                (
+                    "p",
+                    f"{int(same.identical.sum())} of {len(same)} runs equal original's run on "
+                    "the same seed in every cycle reward, evaluation, best_iteration and "
+                    "best_reward (the as-run form must: its variance term never reaches the "
+                    "gradient).",
+                ),
+                ("table", fmt_table(same)),
+            ]
     blocks += [("h2", "Full tables")]
     blocks += [("details", (title, f"{name}.csv", table)) for title, name, table in details]
     blocks += [("h2", "Runs per variant (the thesis' Figure 6)")]

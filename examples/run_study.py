@@ -8,13 +8,15 @@
 
 Every stage the plan names is a training stage (the decoy study's are ``screening``,
 ``confirmation`` and ``sparse``; the Table 1 study's ``reach``, ``push`` and their
-controls). A training stage runs the plan's Hydra multiruns one after another (one sweep directory per
-variant under ``<runs>/<stage>/``) from a clean checkout of the plan's code (refused
-otherwise: ``git worktree add <dir> <plan commit>``); re-running it skips complete jobs and
-resumes interrupted ones, and a failed sweep does not stop the others. A stage without
-``grid: all`` runs each variant at the coefficient the screening selected (written to
-``<runs>/selection.csv``). ``export`` copies every sweep's records (no checkpoints) to the
-plan's directory; ``report`` writes the study's report there from those records.
+controls). A training stage runs the plan's Hydra multiruns one after another (one sweep
+directory per variant under ``<runs>/<stage>/``) from a clean checkout of the plan's code
+(refused otherwise: ``git worktree add <dir> <plan commit>``); re-running it skips complete
+jobs and resumes interrupted ones, and a failed sweep does not stop the others. A stage
+without ``grid: all`` runs each variant at the coefficient its study's screening selected
+(written to ``<runs>/selection.csv``), or, where it names one in ``selection:``, at another
+study's (that study's exported ``selection.csv``). ``export`` copies every sweep's records
+(no checkpoints) to the plan's directory; ``report`` writes the study's report there from
+those records.
 ``dry_run=true`` prints the commands.
 """
 
@@ -37,6 +39,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 OPTIONS = {"plan", "stage", "runs", "dry_run"}
 
 
+def _picked(table) -> dict[str, float]:
+    picked = table[table.selected.astype(bool) & table.coefficient.notna()]
+    return dict(zip(picked.variant_name, picked.coefficient.astype(float), strict=True))
+
+
 def selected_coefficients(runs_root: pathlib.Path) -> dict[str, float]:
     """The screening's selection (variant -> coefficient), written to ``selection.csv``."""
     screening = runs_root / "screening"
@@ -45,14 +52,31 @@ def selected_coefficients(runs_root: pathlib.Path) -> dict[str, float]:
     runs, _ = collect_runs(screening)
     table = select_coefficients(runs)
     atomic_write_text(runs_root / "selection.csv", table.to_csv(index=False))
-    picked = table[table.selected & table.coefficient.notna()]
-    return dict(zip(picked.variant_name, picked.coefficient.astype(float), strict=True))
+    return _picked(table)
+
+
+def stage_selection(plan: StudyPlan, stage: str, runs_root: pathlib.Path):
+    """The coefficients a stage runs at: None for one that runs every grid value, else those
+    of the selection file it names (another study's), else its own screening's."""
+    if plan.stages[stage].get("grid") == "all":
+        return None
+    path = plan.selection_path(stage)
+    if path is None:
+        return selected_coefficients(runs_root)
+    if not path.is_file():
+        raise PlanError(
+            f"stage {stage} takes its coefficients from {path}, which does not exist yet: "
+            "that study's screening must be run and exported first"
+        )
+    import pandas as pd
+
+    return _picked(pd.read_csv(path))
 
 
 def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool) -> int:
     if not dry_run:
         check_checkout(ROOT, plan.code_commit)
-    selected = None if plan.stages[stage].get("grid") == "all" else selected_coefficients(runs_root)
+    selected = stage_selection(plan, stage, runs_root)
     failed = []
     for sweep in plan.sweeps(stage, selected):
         cmd = sweep.command(sys.executable, str(ROOT / "examples" / "train.py"), runs_root)

@@ -147,3 +147,30 @@ def test_run_study_runs_any_stage_its_plan_names(tmp_path):
         [*cmd, "stage=nope", f"runs={tmp_path}"], capture_output=True, text=True
     )
     assert refused.returncode != 0 and "unknown stage 'nope'" in refused.stderr
+
+
+def test_a_stage_can_take_another_studys_selection(tmp_path):
+    # part 2 of a question runs at part 1's coefficients (its exported selection.csv)
+    plan = tmp_path / "study.yaml"
+    text = (
+        PLAN
+        + "  push:\n    seeds: {first: 300, count: 10}\n    selection: ../part1/selection.csv\n"
+    )
+    plan.write_text(text)
+    cmd = [sys.executable, str(ROOT / "examples" / "run_study.py"), f"plan={plan}", "stage=push"]
+    cmd += [f"runs={tmp_path / 'runs'}", "dry_run=true"]
+    missing = subprocess.run(cmd, capture_output=True, text=True)
+    assert missing.returncode != 0 and "does not exist yet" in missing.stderr
+    (tmp_path / "part1").mkdir()
+    (tmp_path / "part1" / "selection.csv").write_text(
+        "env,variant_name,coefficient,runs,solved,selected\n"
+        "E,original,,10,2,True\n"
+        "E,evad,0.06,10,3,False\n"
+        "E,evad,0.3,10,5,True\n"
+        "E,rnd,1.0,10,4,True\n"
+    )
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    assert "variant.variance_coeff=0.3" in out and "variant.c_int=1" in out and "seed=300" in out
+    assert "variant.variance_coeff=0.06" not in out
+    with pytest.raises(PlanError, match="takes no selection"):
+        _plan(tmp_path, PLAN.replace("grid: all}", "grid: all, selection: x.csv}", 1))

@@ -13,7 +13,10 @@ A study (spec section 13) is fixed before its first run: ``PLAN.md`` says why an
   variants, ``stride``: variant ``i`` starts at ``first + i * stride``), its variants
   (``all``, or a list),
   whether they run at every grid value (screening) or at the selected one, and extra
-  overrides (the sparse task's env), which replace the common ones of the same key.
+  overrides (the sparse task's env), which replace the common ones of the same key, and
+  where a stage's coefficients come from: its study's screening, or ``selection:``, the path
+  (relative to the plan) of another study's ``selection.csv`` (part 2 of a question takes
+  part 1's coefficients, never re-tuned).
 
 :meth:`StudyPlan.sweeps` turns a stage into Hydra multirun commands, one sweep directory
 per variant under ``<runs>/<stage>/``: a packed variant as one pack job of ``count`` seeds
@@ -87,6 +90,7 @@ class StudyPlan:
     common: tuple[str, ...]
     variants: dict
     stages: dict
+    directory: pathlib.Path | None = None  # the plan file's: a stage's selection is relative to it
 
     @classmethod
     def load(cls, path) -> StudyPlan:
@@ -126,6 +130,12 @@ class StudyPlan:
                     f"{path}: stage {stage}'s seeds.stride ({stride}) is below seeds.count: "
                     "variants would share seeds"
                 )
+            selection = s.get("selection")
+            if selection is not None and (not isinstance(selection, str) or s.get("grid") == "all"):
+                raise PlanError(
+                    f"{path}: stage {stage}'s selection must be a file's path, and a stage that "
+                    "runs every grid value (grid: all) takes no selection"
+                )
             listed = s.get("variants", "all")
             unknown = set() if listed == "all" else set(listed) - set(variants)
             if unknown:
@@ -137,7 +147,16 @@ class StudyPlan:
             tuple(raw.get("common", [])),
             variants,
             raw["stages"],
+            path.resolve().parent,
         )
+
+    def selection_path(self, stage: str) -> pathlib.Path | None:
+        """The selection file a stage takes its coefficients from (``selection:``, relative to
+        the plan file: another study's ``selection.csv``), or None (its own screening's)."""
+        selection = self.stages[stage].get("selection")
+        if selection is None:
+            return None
+        return (self.directory or pathlib.Path()) / selection
 
     def stage_variants(self, stage: str) -> list[VariantPlan]:
         """The variants a stage runs, in the plan's order."""

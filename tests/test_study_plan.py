@@ -151,7 +151,8 @@ def test_run_study_runs_any_stage_its_plan_names(tmp_path):
 
 def test_a_stage_can_take_another_studys_selection(tmp_path):
     # part 2 of a question runs at part 1's coefficients (its exported selection.csv)
-    plan = tmp_path / "study.yaml"
+    (tmp_path / "part2").mkdir()
+    plan = tmp_path / "part2" / "study.yaml"
     text = (
         PLAN
         + "  push:\n    seeds: {first: 300, count: 10}\n    selection: ../part1/selection.csv\n"

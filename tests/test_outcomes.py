@@ -101,3 +101,31 @@ def test_signal_by_place_against_a_loop_over_steps():
         assert math.isclose(got[f"variance_bonus_{place}"], np.mean(values), rel_tol=1e-12)
     del td["next", "trapped"]  # a task without a decoy
     assert signal_by_place(td) == {}
+
+
+def test_signal_magnitude_before_and_after_bonus_norm_by_hand():
+    from torchrl_varcur.trainers.outcomes import signal_magnitude
+
+    td = rollout(seed=3)
+    bonus = torch.zeros(td.shape)
+    bonus[0, :3] = torch.tensor([-1.0, 2.0, -3.0])
+    td["variance_bonus"] = bonus
+    assert signal_magnitude(td) == {}  # no bonus_norm: the loss logs the signal's mean
+    td["variance_bonus_raw"] = 4 * td["variance_bonus"]
+    got = signal_magnitude(td)
+    n = td.numel()
+    assert math.isclose(got["variance_bonus_abs_mean"], 6.0 / n, rel_tol=1e-12)
+    assert math.isclose(got["variance_bonus_raw_abs_mean"], 24.0 / n, rel_tol=1e-12)
+
+
+def test_a_bonus_norm_run_logs_its_signal_before_and_after_it(tmp_path):
+    # through the trainer, from the rollout the loss sees (the raw signal is kept beside it)
+    from tests.test_trainer import make_cfg
+    from torchrl_varcur.trainers import VarianceTrainer
+
+    cfg = make_cfg("variant=tv", "form.bonus_norm=running_std")
+    trainer = VarianceTrainer(cfg, tmp_path)
+    trainer.fit()
+    for row in trainer.metrics.rows:
+        raw, normed = row["variance_bonus_raw_abs_mean"], row["variance_bonus_abs_mean"]
+        assert raw > 0 and normed > 0 and raw != normed

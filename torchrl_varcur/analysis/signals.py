@@ -6,6 +6,11 @@ from __future__ import annotations
 import pandas as pd
 
 SIGNAL = "variance_bonus_mean"  # per cycle: mean sigma_hat the loss saw (RND: intrinsic reward)
+#: per cycle, with bonus_norm: mean |sigma_hat| before and after the normalisation
+MAGNITUDES = {
+    "raw_abs_mean": "variance_bonus_raw_abs_mean",
+    "normalised_abs_mean": "variance_bonus_abs_mean",
+}
 SIGNAL_COLUMNS = [
     "env",
     "variant",
@@ -14,6 +19,8 @@ SIGNAL_COLUMNS = [
     "signal_mid",
     "signal_last",
     "signal_max",
+    "raw_abs_mean",
+    "normalised_abs_mean",
     "wall_time",
     "wall_time_ratio",
 ]
@@ -22,7 +29,10 @@ SIGNAL_COLUMNS = [
 def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd.DataFrame:
     """Per env and variant: the mean over runs of ``variance_bonus_mean`` at the first cycle,
     the middle one (``(last + 1) // 2``: 30 of 0..59) and the last, and its largest value in
-    any run; the mean wall time per run and its ratio to ``reference``'s in the same env.
+    any run; with ``bonus_norm``, the mean ``|sigma_hat|`` over every cycle of every run
+    before the normalisation and after it (``raw_abs_mean``, ``normalised_abs_mean``: is there
+    a signal to normalise?); the mean wall time per run and its ratio to ``reference``'s in
+    the same env.
 
     Only complete runs count; variants without a signal get wall times only.
     """
@@ -49,5 +59,8 @@ def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd
                 signal_last=at.get(last, float("nan")),
                 signal_max=c[SIGNAL].max(),
             )
+        for column, metric in MAGNITUDES.items():
+            if len(c) and metric in c.columns and c[metric].notna().any():
+                row[column] = c[metric].mean()
         rows.append(row)
     return pd.DataFrame(rows).reindex(columns=SIGNAL_COLUMNS)

@@ -64,6 +64,24 @@ def _mean(x: torch.Tensor) -> float:
 SIGNAL_KEY = "variance_bonus"
 
 
+#: The signal before ``bonus_norm`` divided it (present only with ``bonus_norm``).
+RAW_SIGNAL_KEY = "variance_bonus_raw"
+
+
+def signal_magnitude(rollout: TensorDictBase) -> dict[str, float]:
+    """With ``bonus_norm``: the rollout's mean ``|sigma_hat|`` before the normalisation
+    (``variance_bonus_raw_abs_mean``) and after it (``variance_bonus_abs_mean``), over every
+    step of the rollout; empty without ``bonus_norm`` (there the loss logs the signal's
+    mean, ``variance_bonus_mean``)."""
+    keys = rollout.keys(True)
+    if RAW_SIGNAL_KEY not in keys or SIGNAL_KEY not in keys:
+        return {}
+    return {
+        f"{RAW_SIGNAL_KEY}_abs_mean": _mean(rollout.get(RAW_SIGNAL_KEY).double().abs()),
+        f"{SIGNAL_KEY}_abs_mean": _mean(rollout.get(SIGNAL_KEY).double().abs()),
+    }
+
+
 def signal_by_place(rollout: TensorDictBase) -> dict[str, float]:
     """Where the signal points, on the decoy tasks: the mean ``variance_bonus`` of the steps
     that end within the threshold of the decoy (``("next", "trapped")``, as

@@ -33,7 +33,7 @@ from torchrl_varcur.records.run_dir import (
     write_error,
 )
 from torchrl_varcur.trainers.components import EPISODE_REWARD, library_versions, rewrite_csv_scalars
-from torchrl_varcur.trainers.outcomes import episode_outcomes, signal_by_place
+from torchrl_varcur.trainers.outcomes import episode_outcomes, signal_by_place, signal_magnitude
 from torchrl_varcur.trainers.provenance import provenance
 
 log = logging.getLogger(__name__)
@@ -192,6 +192,7 @@ class SeedRun:
         names = {"success": "cycle_success", "trapped": "cycle_trapped"}
         row.update({names.get(k, k): v for k, v in episode_outcomes(rollout).items()})
         row.update(signal_by_place(rollout))  # decoy tasks: the signal at decoy, goal, elsewhere
+        row.update(signal_magnitude(rollout))  # bonus_norm: |sigma_hat| before and after it
         row.update(losses)
         self._check_divergence(row)
         for key in self.eval_keys:

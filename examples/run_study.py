@@ -16,7 +16,8 @@ without ``grid: all`` runs each variant at the coefficient its study's screening
 (written to ``<runs>/selection.csv``), or, where it names one in ``selection:``, at another
 study's (that study's exported ``selection.csv``). ``export`` copies every sweep's records
 (no checkpoints) to the plan's directory; ``report`` writes the study's report there from
-those records.
+those records (the decoy study's report: solved and trapped counts; a plan of other stages
+is analysed with ``examples/analyze.py sweep_dir=<its records>``).
 ``dry_run=true`` prints the commands.
 """
 
@@ -74,6 +75,8 @@ def stage_selection(plan: StudyPlan, stage: str, runs_root: pathlib.Path):
 
 
 def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool) -> int:
+    """Run a stage's sweeps one after another (refused outside a clean checkout of the plan's
+    code unless ``dry_run``); 1 if any sweep had a failed job, else 0."""
     if not dry_run:
         check_checkout(ROOT, plan.code_commit)
     selected = stage_selection(plan, stage, runs_root)
@@ -106,6 +109,7 @@ def export(plan: StudyPlan, runs_root: pathlib.Path, out: pathlib.Path) -> None:
 
 
 def main() -> int:
+    """The command line: one stage (training, export or report) per call."""
     args = OmegaConf.from_cli()
     unknown = set(args) - OPTIONS
     if unknown or "plan" not in args or "stage" not in args:

@@ -108,6 +108,8 @@ def test_signal_table_hand_computed():
                     "variant": "ev",
                     "cycle": cycle,
                     "variance_bonus_mean": cycle * 10 + offset,
+                    "variance_bonus_raw_abs_mean": 100.0 + cycle + offset,  # bonus_norm's
+                    "variance_bonus_abs_mean": 1.0 + offset,
                 }
             )
     rows.append(
@@ -121,6 +123,9 @@ def test_signal_table_hand_computed():
     assert table.loc["ev", "wall_time_ratio"] == pytest.approx(33.0 / 12.0)
     assert table.loc["original", "wall_time_ratio"] == 1.0
     assert np.isnan(table.loc["original", "signal_first"])
+    assert table.loc["ev", "raw_abs_mean"] == 103.0  # (100..104 and 102..106) / 10
+    assert table.loc["ev", "normalised_abs_mean"] == 2.0
+    assert np.isnan(table.loc["original", "raw_abs_mean"])
 
 
 def _fisher_two_sided(a, b, c, d):
@@ -405,6 +410,19 @@ def test_three_way_table1_puts_the_thesis_beside_both_analyses():
     }
     tvad = out.loc["tvad"]
     assert (tvad.thesis_meandiff, tvad.thesis_significant) == (-9.3, True)  # the thesis' print
+    # The thesis' Table 1, transcribed again here ("*": not significant)
+    printed = {
+        "PandaReachDense": "absolute -3.5*, noise 2.1*, tvad -9.3, tv -2.6*, evad -8.3, ev -1.7*",
+        "PandaPushDense": "absolute -89.6, noise -29.0, tvad -35.9, tv -70.5, evad -131.3, "
+        "ev -98.5",
+    }
+    for env, text in printed.items():
+        for item in text.split(", "):
+            variant, value = item.split()
+            row = THESIS_TABLE1[(THESIS_TABLE1.env == env) & (THESIS_TABLE1.variant == variant)]
+            assert len(row) == 1 and row.meandiff.item() == float(value.rstrip("*"))
+            assert row.significant.item() == (not value.endswith("*"))
+    assert len(THESIS_TABLE1) == 12
     assert (tvad.per_run_meandiff, tvad.per_run_p_adj) == (-1.0, 0.8)
     assert (tvad.pseudo_meandiff, tvad.pseudo_p_adj) == (-0.2, 1e-9)
     assert np.isnan(out.loc["original_entropy", "thesis_meandiff"])
@@ -421,12 +439,17 @@ def test_same_seed_control_finds_the_one_number_that_differs():
         ("tv", 0, 0.0),  # equal to original on seed 0, NaN evaluations included
         ("tv", 1, 0.0),
         ("evad", 0, 0.5),  # one cycle's reward 0.5 off
-        ("evad", 2, 0.0),  # original never ran seed 2: nothing to compare
+        ("evad", 2, 0.0),  # original never ran seed 2: listed, nothing to compare
+        ("noise", 0, "nan"),  # an evaluation NaN on its side only
+        ("noise", 1, "short"),  # a cycle fewer
+        ("absolute", 0, "best"),  # only its best_iteration differs
     ]:
         run = f"{variant}/{seed}"
         rewards = [-(seed + 1.0) * c for c in range(4)]
-        rewards[3] += shift
-        for cycle, r in enumerate(rewards):
+        if isinstance(shift, float):
+            rewards[3] += shift
+        for cycle, r in enumerate(rewards[:3] if shift == "short" else rewards):
+            evaluation = np.nan if cycle < 3 else r
             curves.append(
                 {
                     "run_dir": run,
@@ -435,10 +458,10 @@ def test_same_seed_control_finds_the_one_number_that_differs():
                     "seed": seed,
                     "cycle": cycle,
                     "cycle_reward": r,
-                    "eval_return": np.nan if cycle < 3 else r,
+                    "eval_return": r if shift == "nan" and cycle == 1 else evaluation,
                 }
             )
-        best = int(np.argmax(rewards))
+        best = int(np.argmax(rewards)) + (1 if shift == "best" else 0)
         done.append(
             {
                 "run_dir": run,
@@ -450,8 +473,17 @@ def test_same_seed_control_finds_the_one_number_that_differs():
             }
         )
     out = same_seed_control(pd.DataFrame(curves), pd.DataFrame(done))
-    got = {(r.variant, r.seed): (r.max_abs_diff, r.identical) for r in out.itertuples()}
-    assert got == {("tv", 0): (0.0, True), ("tv", 1): (0.0, True), ("evad", 0): (0.5, False)}
+    got = {(r.variant, r.seed): r for r in out.itertuples()}
+    assert (got["tv", 0].max_abs_diff, got["tv", 0].identical) == (0.0, True)
+    assert (got["tv", 1].max_abs_diff, got["tv", 1].identical) == (0.0, True)
+    assert (got["evad", 0].max_abs_diff, got["evad", 0].identical) == (0.5, False)
+    assert got["evad", 2].identical is None  # original never ran seed 2
+    assert got["evad", 1].identical is None  # original's seed 1, which evad never ran
+    assert got["noise", 0].max_abs_diff == np.inf and not got["noise", 0].identical
+    assert got["noise", 1].max_abs_diff == np.inf and not got["noise", 1].identical
+    absolute = got["absolute", 0]
+    assert absolute.max_abs_diff == 0.0 and absolute.best_iteration_diff == 1.0
+    assert absolute.identical is False
 
 
 def test_as_run_models_behave_as_original_on_its_seeds_through_the_report(tmp_path):
@@ -467,3 +499,48 @@ def test_as_run_models_behave_as_original_on_its_seeds_through_the_report(tmp_pa
     assert three.loc["tv", "thesis_meandiff"] == -2.6  # the thesis' row beside ours
     report = (tmp_path / "analysis" / "report.md").read_text()
     assert "The thesis' Table 1 beside ours" in report and "4 of 4 runs equal" in report
+
+
+def test_anova_without_spread_within_groups_is_undefined_or_infinite_not_rounding_noise():
+    same = pd.DataFrame({"variant": list("aabbcc"), "best_iteration": [59.0] * 6})
+    res = one_way_anova(same, "best_iteration")
+    assert np.isnan(res["F"]) and np.isnan(res["p"]) and res["df_within"] == 3
+    apart = same.assign(best_iteration=[1.0, 1.0, 2.0, 2.0, 3.0, 3.0])
+    res = one_way_anova(apart, "best_iteration")
+    assert res["F"] == np.inf and res["p"] == 0.0
+
+
+def test_thesis_pseudo_replication_counts_each_runs_best_iteration_once_per_cycle():
+    from torchrl_varcur.analysis.thesis import thesis_pseudo_replicated
+
+    # 3 models x 4 runs x 60 cycles, no effect: each run's best_iteration is seed luck
+    rng = np.random.default_rng(2)
+    done, curves = [], []
+    for variant in ("original", "tv", "evad"):
+        for seed in range(4):
+            run = f"{variant}/{seed}"
+            done.append(
+                {
+                    "run_dir": run,
+                    "env": "E",
+                    "variant": variant,
+                    "seed": seed,
+                    "best_iteration": float(rng.integers(20, 60)),
+                    "best_reward": float(rng.normal()),
+                }
+            )
+            curves += [
+                {"run_dir": run, "env": "E", "variant": variant, "cycle": c} for c in range(60)
+            ]
+    done, curves = pd.DataFrame(done), pd.DataFrame(curves)
+    tables = thesis_pseudo_replicated(curves, done)
+    anova = tables["anova_pseudo"].set_index("metric").loc["best_iteration"]
+    assert (anova.df_between, anova.df_within) == (2, 3 * 4 * 60 - 3)  # the thesis' df
+    honest = one_way_anova(done, "best_iteration")
+    # the same F times the copies' df ratio: (SSB / 2) / (SSW / 717) against (SSB / 2) / (SSW / 9)
+    assert anova.F == pytest.approx(honest["F"] * (3 * 4 * 60 - 3) / (3 * 4 - 3), rel=1e-9)
+    t1 = tables["table1_pseudo"]
+    t1 = t1[t1.metric == "best_iteration"].set_index("variant")
+    means = done.groupby("variant").best_iteration.mean()
+    assert t1.loc["tv", "meandiff"] == pytest.approx(means["tv"] - means["original"])
+    assert set(tables["anova_pseudo"].metric) == {"best_iteration", "best_reward"}

@@ -572,3 +572,36 @@ def test_pack_config_errors_come_before_any_env(tmp_path):
     with pytest.raises(ConfigError, match="nothing to resume"):
         VarianceTrainer(make_cfg("seeds=2", "resume=true"), tmp_path / "none")
     assert not (tmp_path / "none").exists()
+
+
+def test_packed_as_run_models_are_packed_original_on_the_same_seeds(tmp_path):
+    # The Table 1 study's control runs packs: in the thesis' form the variance term never
+    # reaches the gradient, so a pack of evad, tv or noise is the pack of original, to the
+    # bit, on Push under the thesis' preset (the signals' own columns aside)
+    from torchrl_varcur.trainers import VarianceTrainer
+
+    def fit(variant):
+        cfg = make_cfg(
+            "ppo=angorapy", "env=panda_push", "form=thesis_as_run", f"variant={variant}",
+            "seed=2000", "seeds=2", "eval_every=2", "checkpoint_every=2",
+        )  # fmt: skip
+        trainer = VarianceTrainer(cfg, tmp_path / variant)
+        trainer.fit()
+        rows = [
+            [{k: r[k] for k in BEHAVIOUR_COLUMNS} for r in run.metrics.rows] for run in trainer.runs
+        ]
+        actors = [[p.detach().clone() for p in run.actor.parameters()] for run in trainer.runs]
+        return rows, actors
+
+    rows, actors = fit("original")
+    for variant in ("evad", "tv", "noise"):
+        other_rows, other_actors = fit(variant)
+        for mine, theirs in zip(rows, other_rows, strict=True):
+            for a, b in zip(mine, theirs, strict=True):
+                same_numbers(a, b)  # NaN (no evaluation that cycle) as NaN
+        for mine, theirs in zip(actors, other_actors, strict=True):
+            assert all(torch.equal(a, b) for a, b in zip(mine, theirs, strict=True)), variant
+
+
+#: What a run did, as opposed to what its signal computed beside it.
+BEHAVIOUR_COLUMNS = ("cycle_reward", "episodes", "eval_return", "eval_success", "loss_critic")

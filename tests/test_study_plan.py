@@ -96,6 +96,8 @@ def test_each_stage_becomes_one_multirun_per_variant(tmp_path):
         (("stride: 10", "stride: 5"), "variants would share seeds"),
         (("code_commit: abc\n", ""), "missing"),
         (("  disjoint:", "  export:"), "a command of run_study.py"),
+        (("  disjoint:", "  dis/joint:"), "letters, digits"),
+        (("  screening: {seeds: {first: 100, count: 10}, grid: all}\n", ""), "no screening stage"),
     ],
 )
 def test_a_bad_plan_is_refused_before_anything_runs(tmp_path, edit, message):

@@ -36,8 +36,11 @@ from torchrl_varcur.analysis.stats import (
     tukey_hsd,
     welch_anova,
 )
-from torchrl_varcur.analysis.stats import pseudo_replicated as stats_pseudo_replicated
-from torchrl_varcur.analysis.thesis import same_seed_control, three_way_table1
+from torchrl_varcur.analysis.thesis import (
+    same_seed_control,
+    thesis_pseudo_replicated,
+    three_way_table1,
+)
 from torchrl_varcur.records.files import atomic_write_text
 
 REFERENCE = "original"
@@ -63,7 +66,7 @@ def analyze(
         tables, figures = _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps)
         if pseudo_replicated and len(curves):
             done = runs[runs.status == "complete"]
-            thesis = stats_pseudo_replicated(curves, done, reference=REFERENCE)
+            thesis = thesis_pseudo_replicated(curves, done, REFERENCE)
             thesis["table1_three_way"] = three_way_table1(tables["table1"], thesis["table1_pseudo"])
             thesis["same_seed"] = same_seed_control(curves, done, reference=REFERENCE)
             for name, table in thesis.items():
@@ -423,11 +426,11 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
             ("h2", "The thesis' method, which is wrong: every cycle an observation"),
             (
                 "p",
-                "Pseudo-replication: each cycle of each run counted as an independent "
-                "observation, as the thesis' tables did (residual df = runs x cycles - groups). "
-                "A run's cycles are not independent: these p-values overstate significance "
-                "and are shown only to reproduce the thesis' numbers. The tests above, one "
-                "observation per run, are the ones to read.",
+                "Pseudo-replication: each run's best_iteration and best_reward counted once "
+                "per cycle, as the thesis' tables did (residual df = runs x cycles - groups). "
+                "Those copies are one observation, not many: these p-values overstate "
+                "significance and are shown only to reproduce the thesis' numbers. The tests "
+                "above, one observation per run, are the ones to read.",
             ),
             ("table", fmt_table(tables["anova_pseudo"])),
             ("table", fmt_table(tables["table1_pseudo"])),
@@ -435,9 +438,10 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
             (
                 "p",
                 "Each model's mean difference from original in best_iteration: the thesis' "
-                "(500 cycles, 20 runs, its significance); ours with one observation per run "
-                "(Tukey HSD); and the thesis' method on our runs (cycle reward, every cycle an "
-                "observation). Only the middle one is a valid test.",
+                "(500 cycles; 20 runs as it states, 10 as its code ran; its significance); "
+                "ours with one observation per run (Tukey HSD); and the thesis' method on our "
+                "runs (each run's best_iteration once per cycle). The means are the same; only "
+                "the middle p-values are a valid test.",
             ),
             ("table", fmt_table(tables["table1_three_way"])),
         ]
@@ -447,10 +451,11 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
                 ("h3", "Models on original's seeds: did they behave as original?"),
                 (
                     "p",
-                    f"{int(same.identical.sum())} of {len(same)} runs equal original's run on "
-                    "the same seed in every cycle reward, evaluation, best_iteration and "
-                    "best_reward (the as-run form must: its variance term never reaches the "
-                    "gradient).",
+                    f"{int(same.identical.eq(True).sum())} of {len(same)} runs equal "
+                    "original's run on the same seed in every cycle reward, evaluation, "
+                    "best_iteration and best_reward (the as-run form must: its variance term "
+                    "never reaches the gradient); a run without original's on its seed, or the "
+                    "other way round, is listed with identical empty.",
                 ),
                 ("table", fmt_table(same)),
             ]

@@ -37,12 +37,25 @@ def one_way_anova(data: pd.DataFrame, value: str, group: str = "variant") -> dic
     """One-way ANOVA of ``value ~ C(group)`` (statsmodels OLS + ``anova_lm``).
 
     Returns ``F``, ``p``, ``df_between`` and ``df_within``; checks that ``df_within`` equals
-    the number of observations minus the number of groups (one observation per run).
+    the number of observations minus the number of groups (one observation per run). Where
+    no group has any spread, F is NaN (all groups equal: undefined) or inf, not OLS's
+    rounding noise.
     """
     data = data[[value, group]].dropna()
     n, k = len(data), data[group].nunique()
     if k < 2 or n <= k:
         return {"F": math.nan, "p": math.nan, "df_between": k - 1, "df_within": n - k}
+    groups = _groups(data, value, group)
+    if all(np.ptp(v) == 0 for v in groups.values()):
+        # No spread within any group: the within sum of squares is exactly 0 (OLS would give
+        # rounding noise for F). F is undefined if the groups are equal too, else infinite.
+        equal = len({float(v[0]) for v in groups.values()}) == 1
+        return {
+            "F": math.nan if equal else math.inf,
+            "p": math.nan if equal else 0.0,
+            "df_between": k - 1,
+            "df_within": n - k,
+        }
     model = smf.ols(f"Q('{value}') ~ C(Q('{group}'))", data=data).fit()
     table = anova_lm(model, typ=1)
     df_between, df_within = table["df"].iloc[0], table["df"].iloc[-1]

@@ -1,9 +1,11 @@
 """The thesis' Table 1 beside ours (issue 22, part 2).
 
 * :data:`THESIS_TABLE1`: the thesis' numbers, as printed;
+* :func:`thesis_pseudo_replicated`: the thesis' method on our runs, each run's
+  ``best_iteration`` and ``best_reward`` counted once per cycle (its df);
 * :func:`three_way_table1`: per env and model, the thesis' difference from ``original`` in
   ``best_iteration`` and its verdict, ours on the same question with one observation per run
-  (Tukey HSD), and the thesis' method on our runs (every cycle an observation);
+  (Tukey HSD), and the thesis' method on our runs;
 * :func:`same_seed_control`: where models share seeds, whether each model's runs behaved
   exactly as ``original``'s on the same seed (in the as-run form they must: the variance
   term never reaches the gradient).
@@ -14,10 +16,13 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from torchrl_varcur.analysis.stats import pseudo_replicated
+
 #: The thesis' Table 1 (section 4.2): each variance model's mean difference from ``original``
-#: (without entropy) in the convergence cycle (``best_iteration``) over 500 cycles, 20 runs
-#: per model, and whether the thesis calls it significant ("*" marks the insignificant
-#: ones). Its mean cycle was 474.0 on PandaReachDense and 230.9 on PandaPushDense.
+#: (without entropy) in the convergence cycle (``best_iteration``) over 500 cycles (20 runs
+#: per model as it states; its code ran 10, spec section 9), and whether the thesis calls it
+#: significant ("*" marks the insignificant ones). Its mean cycle was 474.0 on
+#: PandaReachDense and 230.9 on PandaPushDense.
 THESIS_TABLE1 = pd.DataFrame(
     [
         ("PandaReachDense", "absolute", -3.5, False),
@@ -36,6 +41,7 @@ THESIS_TABLE1 = pd.DataFrame(
     columns=["env", "variant", "meandiff", "significant"],
 )
 
+#: The columns of :func:`three_way_table1`: the thesis', ours per run, the thesis' method on ours.
 THREE_WAY_COLUMNS = [
     "env",
     "variant",
@@ -50,11 +56,33 @@ THREE_WAY_COLUMNS = [
 ]
 
 
+def thesis_pseudo_replicated(
+    curves: pd.DataFrame, done: pd.DataFrame, reference: str = "original"
+) -> dict[str, pd.DataFrame]:
+    """The thesis' ANOVA, Tukey HSD and Table 1 on our runs, done its way: each complete
+    run's ``best_iteration`` and ``best_reward`` counted once per cycle of its curve (so the
+    residual df is runs x cycles - groups, the thesis' 9,592), through
+    :func:`~torchrl_varcur.analysis.stats.pseudo_replicated`; the tables of both metrics
+    stacked (``metric`` says which). Wrong by design: shown only to reproduce the thesis."""
+    per_run = done[["run_dir", "best_iteration", "best_reward"]]
+    cycles = curves[curves.run_dir.isin(set(done.run_dir))][["run_dir", "env", "variant", "cycle"]]
+    copies = cycles.merge(per_run, on="run_dir", how="inner")
+    out: dict[str, list] = {}
+    for metric in ("best_iteration", "best_reward"):
+        for name, table in pseudo_replicated(copies, done, metric, reference).items():
+            out.setdefault(name, []).append(table)
+    return {name: pd.concat(tables, ignore_index=True) for name, tables in out.items()}
+
+
 def three_way_table1(per_run: pd.DataFrame, pseudo: pd.DataFrame) -> pd.DataFrame:
     """The thesis' Table 1, ours with one observation per run (``per_run``: the analysis'
     ``table1``, Tukey HSD on ``best_iteration``) and the thesis' method on our runs
-    (``pseudo``: ``table1_pseudo``, every cycle an observation), one row per env and model
-    that any of the three has, for the envs ours has (a side that lacks a row is NaN)."""
+    (``pseudo``: :func:`thesis_pseudo_replicated`'s ``table1_pseudo``, its ``best_iteration``
+    rows), one row per env and model that any of the three has, for the envs ours has (a side
+    that lacks a row is NaN). Envs and models match by label: an env split by a
+    number-changing key (``PandaReachDense[ppo.lr=...]``) gets no thesis rows."""
+    if "metric" in pseudo.columns:
+        pseudo = pseudo[pseudo.metric == "best_iteration"]
 
     def side(table: pd.DataFrame, prefix: str) -> pd.DataFrame:
         cols = ["env", "variant", "meandiff", "p_adj", "significant"]
@@ -79,44 +107,60 @@ BEHAVIOUR = ("cycle_reward", "eval_return", "eval_success")
 def same_seed_control(
     curves: pd.DataFrame, done: pd.DataFrame, reference: str = "original"
 ) -> pd.DataFrame:
-    """Per env, model and seed that ``reference`` also ran: the largest absolute difference
-    from ``reference``'s run on that seed over every cycle of :data:`BEHAVIOUR` (NaN where
-    both are NaN counts as equal) and of ``best_iteration`` and ``best_reward``, and whether
-    all of them are exactly 0 (``identical``). Cycles that one run lacks make it differ."""
+    """Per env, model and seed where models share seeds with ``reference``: the largest
+    absolute difference from ``reference``'s run on that seed over every cycle of
+    :data:`BEHAVIOUR` (NaN on both sides counts as equal, on one side as a difference; a
+    cycle that one run lacks makes the difference infinite) and the differences in
+    ``best_iteration`` and ``best_reward``; ``identical`` when all are exactly 0. A seed that
+    only one side ran completely is listed with ``identical`` empty (None), not dropped; a
+    (model, seed) with more than one complete run compares its first."""
+    done = done.drop_duplicates(["env", "variant", "seed"])
     keep = curves[curves.run_dir.isin(set(done.run_dir))]
     rows = []
-    for env, d in keep.groupby("env", sort=True):
-        runs = done[done.env == env].set_index(["variant", "seed"])
-        ref = {s: c.set_index("cycle") for s, c in d[d.variant == reference].groupby("seed")}
-        for (variant, seed), c in d[d.variant != reference].groupby(["variant", "seed"]):
-            if seed not in ref:
+    for env, runs in done.groupby("env", sort=True):
+        c = keep[keep.env == env]
+        by_run = {r: d.set_index("cycle") for r, d in c.groupby("run_dir")}
+        ref = runs[runs.variant == reference].set_index("seed")
+        for (variant, seed), run in runs[runs.variant != reference].groupby(["variant", "seed"]):
+            row = {"env": env, "variant": variant, "seed": seed}
+            if seed not in ref.index:
+                rows.append({**row, "identical": None})
                 continue
-            ours, theirs = c.set_index("cycle"), ref[seed]
+            ours = by_run.get(run.run_dir.iloc[0], pd.DataFrame())
+            theirs = by_run.get(ref.loc[seed, "run_dir"], pd.DataFrame())
             worst = 0.0 if ours.index.equals(theirs.index) else np.inf
             for col in BEHAVIOUR:
-                if col in ours and col in theirs and worst < np.inf:
-                    a = ours[col].to_numpy(float)
-                    b = theirs[col].to_numpy(float)
-                    both_nan = np.isnan(a) & np.isnan(b)
-                    diff = np.where(both_nan, 0.0, np.abs(a - b))
-                    worst = max(worst, float(np.nan_to_num(diff, nan=np.inf).max(initial=0)))
-            summary = [
-                abs(float(runs.loc[(variant, seed), k]) - float(runs.loc[(reference, seed), k]))
+                if worst == np.inf or (col not in ours and col not in theirs):
+                    continue
+                worst = max(worst, _largest_difference(ours.get(col), theirs.get(col)))
+            summary = {
+                f"{k}_diff": _largest_difference(run[k], pd.Series([ref.loc[seed, k]]))
                 for k in ("best_iteration", "best_reward")
-            ]
-            rows.append(
-                {
-                    "env": env,
-                    "variant": variant,
-                    "seed": seed,
-                    "max_abs_diff": worst,
-                    "best_iteration_diff": summary[0],
-                    "best_reward_diff": summary[1],
-                    "identical": worst == 0.0 and summary == [0.0, 0.0],
-                }
-            )
+            }
+            identical = worst == 0.0 and all(v == 0.0 for v in summary.values())
+            rows.append({**row, "max_abs_diff": worst, **summary, "identical": identical})
+        for variant, v in runs[runs.variant != reference].groupby("variant"):
+            for seed in sorted(set(ref.index) - set(v.seed)):  # original ran it, this model not
+                rows.append({"env": env, "variant": variant, "seed": seed, "identical": None})
     columns = ["env", "variant", "seed", "max_abs_diff", "best_iteration_diff"]
     return pd.DataFrame(rows, columns=[*columns, "best_reward_diff", "identical"])
 
 
-__all__ = ["BEHAVIOUR", "THESIS_TABLE1", "same_seed_control", "three_way_table1"]
+def _largest_difference(a, b) -> float:
+    # max |a - b| over aligned values; NaN on both sides is equal, on one side (or a column
+    # only one side has) is infinitely different, as is inf against anything but itself
+    if a is None or b is None:
+        return np.inf
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    same = (np.isnan(a) & np.isnan(b)) | (a == b)
+    diff = np.where(same, 0.0, np.abs(a - b))
+    return float(np.where(np.isnan(diff), np.inf, diff).max(initial=0.0))
+
+
+__all__ = [
+    "BEHAVIOUR",
+    "THESIS_TABLE1",
+    "same_seed_control",
+    "thesis_pseudo_replicated",
+    "three_way_table1",
+]

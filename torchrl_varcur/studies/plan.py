@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import re
 import subprocess
 
 from omegaconf import OmegaConf
@@ -94,6 +95,7 @@ class StudyPlan:
 
     @classmethod
     def load(cls, path) -> StudyPlan:
+        """Read and check a ``study.yaml``; every refusal is a :class:`PlanError` naming it."""
         path = pathlib.Path(path)
         if not path.is_file():
             raise PlanError(f"no study plan at {path}")
@@ -121,6 +123,13 @@ class StudyPlan:
         for stage, s in raw["stages"].items():
             if stage in RESERVED_STAGES:
                 raise PlanError(f"{path}: {stage!r} is a command of run_study.py, not a stage name")
+            if not re.fullmatch(r"[A-Za-z0-9_-]+", str(stage)):
+                raise PlanError(f"{path}: stage name {stage!r} must be letters, digits, _ or -")
+            if s.get("grid") != "all" and "selection" not in s and "screening" not in raw["stages"]:
+                raise PlanError(
+                    f"{path}: stage {stage} runs selected coefficients but the plan has no "
+                    "screening stage and names no selection file"
+                )
             seeds = s.get("seeds", {})
             if not {"first", "count"} <= set(seeds) or int(seeds["count"]) < 1:
                 raise PlanError(f"{path}: stage {stage} needs seeds.first and seeds.count >= 1")

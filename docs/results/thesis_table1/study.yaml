@@ -2,7 +2,7 @@
 # what each stage runs. examples/run_study.py reads it; nothing here may change once the
 # first run started.
 name: "The thesis' Table 1 as run: seed noise and pseudo-replication (PandaReachDense, PandaPushDense)"
-code_commit: 7bf2557fe0988e27d463be9fac315fc7e7a61c1d # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 66db91fe7a0a704d7d7888e3387d4c370aef2f6b # the code every stage runs (a clean checkout of it: git worktree)
 budget: 60                # cycles of ppo=angorapy (368,640 frames per run)
 common:
   - ppo=angorapy          # the thesis' PPO (spec section 7)

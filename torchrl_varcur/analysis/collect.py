@@ -57,6 +57,7 @@ RUN_COLUMNS = [
     "final_eval_trapped",
     "final_eval_touch_rate",
     "final_eval_cube_moved",
+    "eval_episodes",
     "variance_coeff",
     "entropy_coeff",
     "frames",
@@ -133,6 +134,7 @@ def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
             "variant_name": record["variant"]["name"],
             "form": realised["form"],
             "seed": record["seed"],
+            "eval_episodes": record.get("eval_episodes"),
             "_config": number_changing_config(record),
         }
     cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")  # failed before any record
@@ -145,6 +147,7 @@ def _describe(run_dir: pathlib.Path, record: dict | None) -> dict:
         "form": OmegaConf.select(cfg, "form.name"),
         "seed": OmegaConf.select(cfg, "seed"),
         "seeds": OmegaConf.select(cfg, "seeds", default=1),
+        "eval_episodes": OmegaConf.select(cfg, "eval_episodes", default=None),
         "_config": number_changing_config(plain),
     }
 

@@ -25,6 +25,7 @@ from torchrl_varcur.analysis.figures import (
     performance_profile_plot,
 )
 from torchrl_varcur.analysis.outcomes import outcome_table
+from torchrl_varcur.analysis.plateau import above_chance_table, chance_of_success, plateau_runs
 from torchrl_varcur.analysis.robust import improvement_table, iqm_table, performance_profile
 from torchrl_varcur.analysis.signals import signal_table
 from torchrl_varcur.analysis.stats import (
@@ -139,6 +140,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
     tables["groups"] = group_table(runs)
     tables["summary"] = summary_table(done, tables["iqm"], tables["tukey"])
     tables["signals"] = signal_table(curves, done, REFERENCE)
+    tables.update(_plateau(done, curves, bootstrap_reps))
     tables["outcomes"] = outcome_table(done, REFERENCE) if len(done) else pd.DataFrame()
     for name, table in tables.items():
         atomic_write_text(out_dir / f"{name}.csv", table.to_csv(index=False))
@@ -421,6 +423,23 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         ]
     if len(bad):
         blocks += [("h3", "Failed, corrupt, incomplete and missing runs"), ("table", bad)]
+    if "plateau_runs" in tables:
+        chance = tables["above_chance"].chance.iloc[0] if len(tables["above_chance"]) else None
+        blocks += [
+            ("h2", "The Push plateau: touches late in training, runs above chance"),
+            (
+                "p",
+                f"Chance: {chance:.4f}, the success rate of a policy that never moves the cube "
+                "(goals drawn within 5 cm of the cube's start). A run is above chance when "
+                "its final evaluation's successes have a one-sided binomial p below 0.05 "
+                "against it; Fisher's exact test of those counts against original, "
+                "Holm-adjusted. Touch rate and cube movement: the last 100 cycles' means.",
+            ),
+            ("table", fmt_table(tables["above_chance"])),
+            ("table", fmt_table(tables["plateau_welch"])),
+            ("table", fmt_table(_significant(tables["plateau_games_howell"]))),
+            ("table", fmt_table(tables["plateau_iqm"])),
+        ]
     if "anova_pseudo" in tables:
         blocks += [
             ("h2", "The thesis' method, which is wrong: every cycle an observation"),
@@ -464,6 +483,37 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
     blocks += [("h2", "Runs per variant (the thesis' Figure 6)")]
     blocks += [("img", f) for f in figures if f.startswith("boxes_")]
     return blocks
+
+
+def _plateau(done: pd.DataFrame, curves: pd.DataFrame, reps: int) -> dict[str, pd.DataFrame]:
+    """Push runs (the cycle metric ``touch_rate``): the plateau study's per-run outcomes, runs
+    above chance with Fisher's test, Welch's ANOVA and Games-Howell on the last 100 cycles'
+    touch rate and on final success, and the touch rate's IQM and probability of improvement
+    (:mod:`~torchrl_varcur.analysis.plateau`). Empty elsewhere."""
+    push = done[done.env_name == "PandaPushDense"] if "env_name" in done else done.iloc[:0]
+    if not len(push) or "touch_rate" not in curves or push.eval_episodes.isna().any():
+        return {}
+    chance = chance_of_success()
+    per_run = pd.concat(
+        [
+            plateau_runs(d, curves, chance, int(episodes))
+            for episodes, d in push.groupby("eval_episodes")
+        ],
+        ignore_index=True,
+    )
+    welch, gh = [], []
+    for env, d in per_run.groupby("env", sort=True):
+        for metric in ("touch_rate_last", "final_eval_success"):
+            welch.append({"env": env, "metric": metric, **welch_anova(d, metric)})
+            gh.append(games_howell(d, metric).assign(env=env, metric=metric))
+    return {
+        "plateau_runs": per_run,
+        "above_chance": above_chance_table(per_run, REFERENCE).assign(chance=chance),
+        "plateau_welch": pd.DataFrame(welch),
+        "plateau_games_howell": pd.concat(gh, ignore_index=True),
+        "plateau_iqm": iqm_table(per_run, "touch_rate_last", reps),
+        "plateau_improvement": improvement_table(per_run, "touch_rate_last", REFERENCE, reps),
+    }
 
 
 def _significant(pairs: pd.DataFrame) -> pd.DataFrame:

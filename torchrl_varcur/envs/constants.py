@@ -1,5 +1,10 @@
-"""The decoy tasks' numbers (spec section 11), in plain Python: a run's record is labelled
-against them (:func:`torchrl_varcur.records.labels.env_label`) without loading MuJoCo."""
+"""The tasks' numbers in plain Python: a run's record is labelled against them
+(:func:`torchrl_varcur.records.labels.env_label`) and the analysis computes with them
+without loading MuJoCo."""
+
+DISTANCE_THRESHOLD = 0.05  # success within 5 cm
+GOAL_RANGE = 0.3  # goals in a square (Push) or box (Reach) of this side [m], panda-gym's
+OBJECT_RANGE = 0.3  # Push's cube starts uniform in a square of this side [m]
 
 # dense: the decoy is worth -delta per step, the goal 0. 0.05 from the calibration
 # (docs/results/decoy_calibration/): plain PPO ends trapped in 7 of 10 seeds, and the

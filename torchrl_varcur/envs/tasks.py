@@ -27,6 +27,9 @@ from torchrl_varcur.envs.constants import (  # noqa: F401 (DECOY_DEFAULTS: the t
     DECOY_GOAL_DISTANCE,
     DECOY_MIN_ANGLE,
     DECOY_WORKSPACE,
+    DISTANCE_THRESHOLD,
+    GOAL_RANGE,
+    OBJECT_RANGE,
 )
 from torchrl_varcur.envs.controller import DifferentialIK
 from torchrl_varcur.envs.panda_model import (
@@ -44,9 +47,6 @@ EPISODE_STEPS = 50  # episodes end by truncation after 50 control steps
 N_SUB_STEPS = 20  # 25 Hz control: 20 substeps of 2 ms
 CONTROL_TIMESTEP = N_SUB_STEPS * PHYSICS_TIMESTEP
 ACTION_SCALE = 0.05  # an action is an end-effector displacement of at most 5 cm per step
-DISTANCE_THRESHOLD = 0.05  # success within 5 cm
-GOAL_RANGE = 0.3
-OBJECT_RANGE = 0.3
 REWARD_TYPES = ("dense", "sparse")
 # PandaReachDecoy (spec section 11): a decoy near the start, the goal far on the other side.
 START_TCP = (0.038440, 0.0, 0.199000)  # the TCP at the neutral pose (a test holds it to MuJoCo)

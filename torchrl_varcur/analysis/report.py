@@ -442,7 +442,7 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         ]
     if "anova_pseudo" in tables:
         blocks += [
-            ("h2", "The thesis' method, which is wrong: every cycle an observation"),
+            ("h2", "The thesis' method, which is wrong: each run counted once per cycle"),
             (
                 "p",
                 "Pseudo-replication: each run's best_iteration and best_reward counted once "

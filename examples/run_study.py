@@ -14,7 +14,9 @@ directory per variant under ``<runs>/<stage>/``) from a clean checkout of the pl
 jobs and resumes interrupted ones, and a failed sweep does not stop the others. A stage
 without ``grid: all`` runs each variant at the coefficient its study's screening selected
 (written to ``<runs>/selection.csv``), or, where it names one in ``selection:``, at another
-study's (that study's exported ``selection.csv``). ``export`` copies every sweep's records
+study's: that study's exported ``selection.csv``, given as ``selection=<path>`` from
+outside the clean checkout (checked: one env, a complete screening, one selected value in
+each grid; copied to ``<runs>/selection.csv``). ``export`` copies every sweep's records
 (no checkpoints) to the plan's directory; ``report`` writes the study's report there from
 those records (the decoy study's report: solved and trapped counts; a plan of other stages
 is analysed with ``examples/analyze.py sweep_dir=<its records>``).
@@ -35,51 +37,55 @@ from torchrl_varcur.analysis.study import select_coefficients
 from torchrl_varcur.analysis.study_report import study_report
 from torchrl_varcur.records.files import atomic_write_text
 from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
+from torchrl_varcur.studies.selection import checked_selection, read_selection
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-OPTIONS = {"plan", "stage", "runs", "dry_run"}
+OPTIONS = {"plan", "stage", "runs", "dry_run", "selection"}
 
 
-def _picked(table) -> dict[str, float]:
-    picked = table[table.selected.astype(bool) & table.coefficient.notna()]
-    return dict(zip(picked.variant_name, picked.coefficient.astype(float), strict=True))
-
-
-def selected_coefficients(runs_root: pathlib.Path) -> dict[str, float]:
-    """The screening's selection (variant -> coefficient), written to ``selection.csv``."""
+def selected_coefficients(plan: StudyPlan, stage: str, runs_root: pathlib.Path, write=True) -> dict:
+    """This study's screening's selection (variant -> coefficient), written to
+    ``<runs>/selection.csv``; refused if the screening is not complete."""
     screening = runs_root / "screening"
     if not screening.is_dir():
         raise PlanError(f"no screening records in {screening}: run stage=screening first")
     runs, _ = collect_runs(screening)
     table = select_coefficients(runs)
-    atomic_write_text(runs_root / "selection.csv", table.to_csv(index=False))
-    return _picked(table)
+    selected = checked_selection(table, plan, stage, str(screening))
+    if write:
+        atomic_write_text(runs_root / "selection.csv", table.to_csv(index=False))
+    return selected
 
 
-def stage_selection(plan: StudyPlan, stage: str, runs_root: pathlib.Path):
-    """The coefficients a stage runs at: None for one that runs every grid value, else those
-    of the selection file it names (another study's), else its own screening's."""
+def stage_selection(
+    plan: StudyPlan, stage: str, runs_root: pathlib.Path, given=None, dry_run: bool = False
+):
+    """The coefficients a stage runs at: None for one that runs every grid value; for a stage
+    that names another study's selection (``selection:``), the file given on the command line
+    (``selection=<path>``: it lies outside this clean checkout) or else the plan's path, checked
+    and copied to ``<runs>/selection.csv`` (a resumed stage must be given the same file); else
+    this study's own screening's. A dry run writes nothing."""
     if plan.stages[stage].get("grid") == "all":
         return None
-    path = plan.selection_path(stage)
+    path = given or plan.selection_path(stage)
     if path is None:
-        return selected_coefficients(runs_root)
-    if not path.is_file():
-        raise PlanError(
-            f"stage {stage} takes its coefficients from {path}, which does not exist yet: "
-            "that study's screening must be run and exported first"
-        )
-    import pandas as pd
+        return selected_coefficients(plan, stage, runs_root, write=not dry_run)
+    selected, text = read_selection(path, plan, stage)
+    record = runs_root / "selection.csv"
+    if record.is_file() and record.read_text() != text:
+        raise PlanError(f"{record} holds another selection than {path}: this stage began with it")
+    if not dry_run:
+        runs_root.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(record, text)
+    return selected
 
-    return _picked(pd.read_csv(path))
 
-
-def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool) -> int:
+def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool, given=None) -> int:
     """Run a stage's sweeps one after another (refused outside a clean checkout of the plan's
     code unless ``dry_run``); 1 if any sweep had a failed job, else 0."""
     if not dry_run:
         check_checkout(ROOT, plan.code_commit)
-    selected = stage_selection(plan, stage, runs_root)
+    selected = stage_selection(plan, stage, runs_root, given, dry_run)
     failed = []
     for sweep in plan.sweeps(stage, selected):
         cmd = sweep.command(sys.executable, str(ROOT / "examples" / "train.py"), runs_root)
@@ -132,7 +138,8 @@ def main() -> int:
             raise PlanError(
                 f"unknown stage {stage!r}: {', '.join([*plan.stages, 'export', 'report'])}"
             )
-        return train(plan, stage, runs_root, bool(args.get("dry_run", False)))
+        given = pathlib.Path(args.selection).resolve() if "selection" in args else None
+        return train(plan, stage, runs_root, bool(args.get("dry_run", False)), given)
     except (PlanError, FileNotFoundError, FileExistsError) as err:
         sys.exit(f"error: {err}")
 

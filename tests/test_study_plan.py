@@ -151,29 +151,75 @@ def test_run_study_runs_any_stage_its_plan_names(tmp_path):
     assert refused.returncode != 0 and "unknown stage 'nope'" in refused.stderr
 
 
+SELECTION = (
+    "env,variant_name,coefficient,runs,solved,selected\n"
+    "E,original,,10,2,True\n"
+    "E,evad,0.06,10,3,False\n"
+    "E,evad,0.3,10,5,True\n"
+    "E,evad,1.0,10,4,False\n"
+    "E,rnd,0.06,10,4,True\n"
+    "E,rnd,0.3,10,4,False\n"
+)
+
+
 def test_a_stage_can_take_another_studys_selection(tmp_path):
-    # part 2 of a question runs at part 1's coefficients (its exported selection.csv)
+    # part 2 of a question runs at part 1's coefficients: its exported selection.csv, given
+    # from outside the clean checkout, checked, and copied into the stage's runs directory
     (tmp_path / "part2").mkdir()
     plan = tmp_path / "part2" / "study.yaml"
-    text = (
+    plan.write_text(
         PLAN
         + "  push:\n    seeds: {first: 300, count: 10}\n    selection: ../part1/selection.csv\n"
     )
-    plan.write_text(text)
+    runs = tmp_path / "runs"
     cmd = [sys.executable, str(ROOT / "examples" / "run_study.py"), f"plan={plan}", "stage=push"]
-    cmd += [f"runs={tmp_path / 'runs'}", "dry_run=true"]
-    missing = subprocess.run(cmd, capture_output=True, text=True)
-    assert missing.returncode != 0 and "does not exist yet" in missing.stderr
-    (tmp_path / "part1").mkdir()
-    (tmp_path / "part1" / "selection.csv").write_text(
-        "env,variant_name,coefficient,runs,solved,selected\n"
-        "E,original,,10,2,True\n"
-        "E,evad,0.06,10,3,False\n"
-        "E,evad,0.3,10,5,True\n"
-        "E,rnd,1.0,10,4,True\n"
-    )
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    assert "variant.variance_coeff=0.3" in out and "variant.c_int=1" in out and "seed=300" in out
-    assert "variant.variance_coeff=0.06" not in out
+    cmd += [f"runs={runs}"]
+
+    def run(*extra):
+        return subprocess.run([*cmd, *extra], capture_output=True, text=True)
+
+    missing = run("dry_run=true")
+    assert missing.returncode != 0 and "does not exist" in missing.stderr
+    given = tmp_path / "elsewhere" / "selection.csv"
+    given.parent.mkdir()
+    given.write_text(SELECTION)
+    out = run("dry_run=true", f"selection={given}")
+    assert out.returncode == 0, out.stderr
+    assert "variant.variance_coeff=0.3" in out.stdout and "variant.c_int=0.06" in out.stdout
+    assert "seed=300" in out.stdout and "variant.variance_coeff=0.06" not in out.stdout
+    assert not (runs / "selection.csv").exists()  # a dry run writes nothing
+    # refused: a partial screening (rnd at one value), two envs, no selected row
+    for bad, message in [
+        (SELECTION.replace("E,rnd,0.3,10,4,False\n", ""), "not complete"),
+        (SELECTION.replace("E,rnd,0.3,10,4,False", "F,rnd,0.3,10,4,False"), "one env"),
+        (SELECTION.replace("E,evad,0.3,10,5,True", "E,evad,0.3,10,5,False"), "exactly one"),
+        (SELECTION.replace("E,evad,1.0,10,4", "E,evad,1.0,9,4"), "not complete"),
+    ]:
+        given.write_text(bad)
+        refused = run("dry_run=true", f"selection={given}")
+        assert refused.returncode != 0 and message in refused.stderr, (message, refused.stderr)
     with pytest.raises(PlanError, match="takes no selection"):
         _plan(tmp_path, PLAN.replace("grid: all}", "grid: all, selection: x.csv}", 1))
+
+
+def test_a_stage_resumed_with_another_selection_is_refused(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_study", ROOT / "examples" / "run_study.py")
+    run_study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run_study)
+    plan = _plan(
+        tmp_path, PLAN + "  push:\n    seeds: {first: 300, count: 10}\n    selection: s.csv\n"
+    )
+    (tmp_path / "s.csv").write_text(SELECTION)
+    runs = tmp_path / "runs"
+    assert run_study.stage_selection(plan, "push", runs) == {"evad": 0.3, "rnd": 0.06}
+    assert (runs / "selection.csv").read_text() == SELECTION  # the stage's record
+    other = tmp_path / "other.csv"
+    other.write_text(
+        SELECTION.replace("0.3,10,5,True", "0.3,10,5,False").replace(
+            "1.0,10,4,False", "1.0,10,6,True"
+        )
+    )
+    with pytest.raises(PlanError, match="another selection"):
+        run_study.stage_selection(plan, "push", runs, other)

@@ -10,18 +10,24 @@ from scipy import stats as sps
 from torchrl_varcur.analysis.plateau import above_chance_table, chance_of_success, plateau_runs
 
 
-def test_chance_is_the_tasks_own_goal_and_cube_draws():
+def test_chance_closed_form_against_monte_carlo_and_the_tasks_own_resets():
     from torchrl_varcur.envs import load
 
+    chance = chance_of_success()
+    assert chance == pytest.approx(0.075307, abs=1e-6)
+    # against a million independent draws of goal and cube start in their 0.3 m squares
+    u = np.random.default_rng(0).uniform(-0.15, 0.15, size=(1_000_000, 4))
+    mc = (np.linalg.norm(u[:, :2] - u[:, 2:], axis=1) < 0.05).mean()
+    assert mc == pytest.approx(chance, abs=4 * math.sqrt(chance * (1 - chance) / 1e6))
+    # and against the task's own resets (the goal's and the cube's start, as drawn)
     env = load("PandaPushDense", random=np.random.RandomState(3))
     hits = []
-    for _ in range(400):
-        obs = env.reset().observation  # the task draws the goal, then the cube's start
+    for _ in range(2000):
+        obs = env.reset().observation
         hits.append(np.linalg.norm(obs["desired_goal"][:2] - obs["achieved_goal"][:2]) < 0.05)
-    assert chance_of_success(draws=400, seed=3) == pytest.approx(np.mean(hits), abs=1e-12)
-    assert 0.0 < chance_of_success(draws=400, seed=3)
-    # the committed plan's number: 100,000 draws from RandomState(0)
-    assert chance_of_success() == 0.0759
+    assert np.mean(hits) == pytest.approx(chance, abs=4 * math.sqrt(chance * (1 - chance) / 2000))
+    with pytest.raises(ValueError, match="equal squares"):
+        chance_of_success(goal_range=0.3, object_range=0.2)
 
 
 def _runs():
@@ -32,6 +38,7 @@ def _runs():
             "variant": ["original", "original", "rnd", "rnd", "rnd"],
             "seed": [0, 1, 0, 1, 2],
             "final_eval_success": [2 / 32, 5 / 32, 6 / 32, 12 / 32, math.nan],
+            "final_eval_touch_rate": [0.0, 0.0, 0.2, 0.3, math.nan],
         }
     )
     curves = []
@@ -48,21 +55,43 @@ def test_runs_above_chance_and_late_touches_by_hand():
     # 6 of 32 is the smallest count whose one-sided binomial p is below 0.05 at 0.0759
     assert sps.binom.sf(5 - 1, 32, 0.0759) >= 0.05 > sps.binom.sf(6 - 1, 32, 0.0759)
     assert out.successes.tolist()[:4] == [2, 5, 6, 12]
-    assert out.above_chance.tolist() == [False, False, True, True, False]
+    assert out.above_chance.tolist() == [False, False, True, True, None]  # r2: no evaluation
     assert out.loc["r0", "chance_p"] == pytest.approx(sps.binom.sf(5, 32, 0.0759))
     # the last 100 cycles are 50..149: 0.02 for original's, 0.3 for rnd's
     assert out.loc["o0", "touch_rate_last"] == pytest.approx(0.02)
     assert out.loc["r1", "touch_rate_last"] == pytest.approx(0.3)
+    # a run shorter than the window gets no late means (not its whole curve's)
+    short = plateau_runs(done, curves[curves.cycle < 99], 0.0759, 32, last=100)
+    assert short.touch_rate_last.isna().all() and short.cube_moved_last.isna().all()
 
 
 def test_above_chance_counts_get_fisher_against_original_with_holm():
     done, curves = _runs()
+    # a third variant, 1 of 2 above chance: Holm over two tested variants
+    extra = done[done.variant == "original"].assign(
+        variant="noise", run_dir=["n0", "n1"], final_eval_success=[1 / 32, 7 / 32]
+    )
+    more = curves[curves.run_dir.isin(["o0", "o1"])].assign(
+        run_dir=lambda d: d.run_dir.map({"o0": "n0", "o1": "n1"})
+    )
+    done, curves = pd.concat([done, extra]), pd.concat([curves, more])
     table = above_chance_table(plateau_runs(done, curves, 0.0759, 32)).set_index("variant")
-    assert table.loc["original", "above_chance"] == 0 and table.loc["rnd", "above_chance"] == 2
-    expected = sps.fisher_exact([[2, 1], [0, 2]]).pvalue  # rnd 2 of 3, original 0 of 2
-    assert table.loc["rnd", "fisher_p"] == pytest.approx(expected)
-    assert table.loc["rnd", "fisher_p_holm"] == pytest.approx(expected)  # one variant tested
+    # rnd: 2 of the 2 runs with an evaluation (r2 had none); original 0 of 2; noise 1 of 2
+    assert (table.loc["rnd", "runs"], table.loc["rnd", "above_chance"]) == (2, 2)
+    assert table.loc["original", "above_chance"] == 0
+    p_rnd = sps.fisher_exact([[2, 0], [0, 2]]).pvalue
+    p_noise = sps.fisher_exact([[1, 1], [0, 2]]).pvalue
+    assert table.loc["rnd", "fisher_p"] == pytest.approx(p_rnd)
+    assert table.loc["noise", "fisher_p"] == pytest.approx(p_noise)
+    # Holm: the smaller p times 2, the larger max(that, its own times 1)
+    low, high = sorted([p_rnd, p_noise])
+    holm = {p_rnd: None, p_noise: None}
+    holm[low] = min(1.0, 2 * low)
+    holm[high] = min(1.0, max(holm[low], high))
+    assert table.loc["rnd", "fisher_p_holm"] == pytest.approx(holm[p_rnd])
+    assert table.loc["noise", "fisher_p_holm"] == pytest.approx(holm[p_noise])
     assert math.isnan(table.loc["original", "fisher_p"])
+    assert table.loc["rnd", "touch_rate_last"] == pytest.approx(0.3)
 
 
 def test_the_committed_push_baseline_through_the_report(tmp_path):
@@ -72,9 +101,21 @@ def test_the_committed_push_baseline_through_the_report(tmp_path):
 
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     tables = analyze(root / "docs/results/push_baseline/sweep", tmp_path, bootstrap_reps=20)
-    runs = tables["plateau_runs"]
-    assert len(runs) == 5 and not runs.above_chance.any()
-    assert runs.successes.tolist() == [round(s * 32) for s in runs.final_eval_success]
+    runs = tables["plateau_runs"].sort_values("seed")
+    assert runs.successes.tolist() == [2, 0, 4, 0, 2] and not runs.above_chance.any()
     assert (runs.touch_rate_last < 0.05).all() and (runs.cube_moved_last < 0.01).all()
-    assert tables["above_chance"].chance.iloc[0] == 0.0759
+    assert tables["above_chance"].chance.iloc[0] == pytest.approx(0.0753, abs=1e-4)
+    assert len(tables["plateau_skipped"]) == 0
     assert "The Push plateau" in (tmp_path / "report.md").read_text()
+
+
+def test_only_unsplit_push_runs_enter_the_plateau_tables():
+    from torchrl_varcur.analysis.report import _plateau
+
+    done, curves = _runs()
+    done = done.assign(eval_episodes=[32, 32, 32, 32, None], best_reward=-1.0)
+    done.loc[0, "env"] = "PandaPushDense[object_range=0.2]"  # other ranges: another chance
+    tables = _plateau(done, curves, reps=10)
+    assert "o0" not in set(tables["plateau_runs"].run_dir)
+    assert tables["plateau_skipped"].run_dir.tolist() == ["r2"]  # no eval_episodes
+    assert _plateau(done.assign(env="PandaReachDense"), curves, reps=10) == {}

@@ -424,21 +424,28 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
     if len(bad):
         blocks += [("h3", "Failed, corrupt, incomplete and missing runs"), ("table", bad)]
     if "plateau_runs" in tables:
-        chance = tables["above_chance"].chance.iloc[0] if len(tables["above_chance"]) else None
+        chance = tables["above_chance"].chance.iloc[0]
         blocks += [
             ("h2", "The Push plateau: touches late in training, runs above chance"),
             (
                 "p",
                 f"Chance: {chance:.4f}, the success rate of a policy that never moves the cube "
-                "(goals drawn within 5 cm of the cube's start). A run is above chance when "
+                "(the goal drawn within 5 cm of the cube's start). A run is above chance when "
                 "its final evaluation's successes have a one-sided binomial p below 0.05 "
-                "against it; Fisher's exact test of those counts against original, "
-                "Holm-adjusted. Touch rate and cube movement: the last 100 cycles' means.",
+                "against it; Fisher's exact test of those counts against original "
+                "(two-sided), Holm-adjusted. Touch rate and cube movement: the means of each "
+                "run's last 100 cycles (empty for shorter runs).",
             ),
             ("table", fmt_table(tables["above_chance"])),
             ("table", fmt_table(tables["plateau_welch"])),
             ("table", fmt_table(_significant(tables["plateau_games_howell"]))),
             ("table", fmt_table(tables["plateau_iqm"])),
+            ("table", fmt_table(tables["plateau_improvement"])),
+        ]
+    if len(tables.get("plateau_skipped", [])):
+        blocks += [
+            ("p", "Push runs left out of the plateau tables (no eval_episodes recorded):"),
+            ("table", tables["plateau_skipped"]),
         ]
     if "anova_pseudo" in tables:
         blocks += [
@@ -486,13 +493,19 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
 
 
 def _plateau(done: pd.DataFrame, curves: pd.DataFrame, reps: int) -> dict[str, pd.DataFrame]:
-    """Push runs (the cycle metric ``touch_rate``): the plateau study's per-run outcomes, runs
-    above chance with Fisher's test, Welch's ANOVA and Games-Howell on the last 100 cycles'
-    touch rate and on final success, and the touch rate's IQM and probability of improvement
-    (:mod:`~torchrl_varcur.analysis.plateau`). Empty elsewhere."""
-    push = done[done.env_name == "PandaPushDense"] if "env_name" in done else done.iloc[:0]
-    if not len(push) or "touch_rate" not in curves or push.eval_episodes.isna().any():
+    """Runs of PandaPushDense at its defaults (the env label unsplit: chance is computed for
+    its ranges) with a cycle ``touch_rate``: the plateau study's per-run outcomes, runs above
+    chance with Fisher's test, Welch's ANOVA and Games-Howell on the last 100 cycles' touch
+    rate, the final evaluation's touch rate and final success, and the late touch rate's IQM
+    and probability of improvement (:mod:`~torchrl_varcur.analysis.plateau`). Runs without a
+    recorded ``eval_episodes`` are listed in ``plateau_skipped``. Empty elsewhere."""
+    push = done[done.env == "PandaPushDense"]
+    if not len(push) or "touch_rate" not in curves:
         return {}
+    skipped = push[push.eval_episodes.isna()]
+    push = push[push.eval_episodes.notna()]
+    if not len(push):
+        return {"plateau_skipped": skipped[["run_dir", "variant", "seed"]]}
     chance = chance_of_success()
     per_run = pd.concat(
         [
@@ -503,11 +516,12 @@ def _plateau(done: pd.DataFrame, curves: pd.DataFrame, reps: int) -> dict[str, p
     )
     welch, gh = [], []
     for env, d in per_run.groupby("env", sort=True):
-        for metric in ("touch_rate_last", "final_eval_success"):
+        for metric in ("touch_rate_last", "final_eval_touch_rate", "final_eval_success"):
             welch.append({"env": env, "metric": metric, **welch_anova(d, metric)})
             gh.append(games_howell(d, metric).assign(env=env, metric=metric))
     return {
         "plateau_runs": per_run,
+        "plateau_skipped": skipped[["run_dir", "variant", "seed"]],
         "above_chance": above_chance_table(per_run, REFERENCE).assign(chance=chance),
         "plateau_welch": pd.DataFrame(welch),
         "plateau_games_howell": pd.concat(gh, ignore_index=True),

@@ -68,44 +68,51 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     why = _slurm_up()
     if why is not None:
         pytest.skip(why)
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=RUN)
-    reference = VarianceTrainer(cfg, tmp_path / "reference")
-    reference.fit()
-
     sweep = tmp_path / "sweep"
     stop = threading.Event()
     releaser = threading.Thread(target=_release_requeued, args=(stop,), daemon=True)
     releaser.start()
+    log = tmp_path / "sweep.log"
     try:
-        out = subprocess.run(
-            [
-                sys.executable,
-                str(ROOT / "examples" / "train.py"),
-                "-m",
-                "hydra/launcher=slurm",
-                "hydra.launcher.partition=debug",
-                "hydra.launcher.cpus_per_task=1",
-                "hydra.launcher.mem_gb=2",
-                "hydra.launcher.timeout_min=1",
-                # Slurm sends the warning at its first 30 s check once the time left is
-                # within delay + 30 s: with 15 s, between 15 and 45 s into an attempt, never
-                # before submitit's handler exists. ~100 s of training is then cut at least
-                # twice and at most about ten times.
-                "hydra.launcher.signal_delay_s=15",
-                "hydra.launcher.max_num_timeout=15",
-                *RUN,
-                f"hydra.sweep.dir={sweep}",
-            ],
-            capture_output=True,
-            text=True,
-            cwd=tmp_path,
-            timeout=900,
-        )
+        with open(log, "w") as out:
+            # The sweep runs in Slurm's job on one core while the reference trains here on the
+            # other (the uninterrupted run its numbers must equal): no core waits.
+            sweep_run = subprocess.Popen(
+                [
+                    sys.executable,
+                    str(ROOT / "examples" / "train.py"),
+                    "-m",
+                    "hydra/launcher=slurm",
+                    "hydra.launcher.partition=debug",
+                    "hydra.launcher.cpus_per_task=1",
+                    "hydra.launcher.mem_gb=2",
+                    "hydra.launcher.timeout_min=1",
+                    # Slurm sends the warning at its first 30 s check once the time left is
+                    # within delay + 30 s: with 15 s, between 15 and 45 s into an attempt,
+                    # never before submitit's handler exists. ~100 s of training is then cut
+                    # at least twice and at most about ten times.
+                    "hydra.launcher.signal_delay_s=15",
+                    "hydra.launcher.max_num_timeout=15",
+                    *RUN,
+                    f"hydra.sweep.dir={sweep}",
+                ],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                cwd=tmp_path,
+            )
+            try:
+                with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+                    cfg = compose("config", overrides=RUN)
+                reference = VarianceTrainer(cfg, tmp_path / "reference")
+                reference.fit()
+                returncode = sweep_run.wait(timeout=900)
+            finally:
+                if sweep_run.poll() is None:
+                    sweep_run.kill()
     finally:
         stop.set()
         releaser.join()
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert returncode == 0, log.read_text()[-4000:]
     (run_dir,) = [p.parent for p in sweep.glob("*/summary.json")]
     job_log = (run_dir / "train.log").read_text()  # submitit's own messages, through Hydra
     assert job_log.count("Requeued job") >= 2, job_log[-3000:]

@@ -45,16 +45,27 @@ OPTIONS = {"plan", "stage", "runs", "dry_run", "selection"}
 
 def selected_coefficients(plan: StudyPlan, stage: str, runs_root: pathlib.Path, write=True) -> dict:
     """This study's screening's selection (variant -> coefficient), written to
-    ``<runs>/selection.csv``; refused if the screening is not complete."""
+    ``<runs>/selection.csv``; refused if the screening is not complete (every grid value on
+    the screening's seed count) or differs from the selection a stage already began with."""
     screening = runs_root / "screening"
     if not screening.is_dir():
         raise PlanError(f"no screening records in {screening}: run stage=screening first")
     runs, _ = collect_runs(screening)
     table = select_coefficients(runs)
-    selected = checked_selection(table, plan, stage, str(screening))
-    if write:
-        atomic_write_text(runs_root / "selection.csv", table.to_csv(index=False))
+    count = int(plan.stages["screening"]["seeds"]["count"])
+    selected = checked_selection(table, plan, stage, str(screening), runs=count)
+    _record(runs_root, table.to_csv(index=False), str(screening), write)
     return selected
+
+
+def _record(runs_root: pathlib.Path, text: str, source: str, write: bool) -> None:
+    # <runs>/selection.csv: what the study's selected stages run at; never silently changed
+    record = runs_root / "selection.csv"
+    if record.is_file() and record.read_text() != text:
+        raise PlanError(f"{record} holds another selection than {source}: a stage began with it")
+    if write:
+        runs_root.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(record, text)
 
 
 def stage_selection(
@@ -62,21 +73,21 @@ def stage_selection(
 ):
     """The coefficients a stage runs at: None for one that runs every grid value; for a stage
     that names another study's selection (``selection:``), the file given on the command line
-    (``selection=<path>``: it lies outside this clean checkout) or else the plan's path, checked
-    and copied to ``<runs>/selection.csv`` (a resumed stage must be given the same file); else
-    this study's own screening's. A dry run writes nothing."""
+    (``selection=<path>``: it lies outside this clean checkout), else the record of it a
+    resumed stage left in ``<runs>/selection.csv``, else the plan's path; checked and recorded
+    (a resumed stage must be given the same file); else this study's own screening's.
+    ``selection=`` is refused for any other stage. A dry run writes nothing."""
+    named = plan.selection_path(stage)
+    if given is not None and named is None:
+        raise PlanError(f"stage {stage} takes no selection= (its plan names none)")
     if plan.stages[stage].get("grid") == "all":
         return None
-    path = given or plan.selection_path(stage)
-    if path is None:
+    if named is None:
         return selected_coefficients(plan, stage, runs_root, write=not dry_run)
-    selected, text = read_selection(path, plan, stage)
     record = runs_root / "selection.csv"
-    if record.is_file() and record.read_text() != text:
-        raise PlanError(f"{record} holds another selection than {path}: this stage began with it")
-    if not dry_run:
-        runs_root.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(record, text)
+    path = given or (record if record.is_file() else named)
+    selected, text = read_selection(path, plan, stage)
+    _record(runs_root, text, str(path), write=not dry_run)
     return selected
 
 

@@ -110,6 +110,7 @@ def test_signal_table_hand_computed():
                     "variance_bonus_mean": cycle * 10 + offset,
                     "variance_bonus_raw_abs_mean": 100.0 + cycle + offset,  # bonus_norm's
                     "variance_bonus_abs_mean": 1.0 + offset,
+                    "variance_term_mean": 0.5,
                 }
             )
     rows.append(
@@ -125,6 +126,7 @@ def test_signal_table_hand_computed():
     assert np.isnan(table.loc["original", "signal_first"])
     assert table.loc["ev", "raw_abs_mean"] == 103.0  # (100..104 and 102..106) / 10
     assert table.loc["ev", "normalised_abs_mean"] == 2.0
+    assert table.loc["ev", "term_mean"] == 0.5
     assert np.isnan(table.loc["original", "raw_abs_mean"])
 
 

@@ -12,6 +12,7 @@ no accounting database (no ``sacct``) submitit's launcher waited for it indefini
 15 s the warning comes 15-45 s into an attempt.
 """
 
+import getpass
 import shutil
 import subprocess
 import sys
@@ -106,9 +107,13 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                 reference = VarianceTrainer(cfg, tmp_path / "reference")
                 reference.fit()
                 returncode = sweep_run.wait(timeout=900)
+            except subprocess.TimeoutExpired:
+                pytest.fail("the Slurm sweep did not finish in 900 s:\n" + log.read_text()[-4000:])
             finally:
-                if sweep_run.poll() is None:
-                    sweep_run.kill()
+                if sweep_run.poll() is None:  # the reference failed or the sweep hung:
+                    sweep_run.kill()  # stop the launcher and the job it submitted
+                    sweep_run.wait()
+                    subprocess.run(["scancel", "--partition=debug", f"--user={getpass.getuser()}"])
     finally:
         stop.set()
         releaser.join()

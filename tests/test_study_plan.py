@@ -194,6 +194,8 @@ def test_a_stage_can_take_another_studys_selection(tmp_path):
         (SELECTION.replace("E,rnd,0.3,10,4,False", "F,rnd,0.3,10,4,False"), "one env"),
         (SELECTION.replace("E,evad,0.3,10,5,True", "E,evad,0.3,10,5,False"), "exactly one"),
         (SELECTION.replace("E,evad,1.0,10,4", "E,evad,1.0,9,4"), "not complete"),
+        (SELECTION.replace(",10,", ",9,", 4), "not complete"),  # original, evad: 9; rnd: 10
+        (SELECTION.replace("E,evad,0.3,10,5,True", "E,evad,0.3,10,5,maybe"), "True or False"),
     ]:
         given.write_text(bad)
         refused = run("dry_run=true", f"selection={given}")
@@ -223,3 +225,8 @@ def test_a_stage_resumed_with_another_selection_is_refused(tmp_path):
     )
     with pytest.raises(PlanError, match="another selection"):
         run_study.stage_selection(plan, "push", runs, other)
+    # resumed without selection=: the record the stage began with
+    (tmp_path / "s.csv").unlink()
+    assert run_study.stage_selection(plan, "push", runs) == {"evad": 0.3, "rnd": 0.06}
+    with pytest.raises(PlanError, match="takes no selection="):
+        run_study.stage_selection(plan, "disjoint", runs, other)

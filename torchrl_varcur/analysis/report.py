@@ -423,7 +423,7 @@ def _report_blocks(sweep_dir, tables, figures) -> list[tuple[str, object]]:
         ]
     if len(bad):
         blocks += [("h3", "Failed, corrupt, incomplete and missing runs"), ("table", bad)]
-    if "plateau_runs" in tables:
+    if "plateau_runs" in tables and len(tables["above_chance"]):
         chance = tables["above_chance"].chance.iloc[0]
         blocks += [
             ("h2", "The Push plateau: touches late in training, runs above chance"),

@@ -10,6 +10,7 @@ SIGNAL = "variance_bonus_mean"  # per cycle: mean sigma_hat the loss saw (RND: i
 MAGNITUDES = {
     "raw_abs_mean": "variance_bonus_raw_abs_mean",
     "normalised_abs_mean": "variance_bonus_abs_mean",
+    "term_mean": "variance_term_mean",  # the term the advantage (or objective) gets
 }
 SIGNAL_COLUMNS = [
     "env",
@@ -21,6 +22,7 @@ SIGNAL_COLUMNS = [
     "signal_max",
     "raw_abs_mean",
     "normalised_abs_mean",
+    "term_mean",
     "wall_time",
     "wall_time_ratio",
 ]
@@ -31,8 +33,9 @@ def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd
     the middle one (``(last + 1) // 2``: 30 of 0..59) and the last, and its largest value in
     any run; with ``bonus_norm``, the mean ``|sigma_hat|`` over every cycle of every run
     before the normalisation and after it (``raw_abs_mean``, ``normalised_abs_mean``: is there
-    a signal to normalise?); the mean wall time per run and its ratio to ``reference``'s in
-    the same env.
+    a signal to normalise?); the mean over every cycle of ``variance_term_mean`` (the term
+    the loss adds: c3 x the signal or its division); the mean wall time per run and its ratio
+    to ``reference``'s in the same env.
 
     Only complete runs count; variants without a signal get wall times only.
     """

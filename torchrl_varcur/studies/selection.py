@@ -4,9 +4,11 @@ re-tuned, and a later stage or study must not start from a partial screening).""
 
 from __future__ import annotations
 
+import io
 import math
 import pathlib
 
+import numpy as np
 import pandas as pd
 
 from torchrl_varcur.errors import PlanError
@@ -14,35 +16,51 @@ from torchrl_varcur.errors import PlanError
 COLUMNS = ("env", "variant_name", "coefficient", "runs", "solved", "selected")
 
 
-def checked_selection(table: pd.DataFrame, plan, stage: str, where: str) -> dict[str, float]:
+def checked_selection(
+    table: pd.DataFrame, plan, stage: str, where: str, runs: int | None = None
+) -> dict[str, float]:
     """The coefficients (variant -> value) of a selection table (``select_coefficients``'s
     columns) for the variants ``stage`` of ``plan`` runs, refused (:class:`PlanError`, naming
-    ``where``) unless it is one env's, every such variant was screened at every value of
-    its grid on the same number of runs (a complete screening), and exactly one row of each
-    is selected, at a value of its grid."""
+    ``where``) unless it is one env's, every variant was screened at every value of its grid
+    on one number of runs for the whole table (``runs`` where given: a complete screening),
+    and exactly one row of each is selected, at a value of its grid."""
     missing = set(COLUMNS) - set(table.columns)
     if missing:
         raise PlanError(f"{where}: not a selection table (no {sorted(missing)})")
-    if table.env.nunique() != 1:
-        raise PlanError(f"{where}: a selection of one env is needed, not {sorted(table.env)}")
+    if table.env.isna().any() or table.env.nunique() != 1:
+        raise PlanError(f"{where}: a selection of one env is needed, not {sorted(set(table.env))}")
+    counts = set(pd.to_numeric(table.runs, errors="coerce"))
+    if len(counts) != 1 or (runs is not None and counts != {runs}):
+        expected = f" ({runs} each)" if runs is not None else ""
+        raise PlanError(
+            f"{where}: the screening is not complete: runs per value {sorted(counts)}{expected}"
+        )
+    selected = table.selected.map(_as_bool)
+    if selected.isna().any():
+        raise PlanError(f"{where}: 'selected' must be True or False in every row")
     out = {}
     for v in plan.stage_variants(stage):
         if v.grid_key is None:
             continue
         rows = table[table.variant_name == v.name]
         screened = sorted(float(c) for c in rows.coefficient)
-        counts = set(rows.runs.astype(int))
-        if screened != sorted(v.grid) or len(counts) != 1:
+        if screened != sorted(v.grid):
             raise PlanError(
-                f"{where}: {v.name} was not screened at every value of {list(v.grid)} on the "
-                f"same number of runs (found {screened}, runs {sorted(counts)}): the screening "
-                "is not complete"
+                f"{where}: {v.name} was not screened at every value of {list(v.grid)} (found "
+                f"{screened}): the screening is not complete"
             )
-        picked = rows[rows.selected.astype(bool)]
+        picked = rows[selected[rows.index].astype(bool)]
         if len(picked) != 1 or math.isnan(float(picked.coefficient.iloc[0])):
             raise PlanError(f"{where}: {v.name} needs exactly one selected coefficient")
         out[v.name] = float(picked.coefficient.iloc[0])
     return out
+
+
+def _as_bool(value):
+    # a CSV's True/False (pandas' bool, or text): anything else is not an answer
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    return {"true": True, "false": False}.get(str(value).strip().lower())
 
 
 def read_selection(path, plan, stage: str) -> tuple[dict[str, float], str]:
@@ -55,7 +73,11 @@ def read_selection(path, plan, stage: str) -> tuple[dict[str, float], str]:
             "study's screening must be run and its selection.csv exported first"
         )
     text = path.read_text()
-    return checked_selection(pd.read_csv(path), plan, stage, str(path)), text
+    try:
+        table = pd.read_csv(io.StringIO(text))
+    except (ValueError, pd.errors.ParserError) as err:
+        raise PlanError(f"{path}: not a readable selection table ({err})") from None
+    return checked_selection(table, plan, stage, str(path)), text
 
 
 __all__ = ["checked_selection", "read_selection"]

@@ -2,7 +2,7 @@
 # in PLAN.md beside this file. examples/run_study.py reads it; nothing here may change once
 # the first run started.
 name: "No local optimum: does any signal hurt on PandaReachDense? (10 seeds, part 1's coefficients)"
-code_commit: 842143c4a1ec13adcce2bdaaf7c2e56b4fe00f30 # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 6c9ca9247f0f8497621a35c9fcee329542f50c6a # the code every stage runs (a clean checkout of it: git worktree)
 budget: 60                # cycles of ppo=fast (122,880 frames), as the committed Reach study
 common:
   - env=panda_reach       # PandaReachDense

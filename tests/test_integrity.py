@@ -357,3 +357,38 @@ def test_missing_terminated_flags_are_an_error(tmp_path):
     td = make_rollout(actor).exclude(("next", "terminated"))
     with pytest.raises(KeyError, match="terminated"):
         loss.value_estimator(td)
+
+
+def test_a_schedulers_signal_mid_checkpoint_is_handled_once_the_file_is_complete(tmp_path):
+    # Slurm's warning (USR2, through submitit: checkpoint, requeue, exit) that lands inside
+    # torch.save used to break the file being written ("unexpected pos") and fail the job;
+    # the handler now runs once the checkpoint is in place
+    import os
+    import signal
+
+    import torch
+
+    from torchrl_varcur.records.files import atomic_torch_save
+
+    path = tmp_path / "last.pt"
+    seen = []
+
+    def handler(signum, frame):
+        seen.append((signum, path.exists()))
+        raise SystemExit(3)  # as submitit's handler exits after requeueing
+
+    class ArrivesMidWrite:  # pickled inside torch.save: the signal comes during the write
+        def __reduce__(self):
+            os.kill(os.getpid(), signal.SIGUSR2)
+            return (int, (7,))
+
+    previous = signal.signal(signal.SIGUSR2, handler)
+    try:
+        with pytest.raises(SystemExit):
+            atomic_torch_save({"weights": torch.zeros(10_000), "mid": ArrivesMidWrite()}, path)
+    finally:
+        signal.signal(signal.SIGUSR2, previous)
+    assert seen == [(signal.SIGUSR2, True)]  # once, after the file was in place
+    state = torch.load(path, weights_only=False)
+    assert state["mid"] == 7 and torch.equal(state["weights"], torch.zeros(10_000))
+    assert signal.getsignal(signal.SIGUSR2) is previous

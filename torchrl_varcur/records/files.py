@@ -1,15 +1,19 @@
 """Atomic files: write to a temporary file in the same directory, then ``os.replace``.
 
-A crash mid-write leaves the previous file intact, so the last good checkpoint survives.
+A crash mid-write leaves the previous file intact, so the last good checkpoint survives,
+and a scheduler's signal that arrives mid-write is handled once the file is complete.
 Checkpoints are torch's files: torch is imported only to write or read one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pathlib
+import signal
 import tempfile
+import threading
 
 from torchrl_varcur.errors import CheckpointError, RunDirError
 
@@ -19,18 +23,45 @@ os.umask(_UMASK)
 _FILE_MODE = 0o666 & ~_UMASK
 
 
+#: The signals a scheduler warns or stops a job with (Slurm's --signal, submitit's USR2,
+#: preemption's TERM): their handlers wait until a file being written is complete.
+DEFERRED_SIGNALS = (signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def deferred_signals(signals=DEFERRED_SIGNALS):
+    """Hold the Python handlers of ``signals`` while the block runs: a signal that arrives is
+    recorded and raised again, once, when the block ends. A handler that checkpoints and
+    requeues (submitit's) or exits would otherwise run inside ``torch.save``'s Python
+    callbacks and break the file being written. Outside the main thread (where handlers
+    cannot be replaced) the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived = []
+    previous = {s: signal.signal(s, lambda signum, frame: arrived.append(signum)) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(arrived):
+            signal.raise_signal(s)
+
+
 def _atomic_write(path: pathlib.Path, write) -> None:
     path = pathlib.Path(path)
     tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.fchmod(fd, _FILE_MODE)
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        with deferred_signals():  # the file, replaced, before a scheduler's handler runs
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            os.fchmod(fd, _FILE_MODE)
+            with os.fdopen(fd, "wb") as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
     except BaseException as err:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)

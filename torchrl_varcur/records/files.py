@@ -25,7 +25,9 @@ _FILE_MODE = 0o666 & ~_UMASK
 
 #: The signals a scheduler warns or stops a job with (Slurm's --signal, submitit's USR2,
 #: preemption's TERM): their handlers wait until a file being written is complete.
-DEFERRED_SIGNALS = (signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM)
+DEFERRED_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGUSR1", "SIGUSR2", "SIGTERM") if hasattr(signal, name)
+)
 
 
 @contextlib.contextmanager
@@ -39,29 +41,40 @@ def deferred_signals(signals=DEFERRED_SIGNALS):
         yield
         return
     arrived = []
-    previous = {s: signal.signal(s, lambda signum, frame: arrived.append(signum)) for s in signals}
+    # A handler installed outside Python (getsignal: None) cannot be put back: left alone.
+    previous = {s: signal.getsignal(s) for s in signals}
+    installed = {}
     try:
+        for s, handler in previous.items():
+            if handler is not None:
+                signal.signal(s, lambda signum, frame: arrived.append(signum))
+                installed[s] = handler
         yield
     finally:
-        for s, handler in previous.items():
+        for s, handler in installed.items():
             signal.signal(s, handler)
-        for s in dict.fromkeys(arrived):
+        for s in dict.fromkeys(arrived):  # a handler that exits ends the others' turn too
             signal.raise_signal(s)
 
 
 def _atomic_write(path: pathlib.Path, write) -> None:
-    path = pathlib.Path(path)
+    # The file, replaced (or cleaned up and its error named), before a scheduler's handler
+    # runs: a handler's exit is not reported as a write error.
+    with deferred_signals():
+        _write_and_replace(pathlib.Path(path), write)
+
+
+def _write_and_replace(path: pathlib.Path, write) -> None:
     tmp = None
     try:
-        with deferred_signals():  # the file, replaced, before a scheduler's handler runs
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            os.fchmod(fd, _FILE_MODE)
-            with os.fdopen(fd, "wb") as f:
-                write(f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.fchmod(fd, _FILE_MODE)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
     except BaseException as err:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)

@@ -13,6 +13,7 @@ defaults:
 
 seed: 0                    # seeds torch, the env copies, the evaluation env, the noise and the variance network
 seeds: 1                   # K > 1 packs seeds seed .. seed+K-1 into one process, one run directory each (seed=<s>/)
+processes: 1               # P > 1 splits a pack's seeds into P parts, one process each (the numbers do not change)
 # cycles and num_envs come from the ppo preset; override them here (cycles=N num_envs=K).
 eval_every: 5              # evaluate the deterministic policy every k cycles (and at the end)
 eval_episodes: 32          # fresh evaluation episodes per evaluation
@@ -34,4 +35,4 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [progress, resume, hydra.launcher.n_jobs, env.num_threads]
+        exclude_keys: [progress, resume, hydra.launcher.n_jobs, env.num_threads, processes]

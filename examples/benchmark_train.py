@@ -18,6 +18,8 @@ of each and its ratio to the first variant's.
 single run and the stock pipeline, the peak memory of the process, and where a pack's cycle
 goes, and MuJoCo alone on the largest pack's copies (``mj_step``, the same substeps and
 threads, no IK or TorchRL): the floor, and the share of it the pack reaches.
+``--processes 2`` adds each pack split over 2 processes (``processes=2``, one physics thread
+each: ``--part-threads``), in the same rounds.
 """
 
 from __future__ import annotations
@@ -53,7 +55,9 @@ from torchrl.objectives.value import GAE
 
 from torchrl_varcur.envs import PandaBatchEnv, copy_seeds, load
 from torchrl_varcur.modules import make_actor, make_critic
+from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.trainers import VarianceTrainer, register_configs
+from torchrl_varcur.trainers.processes import run_parts
 from torchrl_varcur.trainers.profiling import StageTimer, time_trainer_stages
 
 CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
@@ -84,14 +88,47 @@ def ours(cfg) -> tuple[float, dict, float]:
     return frames / elapsed, stages, per_cycle / len(rows)
 
 
+def ours_in_processes(cfg) -> tuple[float, float]:
+    """Seed-frames/s of a whole ``fit`` of a pack split over processes (``cfg.processes``),
+    and its seconds per cycle: the slowest part's (the parts run at once)."""
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = VarianceTrainer(cfg, run_dir)
+        start = time.perf_counter()
+        trainer.fit()
+        elapsed = time.perf_counter() - start
+        rows = {seed: read_metrics(path / "metrics.csv") for seed, path in trainer.run_dirs.items()}
+    frames = sum(r[-1]["frames"] for r in rows.values())
+    per_part = [
+        sum(r["time_collect"] + r["time_estimate"] + r["time_update"] for r in rows[part[0]])
+        / len(rows[part[0]])
+        for part in trainer.parts
+    ]
+    return frames / elapsed, max(per_part)
+
+
 def pack_costs(
-    overrides: list[str], seeds: list[int], parallel: bool, threads: int, repeats: int
+    overrides: list[str],
+    seeds: list[int],
+    parallel: bool,
+    threads: int,
+    repeats: int,
+    processes: int = 1,
+    part_threads: int = 1,
 ) -> None:
     """Seed-frames/s of ``seeds=K`` for each K against the single run (K = 1) and the stock
     pipeline, in this one process (``repeats`` interleaved rounds, medians); the process's
     peak memory after each K of the first round (K ascending: an upper bound for that K);
-    where the largest pack's cycle goes."""
+    where the largest pack's cycle goes. With ``processes`` P > 1, each K >= 2P also split
+    over P processes (``env.num_threads=part_threads`` each), in the same rounds."""
+    split = [k for k in seeds if processes > 1 and k >= 2 * processes]
+    if split:  # the parts' server, started once per job, is started here before timing
+        start = time.perf_counter()
+        run_parts(abs, [(0,)])
+        print(
+            f"  the parts' forkserver started in {time.perf_counter() - start:.1f} s (once per job)"
+        )
     fps, cycle, peak, stages = {k: [] for k in seeds}, {k: [] for k in seeds}, {}, {}
+    split_fps, split_cycle = {k: [] for k in split}, {k: [] for k in split}
     for round_ in range(repeats):
         for k in seeds:
             extra = [f"env.num_threads={threads}"] if k > 1 else []
@@ -102,6 +139,18 @@ def pack_costs(
             cycle[k].append(per_cycle)
             peak.setdefault(k, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
             print(f"  round {round_}: seeds={k:<3d} {k_fps:8.0f} seed-frames/s", flush=True)
+            if k in split:
+                more = [f"seeds={k}", f"processes={processes}", f"env.num_threads={part_threads}"]
+                with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+                    split_cfg = compose("config", overrides=[*overrides, *more])
+                k_fps, per_cycle = ours_in_processes(split_cfg)
+                split_fps[k].append(k_fps)
+                split_cycle[k].append(per_cycle)
+                print(
+                    f"  round {round_}: seeds={k:<3d} in {processes} processes "
+                    f"{k_fps:8.0f} seed-frames/s",
+                    flush=True,
+                )
     stock_fps = statistics.median(stock(cfg, parallel)[0] for _ in range(repeats))
     single = statistics.median(fps[seeds[0]])
     frames = cfg.ppo.frames_per_cycle
@@ -115,12 +164,15 @@ def pack_costs(
     print(
         "  seeds  seed-frames/s  x single  x stock  s/cycle  min per 500 cycles per seed  peak GiB"
     )
-    for k in seeds:
-        k_fps, per_cycle = statistics.median(fps[k]), statistics.median(cycle[k])
+    rows = [(k, fps[k], cycle[k], f"{peak[k]:8.2f}") for k in seeds]
+    where = f"(in {processes} processes of {part_threads} physics thread(s) each; the slowest"
+    rows += [(k, split_fps[k], split_cycle[k], f"{where} part's s/cycle)") for k in split]
+    for k, k_rounds, cycle_rounds, last in rows:
+        k_fps, per_cycle = statistics.median(k_rounds), statistics.median(cycle_rounds)
         minutes = 500 * per_cycle / k / 60
         print(
             f"  {k:5d}  {k_fps:13.0f}  {k_fps / single:8.2f}  {k_fps / stock_fps:7.2f}  "
-            f"{per_cycle:7.3f}  {minutes:27.2f}  {peak[k]:8.2f}"
+            f"{per_cycle:7.3f}  {minutes:27.2f}  {last}"
         )
     k = max(seeds)
     floor = statistics.median(physics_floor(cfg, k, threads) for _ in range(repeats))
@@ -263,6 +315,18 @@ def main() -> None:
         help="env.num_threads of a pack (K x N copies per step pay for a second thread; the "
         "single run keeps its default, 1, its fastest at 12 copies)",
     )
+    parser.add_argument(
+        "--processes",
+        type=int,
+        default=1,
+        help="with --seeds: also each pack of K >= 2P seeds split over P processes",
+    )
+    parser.add_argument(
+        "--part-threads",
+        type=int,
+        default=1,
+        help="env.num_threads of each part of a split pack (P x this = the cores)",
+    )
     args = parser.parse_args()
     register_configs()  # the schema and the variant / form tables, for compose()
     torch.set_num_threads(1)
@@ -276,7 +340,15 @@ def main() -> None:
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
     if args.seeds:
         sizes = [int(k) for k in args.seeds.split(",")]
-        pack_costs(overrides, sizes, args.parallel, args.pack_threads, args.repeats)
+        pack_costs(
+            overrides,
+            sizes,
+            args.parallel,
+            args.pack_threads,
+            args.repeats,
+            args.processes,
+            args.part_threads,
+        )
         return
     if args.variants:
         variant_costs(overrides, args.variants.split(","), args.repeats)

@@ -11,8 +11,9 @@ same ``hydra.sweep.dir`` finishes it; a failing job writes ``error.txt`` to its 
 the other jobs go on.
 
 ``seeds=K`` (K > 1) trains seeds ``seed .. seed + K - 1`` as one pack in this process, each in
-its own run directory ``seed=<s>/`` under the job's (spec section 12). One trainer,
-``VarianceTrainer``, runs both.
+its own run directory ``seed=<s>/`` under the job's (spec section 12); ``processes=P`` splits
+the pack into P parts, one process each (the same numbers, both cores busy). One trainer,
+``VarianceTrainer``, runs all three.
 """
 
 from __future__ import annotations
@@ -136,10 +137,10 @@ def _diverged(trainer, multirun: bool) -> None:
     """A run (or a pack's seed) that trained to its end while diverging fails the job (exit
     code 1), now and on every re-run: its summary's ``warnings`` say what."""
     warned = {}
-    for run in trainer.runs:
-        summary = read_summary(run.run_dir) or {}
+    for seed, run_dir in trainer.run_dirs.items():
+        summary = read_summary(run_dir) or {}
         if summary.get("warnings"):
-            warned[run.cfg.seed] = summary["warnings"][0]
+            warned[seed] = summary["warnings"][0]
     if not warned:
         return None
     what = "; ".join(f"seed {s}: {why}" for s, why in warned.items())

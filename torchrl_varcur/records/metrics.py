@@ -110,14 +110,18 @@ def plot_learning_curve(rows: list[dict], path, title: str) -> None:
         for r in rows
         if not math.isnan(r.get("eval_success", math.nan))
     ]
+    handles, top = ax.get_lines(), ax
     if evals:
-        ax2 = ax.twinx()
-        ax2.plot(*zip(*evals, strict=True), "o-", color="tab:green", label="eval success")
-        ax2.set_ylim(-0.05, 1.05)
-        ax2.set_ylabel("evaluation success rate")
+        top = ax.twinx()  # drawn over ax: the legend goes on it
+        top.plot(*zip(*evals, strict=True), "o-", color="tab:green", label="eval success")
+        top.set_ylim(-0.05, 1.05)
+        top.set_ylabel("evaluation success rate")
+        handles += top.get_lines()
     ax.set_title(title)
-    fig.legend(loc="lower right")
-    fig.tight_layout()
+    top.legend(handles=handles, loc="lower right")
+    # Fixed margins that hold both axes' labels at this size: tight_layout would measure
+    # every text's extent first, a third of the figure's cost (written once per seed).
+    fig.subplots_adjust(left=0.12, right=0.87, bottom=0.13, top=0.91)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)

@@ -27,6 +27,9 @@ CHECKPOINT = "checkpoints/last.pt"
 ERROR = "error.txt"
 #: A pack's own checkpoint in its job directory; its seeds' runs are in ``seed=<s>/``.
 PACK_CHECKPOINT = "checkpoints/pack.pt"
+#: The checkpoint of one part of a pack split over processes (``processes=P``): seeds
+#: ``first`` .. ``last`` of the job's, trained in one process.
+PART_CHECKPOINT = "checkpoints/pack-{}-{}.pt"
 PACK_SEED_DIR = "seed={}"
 
 # What a run's config.yaml holds beside its config: what it computed (``realised``), its
@@ -40,6 +43,7 @@ NUMBER_NEUTRAL_KEYS = (
     "progress",
     "checkpoint_every",
     "env.num_threads",  # threaded stepping equals serial stepping bitwise (tested)
+    "processes",  # a pack split over processes equals the pack in one bitwise (tested)
     "logger.",
     "cycles",
 )
@@ -86,10 +90,28 @@ def pack_seed_dirs(job_dir) -> list[pathlib.Path]:
     return sorted(found, key=lambda d: int(d.name.partition("=")[2] or 0))
 
 
-def holds_pack(job_dir) -> bool:
-    """Whether ``job_dir`` holds (part of) a pack of seeds: its checkpoint or a seed's record."""
+def pack_checkpoint(seeds, job_seeds) -> str:
+    """The checkpoint, relative to the job directory, of the pack of ``seeds``: the job's
+    :data:`PACK_CHECKPOINT` when they are all of ``job_seeds``, else the part's
+    (:data:`PART_CHECKPOINT`, a pack split over processes)."""
+    seeds, job_seeds = list(seeds), list(job_seeds)
+    return PACK_CHECKPOINT if seeds == job_seeds else PART_CHECKPOINT.format(seeds[0], seeds[-1])
+
+
+def pack_checkpoints(job_dir) -> list[str]:
+    """The pack checkpoints ``job_dir`` holds (the whole pack's, its parts'), relative to it."""
     job_dir = pathlib.Path(job_dir)
-    return (job_dir / PACK_CHECKPOINT).is_file() or bool(pack_seed_dirs(job_dir))
+    found = sorted(job_dir.glob(PART_CHECKPOINT.format("*", "*")))
+    paths = [str(path.relative_to(job_dir)) for path in found]
+    if (job_dir / PACK_CHECKPOINT).is_file():
+        paths.insert(0, PACK_CHECKPOINT)
+    return paths
+
+
+def holds_pack(job_dir) -> bool:
+    """Whether ``job_dir`` holds (part of) a pack of seeds: a pack checkpoint (the whole
+    pack's or a part's) or a seed's record."""
+    return bool(pack_checkpoints(job_dir)) or bool(pack_seed_dirs(job_dir))
 
 
 def read_record_config(run_dir) -> dict | None:
@@ -339,6 +361,7 @@ __all__ = [
     "ERROR",
     "HYDRA_FILES",
     "NUMBER_NEUTRAL_KEYS",
+    "PART_CHECKPOINT",
     "PACK_CHECKPOINT",
     "PACK_SEED_DIR",
     "RunDirState",
@@ -352,6 +375,8 @@ __all__ = [
     "holds_pack",
     "is_complete",
     "number_changing_config",
+    "pack_checkpoint",
+    "pack_checkpoints",
     "pack_seed_dirs",
     "read_error",
     "read_record_config",

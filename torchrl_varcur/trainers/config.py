@@ -82,6 +82,12 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
         raise ConfigError(
             f"variant {cfg.variant.name!r} in form {cfg.form.name!r}: {err}"
         ) from None
+    if cfg.processes > 1 and cfg.seeds < 2 * cfg.processes:
+        raise ConfigError(
+            f"processes={cfg.processes} with seeds={cfg.seeds}: each process trains a part of "
+            "the pack of at least 2 seeds (a pack of one seed rounds its vmapped update "
+            "differently from a larger pack's), so processes <= seeds / 2"
+        )
     if cfg.seeds > 1 and spec.signal == Signal.rnd:
         raise ConfigError(
             "variant 'rnd' cannot be packed (seeds > 1): TorchRL's RNDTransform holds one "

@@ -34,7 +34,7 @@ from torchrl_varcur.modules.stacked import (
 )
 from torchrl_varcur.objectives.variants import Signal
 from torchrl_varcur.records.files import atomic_torch_save
-from torchrl_varcur.records.run_dir import PACK_CHECKPOINT, PACK_SEED_DIR, RunDirState
+from torchrl_varcur.records.run_dir import PACK_SEED_DIR, RunDirState, pack_checkpoint
 from torchrl_varcur.trainers.components import (
     EVAL_SEED_OFFSET,
     build_modules,
@@ -228,10 +228,13 @@ class SeedPack:
 
     packed = True
 
-    def __init__(self, cfg, spec, job_dir, seeds, states, overrides):
+    def __init__(self, cfg, spec, job_dir, seeds, states, overrides, job_seeds=None):
         ppo = cfg.ppo
         self.cfg, self.seeds, self.job_dir = cfg, list(seeds), job_dir
-        self.pack_path = job_dir / PACK_CHECKPOINT
+        # A part of a pack split over processes holds some of the job's seeds: its own
+        # checkpoint; each seed's record names the job's seeds and its place among them.
+        job_seeds = self.seeds if job_seeds is None else list(job_seeds)
+        self.pack_path = job_dir / pack_checkpoint(self.seeds, job_seeds)
         options = env_options(cfg, ppo.reward_scaling)
         self.env = make_transformed_env(
             cfg.env.name.value, cfg.num_envs, None, pack=self.seeds, **options
@@ -263,7 +266,7 @@ class SeedPack:
                 state,
                 flags,
                 overrides=overrides,
-                pack={"seeds": self.seeds, "index": k},
+                pack={"seeds": job_seeds, "index": job_seeds.index(seed)},
             )
             run.index = k
             # Its own random stream (actions, shuffles), seeded as its single run seeds torch's.

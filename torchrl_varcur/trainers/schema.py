@@ -201,6 +201,7 @@ class TrainConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     seed: int = 0
     seeds: int = 1  # a pack: seeds seed .. seed + seeds - 1 in one process (spec section 12)
+    processes: int = 1  # a pack's seeds split into this many parts, one process each
     cycles: int = MISSING
     num_envs: int = MISSING
     eval_every: int = 5
@@ -214,6 +215,7 @@ class TrainConfig:
         check_integer(self.seed, "seed", low=0)
         for key in (
             "seeds",
+            "processes",
             "cycles",
             "num_envs",
             "eval_every",

@@ -34,13 +34,14 @@ from torchrl_varcur.records.files import load_checkpoint
 from torchrl_varcur.records.run_dir import (
     CHECKPOINT,
     CONFIG,
-    PACK_CHECKPOINT,
     SUMMARY,
     RunDirState,
     check_run_dir,
     config_differences,
     has_record,
     is_complete,
+    pack_checkpoint,
+    pack_checkpoints,
     read_summary,
     write_error,
 )
@@ -54,6 +55,7 @@ from torchrl_varcur.trainers.components import (
 )
 from torchrl_varcur.trainers.config import validate_config
 from torchrl_varcur.trainers.engines import SeedPack, SingleSeed, seed_run_dir
+from torchrl_varcur.trainers.processes import pack_parts, run_parts
 from torchrl_varcur.trainers.schema import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -69,6 +71,10 @@ class VarianceTrainer:
             subdirectories are the seeds' run directories (a pack, ``seeds >= 2``).
         overrides: the job's command-line overrides, kept in each run's ``config.yaml``.
         run_state: what the directory holds, when the caller checked it already.
+        part: the seeds this trainer trains, when it is one part of a pack split over
+            processes (``processes=P``; :mod:`~torchrl_varcur.trainers.processes`). Without
+            it, a trainer with ``processes > 1`` holds no engine: :meth:`fit` trains each
+            part in its own process.
 
     With one seed, its run's attributes read through the trainer (``trainer.loss``,
     ``trainer.actor``, ``trainer.metrics``, ...); a pack's seeds are :attr:`runs`.
@@ -80,28 +86,62 @@ class VarianceTrainer:
         run_dir,
         overrides=None,
         run_state: RunDirState | None = None,
+        part=None,
     ):
         self.cfg = cfg = validate_config(cfg)
         self.spec = realise(cfg.variant, cfg.form)
         self.job_dir = pathlib.Path(run_dir)
         overrides = list(overrides) if overrides is not None else None
-        self.seeds = [cfg.seed + k for k in range(cfg.seeds)]
-        if cfg.seeds == 1:
+        self.job_seeds = [cfg.seed + k for k in range(cfg.seeds)]
+        self.parts = pack_parts(self.job_seeds, cfg.processes)
+        if part is not None and list(part) not in self.parts:
+            raise ConfigError(
+                f"part {list(part)} is not one of the parts of seeds={cfg.seeds} "
+                f"processes={cfg.processes}: {self.parts}"
+            )
+        self.seeds = list(part) if part is not None else self.job_seeds
+        self.overrides_given = overrides
+        self.engine = None
+        if cfg.processes > 1 and part is None:  # the parts train in their own processes
+            self._check_parts()
+            found = [self._check_pack_dirs(seeds)[0] for seeds in self.parts]
+            done = all(status == "complete" for status in found)
+            self.status, self.state = ("complete" if done else "resume"), None
+            if all(status == "fresh" for status in found):
+                self.status = "fresh"
+            self._part_stopped = {}
+        elif cfg.seeds == 1:
             found = run_state or check_run_dir(self.job_dir, self.config_dict(), bool(cfg.resume))
             self.status, self.state = found.status, found.checkpoint
             torch.set_num_threads(cfg.torch_threads)
             self.engine = SingleSeed(cfg, self.spec, self.job_dir, found, overrides)
         else:
-            self.status, self.state, states = self._check_pack_dirs()
+            self._check_parts()
+            self.status, self.state, states = self._check_pack_dirs(self.seeds)
             torch.set_num_threads(cfg.torch_threads)
-            self.engine = SeedPack(cfg, self.spec, self.job_dir, self.seeds, states, overrides)
+            self.engine = SeedPack(
+                cfg, self.spec, self.job_dir, self.seeds, states, overrides, self.job_seeds
+            )
         self.cycle, self.wall_time = 0, 0.0
 
     # ---- what it holds ------------------------------------------------------------------
     @property
     def runs(self):
         """Each seed's :class:`~torchrl_varcur.trainers.run.SeedRun`, in seed order."""
+        if self.engine is None:
+            raise AttributeError(
+                f"a pack split over processes (processes={self.cfg.processes}) trains its "
+                "seeds in them: read their records (run_dirs), or build the trainer of one "
+                "part (part=...)"
+            )
         return self.engine.runs
+
+    @property
+    def run_dirs(self) -> dict[int, pathlib.Path]:
+        """Each seed's run directory (seed -> path): the run's own, or ``seed=<s>/`` in a pack."""
+        if self.cfg.seeds == 1:
+            return {self.seeds[0]: self.job_dir}
+        return {seed: seed_run_dir(self.job_dir, seed) for seed in self.seeds}
 
     @property
     def members(self):
@@ -115,7 +155,7 @@ class VarianceTrainer:
 
     @property
     def packed(self) -> bool:
-        return self.engine.packed
+        return self.cfg.seeds > 1
 
     @property
     def run_state(self) -> RunDirState:
@@ -125,6 +165,8 @@ class VarianceTrainer:
     @property
     def stopped_seeds(self) -> dict[int, str]:
         """The seeds that stopped (seed -> why), in this attempt or one before it."""
+        if self.engine is None:  # a pack split over processes: its parts said
+            return dict(sorted(self._part_stopped.items()))
         if self.status == "complete" and self.state is not None and "members" in self.state:
             saved = [m["stopped"] for m in self.state["members"]]
         else:
@@ -143,7 +185,7 @@ class VarianceTrainer:
 
     #: The trainer's own attributes; any other is its one seed's run's, then its engine's.
     _OWN = frozenset({"cfg", "spec", "job_dir", "seeds", "status", "state", "engine"})
-    _OWN |= {"cycle", "wall_time"}
+    _OWN |= {"cycle", "wall_time", "job_seeds", "parts", "overrides_given", "_part_stopped"}
 
     def _owner(self, name: str):
         # Where an attribute the trainer does not hold itself lives: one seed's run, then the
@@ -208,6 +250,8 @@ class VarianceTrainer:
     def fit(self):
         """Train every seed ``cfg.cycles`` cycles (from the checkpoint when resuming); returns
         the summary (one seed) or the finished seeds' summaries (a pack)."""
+        if self.engine is None:
+            return self._fit_parts()
         if self.status == "complete":
             log.info("%s is complete: nothing to train", self.job_dir)
             summaries = [read_summary(r.run_dir) for r in self.runs]
@@ -285,6 +329,22 @@ class VarianceTrainer:
             self.save_checkpoint()  # resumed at the end: the seeds' files may predate it
         return [run.finish() for run in self.live]
 
+    def _fit_parts(self) -> list[dict]:
+        """Each part of the pack trained in its own process; the finished seeds' summaries."""
+        args = [(self.cfg, str(self.job_dir), self.overrides_given, seeds) for seeds in self.parts]
+        log.info(
+            "training %d seeds in %d processes: %s",
+            len(self.job_seeds),
+            len(self.parts),
+            ", ".join(f"{p[0]}-{p[-1]}" if len(p) > 1 else str(p[0]) for p in self.parts),
+        )
+        outcomes = run_parts(_fit_part, args)
+        summaries = []
+        for part_summaries, stopped in outcomes:
+            summaries.extend(part_summaries)
+            self._part_stopped.update(stopped)
+        return summaries
+
     # A cycle's steps are the engine's, called through the trainer (a hook point, as TorchRL's
     # trainers offer: wrap or replace one here and the loop uses it).
     def _check_finite_rollout(self, rollout: TensorDictBase) -> None:
@@ -318,11 +378,36 @@ class VarianceTrainer:
             run.cycle, run.wall_time = self.cycle, self.wall_time
 
     # ---- a pack's directory ---------------------------------------------------------------
-    def _check_pack_dirs(self):
-        """Each seed's directory as a single run's, then the pack's checkpoint (the resume state)."""
+    def _check_parts(self) -> None:
+        """A pack resumes in the parts it was checkpointed in (each part's checkpoint holds
+        its own seeds): another ``processes`` is refused, naming the one it had."""
+        expected = {pack_checkpoint(seeds, self.job_seeds) for seeds in self.parts}
+        found = pack_checkpoints(self.job_dir)
+        foreign = [path for path in found if path not in expected]
+        if foreign:
+            fits = [
+                n
+                for n in range(1, len(self.job_seeds) + 1)
+                if set(found)
+                <= {
+                    pack_checkpoint(seeds, self.job_seeds)
+                    for seeds in pack_parts(self.job_seeds, n)
+                }
+            ]
+            hint = f"processes={' or '.join(map(str, fits))}" if fits else "the processes it had"
+            raise ConfigError(
+                f"the pack in {self.job_dir} was checkpointed in other parts than "
+                f"processes={self.cfg.processes} makes ({', '.join(found)}): resume it with "
+                f"{hint}, as it was trained"
+            )
+
+    def _check_pack_dirs(self, seeds):
+        """Each seed's directory as a single run's, then the pack's checkpoint (the resume
+        state) of ``seeds`` (the job's, or one part's)."""
         cfg = self.cfg
         resume = bool(cfg.resume)
-        pack_path = self.job_dir / PACK_CHECKPOINT
+        pack_file = pack_checkpoint(seeds, self.job_seeds)
+        pack_path = self.job_dir / pack_file
         if has_record(self.job_dir):
             raise ConfigError(
                 f"{self.job_dir} holds a single run ({CONFIG}, {SUMMARY} or {CHECKPOINT}), "
@@ -330,7 +415,7 @@ class VarianceTrainer:
                 "directory"
             )
         states = []
-        for seed in self.seeds:
+        for seed in seeds:
             seed_cfg = dataclasses.replace(cfg, seed=seed)
             config = OmegaConf.to_container(OmegaConf.structured(seed_cfg), enum_to_str=True)
             run_dir = seed_run_dir(self.job_dir, seed)
@@ -343,20 +428,20 @@ class VarianceTrainer:
                 # Every seed's record is complete (committed records keep no checkpoints):
                 # the pack is complete, as a single run without its checkpoint is.
                 return "complete", None, states
-            if resume and not any(has_record(seed_run_dir(self.job_dir, s)) for s in self.seeds):
+            if resume and not any(has_record(seed_run_dir(self.job_dir, s)) for s in seeds):
                 raise ConfigError(
-                    f"resume=true, but {self.job_dir} holds no pack ({PACK_CHECKPOINT}, the "
+                    f"resume=true, but {self.job_dir} holds no pack ({pack_file}, the "
                     "seeds' records): nothing to resume; check the path, or drop resume"
                 )
             if any(s.status != "fresh" for s in states):
                 raise ConfigError(
                     f"{self.job_dir} holds seeds' checkpoints but no pack checkpoint "
-                    f"({PACK_CHECKPOINT}): the pack cannot be resumed exactly; start it elsewhere"
+                    f"({pack_file}): the pack cannot be resumed exactly; start it elsewhere"
                 )
             return "fresh", None, states
         if not resume:
             raise ConfigError(
-                f"{self.job_dir} already holds a pack ({PACK_CHECKPOINT}): pass resume=true to "
+                f"{self.job_dir} already holds a pack ({pack_file}): pass resume=true to "
                 "continue it, or choose another directory"
             )
         try:
@@ -377,13 +462,21 @@ class VarianceTrainer:
             )
         finished = all(
             saved["stopped"] is not None or is_complete(seed_run_dir(self.job_dir, s))
-            for s, saved in zip(self.seeds, state["members"], strict=True)
+            for s, saved in zip(seeds, state["members"], strict=True)
         )
         if int(state["cycle"]) >= int(cfg.cycles) and finished:
             return "complete", state, states
         # (A pack killed after its last checkpoint, before every seed's summary, resumes at
         # its end: the seeds' checkpoints and summaries are written then.)
         return "resume", state, states
+
+
+def _fit_part(cfg, job_dir: str, overrides, seeds) -> tuple[list[dict], dict[int, str]]:
+    """One part of a pack split over processes, in its process: its summaries and stopped seeds."""
+    trainer = VarianceTrainer(cfg, job_dir, overrides=overrides, part=seeds)
+    if trainer.status == "complete":
+        log.info("seeds %d-%d in %s are complete: skipped", seeds[0], seeds[-1], job_dir)
+    return trainer.fit(), trainer.stopped_seeds
 
 
 class PPOTrainer(VarianceTrainer):

@@ -85,10 +85,25 @@ def test_each_stage_becomes_one_multirun_per_variant(tmp_path):
     assert "seed=range(1020,1030)" in disjoint["rnd"]
 
 
+def test_a_plans_processes_split_its_packs_where_they_have_two_seeds_per_process(tmp_path):
+    plan = _plan(tmp_path, PLAN.replace("budget: 60\n", "budget: 60\nprocesses: 2\n"))
+    evad = {s.variant: s for s in plan.sweeps("screening")}["evad"].overrides
+    assert evad[-4:] == ("seed=100", "seeds=10", "processes=2", "env.num_threads=1")
+    rnd = {s.variant: s for s in plan.sweeps("screening")}["rnd"].overrides
+    assert not any(o.startswith("processes=") for o in rnd)  # single runs: joblib's two
+    # Seeds for fewer than two per process: one process, physics on 2 threads.
+    small = _plan(tmp_path, PLAN.replace("budget: 60\n", "budget: 60\nprocesses: 6\n"))
+    evad = {s.variant: s for s in small.sweeps("screening")}["evad"].overrides
+    assert evad[-2:] == ("seeds=10", "env.num_threads=2")
+    assert not any(o.startswith("processes=") for o in evad)
+    assert _plan(tmp_path).processes == 1
+
+
 @pytest.mark.parametrize(
     "edit, message",
     [
         (("budget: 60", "budget: 0"), "budget must be"),
+        (("budget: 60\n", "budget: 60\nprocesses: 0\n"), "processes must be"),
         (("grid: [0.06, 0.3, 1.0]", "grid: [0.06, -0.3]"), "negative"),
         (("    grid_key: variant.c_int\n", ""), "needs both grid_key and grid"),
         (("count: 20", "count: 0"), "seeds.count >= 1"),

@@ -20,8 +20,10 @@ A study (spec section 13) is fixed before its first run: ``PLAN.md`` says why an
 
 :meth:`StudyPlan.sweeps` turns a stage into Hydra multirun commands, one sweep directory
 per variant under ``<runs>/<stage>/``: a packed variant as one pack job of ``count`` seeds
-per grid value (``seed=<first> seeds=<count>``, physics on 2 threads), an unpacked one as
-``count`` single-run jobs two at a time (joblib).
+per grid value (``seed=<first> seeds=<count>``, physics on 2 threads; with the plan's
+``processes: P``, P > 1, the pack split over P processes of one physics thread each where
+``count >= 2P``: the same numbers), an unpacked one as ``count`` single-run jobs two at a
+time (joblib).
 """
 
 from __future__ import annotations
@@ -92,6 +94,7 @@ class StudyPlan:
     variants: dict
     stages: dict
     directory: pathlib.Path | None = None  # the plan file's: a stage's selection is relative to it
+    processes: int = 1  # a pack job's processes (processes=P), where it has >= 2P seeds
 
     @classmethod
     def load(cls, path) -> StudyPlan:
@@ -106,6 +109,9 @@ class StudyPlan:
         budget = raw["budget"]
         if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
             raise PlanError(f"{path}: budget must be a number of cycles >= 1, got {budget!r}")
+        processes = raw.get("processes", 1)
+        if isinstance(processes, bool) or not isinstance(processes, int) or processes < 1:
+            raise PlanError(f"{path}: processes must be an integer >= 1, got {processes!r}")
         variants = {}
         for name, v in raw["variants"].items():
             grid = tuple(float(x) for x in v.get("grid", ()))
@@ -157,6 +163,7 @@ class StudyPlan:
             variants,
             raw["stages"],
             path.resolve().parent,
+            processes,
         )
 
     def selection_path(self, stage: str) -> pathlib.Path | None:
@@ -197,7 +204,11 @@ class StudyPlan:
                     values = (selected[v.name],)
                 overrides.append(f"{v.grid_key}={','.join(_fmt(x) for x in values)}")
             if v.packed and count > 1:
-                overrides += [f"seed={start}", f"seeds={count}", "env.num_threads=2"]
+                overrides += [f"seed={start}", f"seeds={count}"]
+                if self.processes > 1 and count >= 2 * self.processes:
+                    overrides += [f"processes={self.processes}", "env.num_threads=1"]
+                else:
+                    overrides.append("env.num_threads=2")
             else:
                 overrides += [
                     f"seed=range({start},{start + count})",

@@ -2,8 +2,9 @@
 # in PLAN.md beside this file. examples/run_study.py reads it; nothing here may change once
 # the first run started.
 name: "No local optimum: does any signal hurt on PandaReachDense? (10 seeds, part 1's coefficients)"
-code_commit: 6c9ca9247f0f8497621a35c9fcee329542f50c6a # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 257c9e8bf6fa81a27cc8d016164e7ab3225b1922 # the code every stage runs (a clean checkout of it: git worktree)
 budget: 60                # cycles of ppo=fast (122,880 frames), as the committed Reach study
+processes: 2              # each pack job as 2 processes of one physics thread (the same numbers)
 common:
   - env=panda_reach       # PandaReachDense
   - ppo=fast

@@ -2,8 +2,9 @@
 # what each stage runs. examples/run_study.py reads it; nothing here may change once the
 # first run started.
 name: "The thesis' Table 1 as run: seed noise and pseudo-replication (PandaReachDense, PandaPushDense)"
-code_commit: 66db91fe7a0a704d7d7888e3387d4c370aef2f6b # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 257c9e8bf6fa81a27cc8d016164e7ab3225b1922 # the code every stage runs (a clean checkout of it: git worktree)
 budget: 60                # cycles of ppo=angorapy (368,640 frames per run)
+processes: 2              # each pack job as 2 processes of one physics thread (the same numbers)
 common:
   - ppo=angorapy          # the thesis' PPO (spec section 7)
   - form=thesis_as_run    # the thesis code's form: the variance term never reaches the gradient

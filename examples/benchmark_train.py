@@ -183,6 +183,13 @@ def pack_costs(
         f"{k * frames / per_cycle / floor:.2f} of it per training cycle, "
         f"{statistics.median(fps[k]) / floor:.2f} over whole fits"
     )
+    if k in split:  # the same copies on the same cores: P processes of part_threads each
+        per_cycle = statistics.median(split_cycle[k])
+        print(
+            f"  seeds={k} in {processes} processes reaches {k * frames / per_cycle / floor:.2f} "
+            f"of it per training cycle, {statistics.median(split_fps[k]) / floor:.2f} over "
+            "whole fits"
+        )
     per_cycle = cycle[k][-1]
     print(
         f"  seconds per cycle of seeds={k}, last round ({per_cycle:.3f}; physics summed over threads):"

@@ -10,6 +10,8 @@ import json
 import logging
 import operator
 import os
+import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -20,9 +22,10 @@ import pytest
 import torch
 
 from tests.test_trainer import ROOT, SMALL, comparable, make_cfg, same_numbers, same_summary
+from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.records.files import load_checkpoint
 from torchrl_varcur.records.metrics import read_metrics
-from torchrl_varcur.trainers import ConfigError, VarianceTrainer
+from torchrl_varcur.trainers import ConfigError, NonFiniteError, VarianceTrainer
 from torchrl_varcur.trainers.engines import seed_run_dir
 from torchrl_varcur.trainers.processes import PartError, pack_parts, run_parts
 
@@ -37,14 +40,86 @@ def test_parts_are_numpys_array_split_of_the_seeds(seeds, processes):
         pack_parts(range(3), 4)
 
 
-def test_run_parts_returns_in_order_and_raises_a_failed_parts_error_after_the_others():
+class Unrebuildable(Exception):
+    """Pickles, but its __init__ takes other arguments than its args: unpickling fails."""
+
+    def __init__(self, a, b):
+        super().__init__(f"{a} and {b}")
+
+
+def part_task(kind: str, path: str) -> str:
+    """For the runner's tests: sleep then write ``path``, or raise at once."""
+    if kind == "slow":
+        time.sleep(2)
+        pathlib.Path(path).write_text("done")
+        return "slow"
+    if kind == "unrebuildable":
+        raise Unrebuildable(1, 2)
+    raise ZeroDivisionError("on purpose")
+
+
+def flood(seconds: float) -> None:
+    """For the interrupt test: log large records for ``seconds``."""
+    end = time.time() + seconds
+    while time.time() < end:
+        logging.getLogger("flood").warning("x" * 100_000)
+
+
+def test_run_parts_returns_in_order_and_raises_a_failed_parts_error_after_the_others(tmp_path):
     assert run_parts(operator.add, [(1, 2), (3, 4), (5, 6)]) == [3, 7, 11]
+    done = tmp_path / "slow.txt"
     with pytest.raises(ZeroDivisionError) as info:
-        run_parts(operator.truediv, [(1, 2), (1, 0), (3, 4)])
+        run_parts(part_task, [("slow", str(done)), ("raise", ""), ("slow", str(tmp_path / "b"))])
     assert any("raised in part 1 of 3" in note for note in getattr(info.value, "__notes__", []))
+    assert done.read_text() == "done"  # the others finished before the error was raised
+    # An exception that cannot be rebuilt in the caller arrives as its text.
+    with pytest.raises(RuntimeError, match="Unrebuildable: 1 and 2"):
+        run_parts(part_task, [("unrebuildable", ""), ("slow", str(tmp_path / "c"))])
+    assert (tmp_path / "c").read_text() == "done"
     # A part that ends without a result (its process exits) is named, with its exit code.
     with pytest.raises(PartError, match="part 1 of 2 .* exit code 3"):
         run_parts(eval, [("1 + 1",), ("__import__('os')._exit(3)",)])
+
+
+def _script(body: str) -> list[str]:
+    return [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT)!r})\n{body}"]
+
+
+def test_an_interrupted_caller_stops_its_parts_even_while_they_log(tmp_path):
+    body = (
+        "import logging, os, signal, threading\n"
+        "from tests.test_processes import flood\n"
+        "from torchrl_varcur.trainers.processes import run_parts\n"
+        "logging.basicConfig(stream=open(os.devnull, 'w'))\n"
+        "threading.Timer(6, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+        "try:\n"
+        "    run_parts(flood, [(120,), (120,)])\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+    )
+    out = subprocess.run(_script(body), capture_output=True, text=True, timeout=90)
+    assert "interrupted" in out.stdout, out.stderr[-2000:]
+
+
+def test_a_schedulers_signal_to_the_whole_group_is_the_callers_alone(tmp_path):
+    # Slurm's --signal reaches every process of the step: the server and the parts ignore
+    # it, the caller's handler runs, and the parts' results arrive.
+    body = (
+        "import os, signal, threading, time\n"
+        "from torchrl_varcur.trainers.processes import run_parts\n"
+        "got = []\n"
+        "signal.signal(signal.SIGUSR2, lambda *a: got.append(1))\n"
+        "threading.Timer(7, lambda: os.killpg(os.getpgid(0), signal.SIGUSR2)).start()\n"
+        "result = run_parts(time.sleep, [(12,), (12,)])\n"
+        "from multiprocessing import forkserver\n"
+        "server = forkserver._forkserver._forkserver_pid\n"
+        "print(result, got, os.waitpid(server, os.WNOHANG) == (0, 0), flush=True)\n"
+    )
+    out = subprocess.run(
+        _script(body), capture_output=True, text=True, timeout=120, start_new_session=True
+    )
+    # ... and the parts' server is still running (a dead server misreports its parts).
+    assert out.stdout.strip() == "[None, None] [1] True", (out.stdout, out.stderr[-2000:])
 
 
 def test_a_parts_log_records_reach_the_callers_handlers(caplog):
@@ -80,6 +155,30 @@ def _same_runs(job_a, job_b, seeds):
                 assert torch.equal(x, y)
 
 
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.add(child)
+            todo.append(child)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
 def test_a_pack_in_two_processes_is_the_pack_in_one_bitwise(tmp_path):
     overrides = ["variant=evad", "seed=3", "seeds=5", "cycles=3"]
     one = VarianceTrainer(make_cfg(*overrides), tmp_path / "one")
@@ -105,6 +204,22 @@ def test_a_pack_in_two_processes_is_the_pack_in_one_bitwise(tmp_path):
         VarianceTrainer(make_cfg(*overrides, "resume=true"), tmp_path / "two")
     with pytest.raises(ConfigError, match="resume it with processes=1"):
         VarianceTrainer(make_cfg(*overrides, "processes=2", "resume=true"), tmp_path / "one")
+    # A part that left nothing (killed, or failed while building, before its first record)
+    # starts afresh beside the others' records, and gives the same runs.
+    job = tmp_path / "two"
+    for seed in (6, 7):
+        shutil.rmtree(seed_run_dir(job, seed))
+    (job / "checkpoints" / "pack-6-7.pt").unlink()
+    # The analysis lists that part's seeds as failed runs of the job, not as nothing.
+    runs = collect_runs(job)[0].set_index("seed")
+    assert runs.loc[[6, 7], "status"].tolist() == ["failed", "failed"]
+    assert runs.loc[[3, 4, 5], "status"].tolist() == ["complete"] * 3
+    again = VarianceTrainer(make_cfg(*overrides, "processes=2", "resume=true"), job)
+    assert again.part_resume == [True, False] and again.run_state.status == "resume"
+    assert [s["seed"] for s in again.fit()] == [3, 4, 5, 6, 7]
+    _same_runs(tmp_path / "one", job, range(3, 8))
+    with pytest.raises(AttributeError, match="split over processes"):
+        again.runs  # noqa: B018 (the parent holds no runs: its parts did)
 
 
 def test_killed_split_pack_stops_every_part_and_resumes_as_uninterrupted(tmp_path):
@@ -124,16 +239,52 @@ def test_killed_split_pack_stops_every_part_and_resumes_as_uninterrupted(tmp_pat
     deadline = time.time() + 180
     while not first.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
+    started = _descendants(proc.pid)  # its forkserver, the parts, the resource tracker
     os.kill(proc.pid, signal.SIGKILL)  # the caller only: its parts must stop with it
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the job finished before it could be killed"
-    time.sleep(8)  # far longer than the parts' remaining cycles, had they trained on
+    assert len(started) >= 3
+    deadline = time.time() + 30
+    while any(_alive(p) for p in started) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in started), "a part (or its server) outlived the job"
     assert not any((seed_run_dir(job, s) / "summary.json").exists() for s in range(2, 6))
     assert 1 <= load_checkpoint(first)["cycle"] < 6
     resumed = VarianceTrainer(make_cfg(*overrides, "processes=2", "resume=true"), job)
     assert resumed.run_state.status == "resume"
     resumed.fit()
     _same_runs(tmp_path / "ref", job, range(2, 6))
+
+
+def test_stopped_seeds_of_a_split_pack_fail_it_now_and_on_every_rerun(tmp_path):
+    # Every seed stops at its first update (lr 1e38): each part stops all of its own, the
+    # job fails as a pack in one process does, naming every seed.
+    cfg = ["seed=0", "seeds=4", "processes=2", "ppo.lr=1e38"]
+    pack = VarianceTrainer(make_cfg(*cfg), tmp_path / "nan")
+    with pytest.raises(NonFiniteError, match="every seed of the pack"):
+        pack.fit()
+    assert sorted(pack.stopped_seeds) == [0, 1, 2, 3]
+    # A complete split pack with one stopped seed (its records edited to say so): a re-run
+    # finds it complete and still names the seed, and a part that resumes beside it
+    # returns only the finished seeds' summaries.
+    job = tmp_path / "edited"
+    VarianceTrainer(make_cfg("seed=0", "seeds=4", "processes=2"), job).fit()
+    why = "cycle 1: non-finite loss term 'loss_critic' (edited)"
+    part = job / "checkpoints" / "pack-0-1.pt"
+    state = load_checkpoint(part)
+    state["members"][1]["stopped"] = why
+    torch.save(state, part)
+    summary_path = seed_run_dir(job, 1) / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary_path.write_text(json.dumps({**summary, "complete": False, "stopped": why}))
+    again = VarianceTrainer(make_cfg("seed=0", "seeds=4", "processes=2", "resume=true"), job)
+    assert again.run_state.status == "complete" and again.stopped_seeds == {1: why}
+    for s in (2, 3):  # the other part killed after its last checkpoint, before its files
+        (seed_run_dir(job, s) / "summary.json").unlink()
+    mixed = VarianceTrainer(make_cfg("seed=0", "seeds=4", "processes=2", "resume=true"), job)
+    assert mixed.run_state.status == "resume"
+    assert [s["seed"] for s in mixed.fit()] == [0, 2, 3]
+    assert mixed.stopped_seeds == {1: why}
 
 
 def test_impossible_splits_are_refused_before_any_work(tmp_path):

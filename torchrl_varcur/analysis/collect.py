@@ -36,7 +36,9 @@ from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.records.run_dir import (
     CONFIG,
     DERIVED_KEYS,
+    PACK_SEED_DIR,
     number_changing_config,
+    pack_seed_dirs,
     read_error,
     read_record_config,
     read_summary,
@@ -199,6 +201,31 @@ def _per_seed(row: dict, seeds) -> list[dict]:
     return [dict(row, seed=first + k) for k in range(seeds)]
 
 
+def _unrecorded_seeds(sweep_dir: pathlib.Path, rows: list[dict]) -> list[dict]:
+    """Failed rows for the seeds of a pack's job that wrote no record while others of its
+    seeds did (a part of a pack split over processes that died before its first record):
+    each seed's record names the job's seeds (``pack.seeds``), so none is silently dropped."""
+    recorded = {r["run_dir"] for r in rows}
+    out = []
+    for job_dir in sorted({d.parent for d in map(pathlib.Path, recorded)}):
+        seed_dirs = pack_seed_dirs(sweep_dir / job_dir)
+        if not seed_dirs:
+            continue
+        try:
+            record = read_record_config(seed_dirs[0])
+        except Exception:  # listed as corrupt already
+            continue
+        seeds = ((record or {}).get("pack") or {}).get("seeds") or []
+        described = _describe(seed_dirs[0], record)
+        error = read_error(sweep_dir / job_dir) or "no record: its part of the pack never started"
+        for seed in seeds:
+            run_dir = str(job_dir / PACK_SEED_DIR.format(seed))
+            if run_dir not in recorded:
+                row = dict(described, seed=seed, run_dir=run_dir, status="failed", error=error)
+                out.append(row)
+    return out
+
+
 def _sweeps(sweep_dir: pathlib.Path) -> list[pathlib.Path]:
     """The Hydra sweeps in ``sweep_dir``: itself, or each directory below it holding a
     ``multirun.yaml`` (a study's parts, merged); deepest first."""
@@ -272,6 +299,7 @@ def collect_runs(sweep_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
         if (run_dir / "metrics.csv").is_file():
             for m in read_metrics(run_dir / "metrics.csv"):
                 curves.append({"run_dir": row["run_dir"], "seed": row["seed"], **m})
+    rows.extend(_unrecorded_seeds(sweep_dir, rows))
     for sweep, job in ((s, j) for s in sweeps for j in expected_jobs(s) or []):
         if (sweep, job) not in seen:
             row = {

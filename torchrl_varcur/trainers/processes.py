@@ -32,6 +32,8 @@ import logging
 import logging.handlers
 import multiprocessing
 import os
+import pickle
+import queue
 import signal
 import threading
 import traceback
@@ -59,11 +61,28 @@ def pack_parts(seeds: Sequence[int], processes: int) -> list[list[int]]:
     return parts
 
 
+#: A scheduler's requeue signals: the caller's to handle, never a part's or the server's.
+SCHEDULER_SIGNALS = tuple(getattr(signal, n) for n in ("SIGUSR1", "SIGUSR2") if hasattr(signal, n))
+
+
 def _context():
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(PRELOAD)
+        # The server starts with the scheduler's signals blocked, and so do the parts it
+        # forks: Slurm's --signal reaches every process of the step, and a server killed by
+        # one would report its parts dead while they train on. Blocked, not ignored, here:
+        # one that arrives meanwhile reaches the caller once the mask is restored.
+        main = threading.current_thread() is threading.main_thread()
+        if main and SCHEDULER_SIGNALS:
+            from multiprocessing import forkserver  # Unix only
+
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, SCHEDULER_SIGNALS)
+            try:
+                forkserver.ensure_running()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
     return ctx
 
 
@@ -82,11 +101,17 @@ def _stop_with_caller(caller) -> None:
     threading.Thread(target=watch, name="caller-watch", daemon=True).start()
 
 
+def _exit_on_term(signum, frame) -> None:
+    # SIGTERM (the caller stopping its parts, or gone): leave through SystemExit, so that the
+    # log queue's feeder thread flushes whole records and atomic writes finish or roll back.
+    raise SystemExit(128 + signum)
+
+
 def _part_main(function, args, results, caller, log_queue, level) -> None:
+    for signum in SCHEDULER_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_term)
     _stop_with_caller(caller)
-    for name in ("SIGUSR1", "SIGUSR2"):
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_IGN)
     root = logging.getLogger()
     root.handlers[:] = [logging.handlers.QueueHandler(log_queue)]
     root.setLevel(level)
@@ -96,11 +121,42 @@ def _part_main(function, args, results, caller, log_queue, level) -> None:
         text = "".join(traceback.format_exception(type(err), err, err.__traceback__))
         outcome = ("error", err, text)
     try:
-        results.send(outcome)  # pickled first: nothing is sent if that fails
-    except Exception as err:  # a result or an exception that does not pickle: its text
+        # What the caller will unpickle: an exception that pickles but cannot be rebuilt
+        # (an __init__ of other arguments) would fail there, so the round trip is tried here.
+        payload = pickle.dumps(outcome)
+        pickle.loads(payload)
+    except Exception as err:  # a result or an exception that does not travel: its text
         what = outcome[1] if outcome[0] == "error" else err
         text = outcome[2] if outcome[0] == "error" else ""
-        results.send(("error", RuntimeError(f"{type(what).__name__}: {what}"), text))
+        payload = pickle.dumps(("error", RuntimeError(f"{type(what).__name__}: {what}"), text))
+    results.send_bytes(payload)
+
+
+class _LogRelay:
+    """The parts' log records, handled by the caller's loggers (``logging``'s multiprocessing
+    recipe) on a daemon thread that :meth:`stop` leaves behind if a part died mid-record."""
+
+    def __init__(self, log_queue):
+        self.queue = log_queue
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="part-logs", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                record = self.queue.get(timeout=0.1)
+            except queue.Empty:
+                if self.done.is_set():
+                    return
+                continue
+            except (EOFError, OSError, ValueError):  # the queue closed, or a torn record
+                return
+            logging.getLogger(record.name).handle(record)
+
+    def stop(self, timeout: float) -> None:
+        self.done.set()
+        self.thread.join(timeout)
 
 
 class PartError(RuntimeError):
@@ -113,19 +169,19 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
 
     If a part raised, its exception is raised (the first failed part's, in order; its
     traceback text as a note), after every other part has finished: their results are
-    lost to the caller but not their side effects (the runs they recorded). A part that
-    dies without a result raises :class:`PartError` naming its exit code. If the caller is
-    interrupted (an exception, ``KeyboardInterrupt``, ``SystemExit``), the parts still
-    running are terminated before it propagates.
+    lost to the caller but not their side effects (the runs they recorded). An exception
+    that cannot travel between processes arrives as a ``RuntimeError`` with its text. A part
+    that dies without a result raises :class:`PartError` naming its exit code. If the caller
+    is interrupted (an exception, ``KeyboardInterrupt``, ``SystemExit``), the parts still
+    running get ``SIGTERM`` (they leave through ``SystemExit``) and are waited for before it
+    propagates; the parts' log records are handled by the caller's loggers as they come.
     """
     ctx = _context()
     log_queue = ctx.Queue()
-    listener = logging.handlers.QueueListener(
-        log_queue, *logging.getLogger().handlers, respect_handler_level=True
-    )
     level = logging.getLogger().getEffectiveLevel()
     procs, pipes, lifelines = [], [], []
-    listener.start()
+    relay = _LogRelay(log_queue)
+    finished = False
     try:
         for args in args_per_part:
             receive, send = ctx.Pipe(duplex=False)
@@ -141,6 +197,7 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
             pipes.append(receive)
             lifelines.append(lifeline)
         outcomes = _gather(procs, pipes)
+        finished = True
     except BaseException:
         for proc in procs:
             if proc.is_alive():
@@ -151,9 +208,11 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
     finally:
         for lifeline in lifelines:
             lifeline.close()
-        listener.stop()
+        # Every part has ended: the queue holds what they logged, drained here (a part
+        # terminated mid-record may have torn one: the relay is then left behind).
+        relay.stop(timeout=10.0 if finished else 2.0)
         log_queue.close()
-        log_queue.join_thread()
+        log_queue.cancel_join_thread()
     for k, outcome in enumerate(outcomes):
         if outcome is None:
             raise PartError(
@@ -175,9 +234,15 @@ def _gather(procs, pipes) -> list:
         for conn in wait(list(open_pipes.values())):
             k = next(i for i, c in open_pipes.items() if c is conn)
             try:
-                outcomes[k] = conn.recv()
+                outcomes[k] = pickle.loads(conn.recv_bytes())
             except EOFError:  # the process ended without sending
                 pass
+            except Exception as err:  # a torn or unreadable result: named, not raised here
+                outcomes[k] = (
+                    "error",
+                    PartError(f"part {k}'s result could not be read: {err}"),
+                    "",
+                )
             conn.close()
             del open_pipes[k]
     for proc in procs:

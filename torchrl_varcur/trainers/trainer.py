@@ -104,12 +104,24 @@ class VarianceTrainer:
         self.engine = None
         if cfg.processes > 1 and part is None:  # the parts train in their own processes
             self._check_parts()
-            found = [self._check_pack_dirs(seeds)[0] for seeds in self.parts]
-            done = all(status == "complete" for status in found)
-            self.status, self.state = ("complete" if done else "resume"), None
-            if all(status == "fresh" for status in found):
+            # A part that holds nothing yet (killed, or failed while building, before its
+            # first record) starts afresh when another part of the job holds something.
+            holds = [self._part_holds(seeds) for seeds in self.parts]
+            self.part_resume = [bool(cfg.resume) and (h or not any(holds)) for h in holds]
+            found = [
+                self._check_pack_dirs(seeds, resume)
+                for seeds, resume in zip(self.parts, self.part_resume, strict=True)
+            ]
+            statuses = [status for status, _, _ in found]
+            self.status, self.state = "resume", None
+            if all(status == "complete" for status in statuses):
+                self.status = "complete"
+            elif all(status == "fresh" for status in statuses):
                 self.status = "fresh"
             self._part_stopped = {}
+            for seeds, (status, state, _) in zip(self.parts, found, strict=True):
+                if status == "complete":
+                    self._part_stopped.update(self._saved_stops(seeds, state))
         elif cfg.seeds == 1:
             found = run_state or check_run_dir(self.job_dir, self.config_dict(), bool(cfg.resume))
             self.status, self.state = found.status, found.checkpoint
@@ -127,13 +139,10 @@ class VarianceTrainer:
     # ---- what it holds ------------------------------------------------------------------
     @property
     def runs(self):
-        """Each seed's :class:`~torchrl_varcur.trainers.run.SeedRun`, in seed order."""
+        """Each seed's :class:`~torchrl_varcur.trainers.run.SeedRun`, in seed order (none in
+        a trainer whose pack is split over processes: its parts hold them)."""
         if self.engine is None:
-            raise AttributeError(
-                f"a pack split over processes (processes={self.cfg.processes}) trains its "
-                "seeds in them: read their records (run_dirs), or build the trainer of one "
-                "part (part=...)"
-            )
+            return self.__getattr__("runs")  # the split pack's error
         return self.engine.runs
 
     @property
@@ -186,6 +195,7 @@ class VarianceTrainer:
     #: The trainer's own attributes; any other is its one seed's run's, then its engine's.
     _OWN = frozenset({"cfg", "spec", "job_dir", "seeds", "status", "state", "engine"})
     _OWN |= {"cycle", "wall_time", "job_seeds", "parts", "overrides_given", "_part_stopped"}
+    _OWN |= {"part_resume"}
 
     def _owner(self, name: str):
         # Where an attribute the trainer does not hold itself lives: one seed's run, then the
@@ -209,6 +219,12 @@ class VarianceTrainer:
 
     def __getattr__(self, name: str):
         owner = self._owner(name)
+        if owner is None and self.__dict__.get("engine") is None and "parts" in self.__dict__:
+            raise AttributeError(
+                f"{name!r}: a pack split over processes (processes={self.cfg.processes}) "
+                "trains its seeds in them, and this trainer holds none: read their records "
+                "(run_dirs), or build the trainer of one part (part=...)"
+            )
         if owner is None:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
         return getattr(owner, name)
@@ -255,7 +271,7 @@ class VarianceTrainer:
         if self.status == "complete":
             log.info("%s is complete: nothing to train", self.job_dir)
             summaries = [read_summary(r.run_dir) for r in self.runs]
-            summaries = [s for s in summaries if s is not None]
+            summaries = [s for s in summaries if s is not None and s.get("complete")]
             return summaries if self.packed else summaries[0]
         try:
             summaries = self._fit()
@@ -331,7 +347,11 @@ class VarianceTrainer:
 
     def _fit_parts(self) -> list[dict]:
         """Each part of the pack trained in its own process; the finished seeds' summaries."""
-        args = [(self.cfg, str(self.job_dir), self.overrides_given, seeds) for seeds in self.parts]
+        args = [
+            (dataclasses.replace(self.cfg, resume=resume), str(self.job_dir), self.overrides_given)
+            + (seeds,)
+            for seeds, resume in zip(self.parts, self.part_resume, strict=True)
+        ]
         log.info(
             "training %d seeds in %d processes: %s",
             len(self.job_seeds),
@@ -343,6 +363,8 @@ class VarianceTrainer:
         for part_summaries, stopped in outcomes:
             summaries.extend(part_summaries)
             self._part_stopped.update(stopped)
+        if not summaries:
+            raise NonFiniteError(f"every seed of the pack in {self.job_dir} stopped")
         return summaries
 
     # A cycle's steps are the engine's, called through the trainer (a hook point, as TorchRL's
@@ -378,6 +400,23 @@ class VarianceTrainer:
             run.cycle, run.wall_time = self.cycle, self.wall_time
 
     # ---- a pack's directory ---------------------------------------------------------------
+    def _part_holds(self, seeds) -> bool:
+        """Whether the job directory holds anything of the part of ``seeds``: its checkpoint
+        or a seed's record."""
+        if (self.job_dir / pack_checkpoint(seeds, self.job_seeds)).is_file():
+            return True
+        return any(has_record(seed_run_dir(self.job_dir, s)) for s in seeds)
+
+    def _saved_stops(self, seeds, state) -> dict[int, str]:
+        """The stopped seeds of a complete part (seed -> why): from its checkpoint, else from
+        the seeds' summaries (records kept without checkpoints)."""
+        if state is not None and "members" in state:
+            saved = [m["stopped"] for m in state["members"]]
+        else:
+            summaries = [read_summary(seed_run_dir(self.job_dir, s)) or {} for s in seeds]
+            saved = [summary.get("stopped") for summary in summaries]
+        return {s: why for s, why in zip(seeds, saved, strict=True) if why is not None}
+
     def _check_parts(self) -> None:
         """A pack resumes in the parts it was checkpointed in (each part's checkpoint holds
         its own seeds): another ``processes`` is refused, naming the one it had."""
@@ -401,11 +440,11 @@ class VarianceTrainer:
                 f"{hint}, as it was trained"
             )
 
-    def _check_pack_dirs(self, seeds):
+    def _check_pack_dirs(self, seeds, resume=None):
         """Each seed's directory as a single run's, then the pack's checkpoint (the resume
-        state) of ``seeds`` (the job's, or one part's)."""
+        state) of ``seeds`` (the job's, or one part's); ``resume`` defaults to the config's."""
         cfg = self.cfg
-        resume = bool(cfg.resume)
+        resume = bool(cfg.resume) if resume is None else resume
         pack_file = pack_checkpoint(seeds, self.job_seeds)
         pack_path = self.job_dir / pack_file
         if has_record(self.job_dir):
@@ -476,7 +515,14 @@ def _fit_part(cfg, job_dir: str, overrides, seeds) -> tuple[list[dict], dict[int
     trainer = VarianceTrainer(cfg, job_dir, overrides=overrides, part=seeds)
     if trainer.status == "complete":
         log.info("seeds %d-%d in %s are complete: skipped", seeds[0], seeds[-1], job_dir)
-    return trainer.fit(), trainer.stopped_seeds
+    try:
+        return trainer.fit(), trainer.stopped_seeds
+    except NonFiniteError:
+        if trainer.live:
+            raise
+        # Every seed of this part stopped, each recorded: the job goes on with the other
+        # parts, and fails (as a pack in one process would) through its stopped seeds.
+        return [], trainer.stopped_seeds
 
 
 class PPOTrainer(VarianceTrainer):

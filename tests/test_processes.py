@@ -197,13 +197,21 @@ def test_a_pack_in_two_processes_is_the_pack_in_one_bitwise(tmp_path):
         assert record == (seed_run_dir(tmp_path / "one", seed) / "config.yaml").read_text().replace(
             "processes: 1", "processes: 2"
         )
-    # A re-run finds it complete; another split is refused, naming the split it had.
+    # A re-run finds it complete.
     again = VarianceTrainer(make_cfg(*overrides, "processes=2", "resume=true"), tmp_path / "two")
     assert again.run_state.status == "complete" and len(again.fit()) == 5
-    with pytest.raises(ConfigError, match="resume it with processes=2"):
-        VarianceTrainer(make_cfg(*overrides, "resume=true"), tmp_path / "two")
-    with pytest.raises(ConfigError, match="resume it with processes=1"):
-        VarianceTrainer(make_cfg(*overrides, "processes=2", "resume=true"), tmp_path / "one")
+    # A complete pack is complete in any split: a sweep re-run with another processes skips it.
+    for job, processes in ((tmp_path / "one", 2), (tmp_path / "two", 1)):
+        done = VarianceTrainer(make_cfg(*overrides, f"processes={processes}", "resume=true"), job)
+        assert done.run_state.status == "complete" and len(done.fit()) == 5
+    # An unfinished one resumes only in its own split, named in the refusal.
+    for job, other, had in ((tmp_path / "two", 1, 2), (tmp_path / "one", 2, 1)):
+        path = seed_run_dir(job, 7) / "summary.json"
+        summary = path.read_text()
+        path.unlink()
+        with pytest.raises(ConfigError, match=f"resume it with processes={had}"):
+            VarianceTrainer(make_cfg(*overrides, f"processes={other}", "resume=true"), job)
+        path.write_text(summary)
     # A part that left nothing (killed, or failed while building, before its first record)
     # starts afresh beside the others' records, and gives the same runs.
     job = tmp_path / "two"

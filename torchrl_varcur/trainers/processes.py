@@ -21,7 +21,9 @@ scheduler's requeue signals are the caller's to handle: it stops its parts, whos
 checkpoints stay) and stops (``SIGTERM``) when the caller is gone, killed or not: it
 watches a pipe only the caller writes to.
 
-The caller's main module must be importable without side effects (the ``if __name__ ==
+The server starts once per calling process: the parts see the environment variables it
+had then, not the caller's at each start. The caller's main module must be importable
+without side effects (the ``if __name__ ==
 "__main__":`` idiom, as ``examples/train.py`` has): ``spawn`` and ``forkserver`` import it in
 each part's process.
 """

@@ -347,10 +347,19 @@ class VarianceTrainer:
 
     def _fit_parts(self) -> list[dict]:
         """Each part of the pack trained in its own process; the finished seeds' summaries."""
+        if self.status == "complete":
+            log.info("%s is complete: nothing to train", self.job_dir)
+            summaries = [read_summary(d) for d in self.run_dirs.values()]
+            return [s for s in summaries if s is not None and s.get("complete")]
+        # One progress bar (the first part's): the parts share the terminal.
         args = [
-            (dataclasses.replace(self.cfg, resume=resume), str(self.job_dir), self.overrides_given)
-            + (seeds,)
-            for seeds, resume in zip(self.parts, self.part_resume, strict=True)
+            (
+                dataclasses.replace(self.cfg, resume=resume, progress=self.cfg.progress and k == 0),
+                str(self.job_dir),
+                self.overrides_given,
+                seeds,
+            )
+            for k, (seeds, resume) in enumerate(zip(self.parts, self.part_resume, strict=True))
         ]
         log.info(
             "training %d seeds in %d processes: %s",
@@ -419,7 +428,11 @@ class VarianceTrainer:
 
     def _check_parts(self) -> None:
         """A pack resumes in the parts it was checkpointed in (each part's checkpoint holds
-        its own seeds): another ``processes`` is refused, naming the one it had."""
+        its own seeds): another ``processes`` is refused, naming the one it had; a pack whose
+        every seed is complete is complete in any split (a sweep re-run with another
+        ``processes`` skips it)."""
+        if all(is_complete(seed_run_dir(self.job_dir, s)) for s in self.job_seeds):
+            return
         expected = {pack_checkpoint(seeds, self.job_seeds) for seeds in self.parts}
         found = pack_checkpoints(self.job_dir)
         foreign = [path for path in found if path not in expected]

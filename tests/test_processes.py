@@ -59,10 +59,12 @@ def part_task(kind: str, path: str) -> str:
 
 
 def flood(seconds: float) -> None:
-    """For the interrupt test: log large records for ``seconds``."""
+    """For the interrupt test: log large records for ``seconds``, 100 a second (at most
+    10 MB/s a part: a loaded caller keeps up, so that none piles up in memory)."""
     end = time.time() + seconds
     while time.time() < end:
         logging.getLogger("flood").warning("x" * 100_000)
+        time.sleep(0.01)
 
 
 def test_run_parts_returns_in_order_and_raises_a_failed_parts_error_after_the_others(tmp_path):

@@ -26,6 +26,7 @@ named in its label, so the statistics never pool two configurations as one:
 from __future__ import annotations
 
 import pathlib
+import re
 
 import pandas as pd
 from omegaconf import OmegaConf
@@ -38,6 +39,7 @@ from torchrl_varcur.records.run_dir import (
     DERIVED_KEYS,
     PACK_SEED_DIR,
     number_changing_config,
+    pack_checkpoints,
     pack_seed_dirs,
     read_error,
     read_record_config,
@@ -207,7 +209,13 @@ def _unrecorded_seeds(sweep_dir: pathlib.Path, rows: list[dict]) -> list[dict]:
     each seed's record names the job's seeds (``pack.seeds``), so none is silently dropped."""
     recorded = {r["run_dir"] for r in rows}
     out = []
-    for job_dir in sorted({d.parent for d in map(pathlib.Path, recorded)}):
+    packed = [d for d in map(pathlib.Path, recorded) if re.fullmatch(r"seed=\d+", d.name)]
+    for job_dir in sorted({d.parent for d in packed}):
+        # The pack's own job directory (Hydra's record of the job, or a pack checkpoint),
+        # not a directory where some seeds' runs were copied.
+        is_job = (sweep_dir / job_dir / ".hydra" / "config.yaml").is_file()
+        if not (is_job or pack_checkpoints(sweep_dir / job_dir)):
+            continue
         seed_dirs = pack_seed_dirs(sweep_dir / job_dir)
         if not seed_dirs:
             continue

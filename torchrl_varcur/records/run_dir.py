@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import re
 import traceback
 
 from omegaconf import OmegaConf
@@ -86,8 +87,12 @@ def has_record(run_dir) -> bool:
 def pack_seed_dirs(job_dir) -> list[pathlib.Path]:
     """The seeds' run directories of a pack in ``job_dir`` that hold a record, by seed."""
     job_dir = pathlib.Path(job_dir)
-    found = [d for d in job_dir.glob(PACK_SEED_DIR.format("*")) if has_record(d)]
-    return sorted(found, key=lambda d: int(d.name.partition("=")[2] or 0))
+    found = [
+        d
+        for d in job_dir.glob(PACK_SEED_DIR.format("*"))
+        if re.fullmatch(r"seed=\d+", d.name) and has_record(d)  # not a sweep's seed=2,... job
+    ]
+    return sorted(found, key=lambda d: int(d.name.partition("=")[2]))
 
 
 def pack_checkpoint(seeds, job_seeds) -> str:

@@ -89,11 +89,20 @@ def _script(body: str) -> list[str]:
 
 def test_an_interrupted_caller_stops_its_parts_even_while_they_log(tmp_path):
     body = (
-        "import logging, os, signal, threading\n"
+        "import logging, os, signal, threading, time\n"
         "from tests.test_processes import flood\n"
         "from torchrl_varcur.trainers.processes import run_parts\n"
         "logging.basicConfig(stream=open(os.devnull, 'w'))\n"
-        "threading.Timer(6, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+        "logging_ = threading.Event()\n"
+        "class Seen(logging.Handler):\n"
+        "    def emit(self, record):\n"
+        "        logging_.set()\n"
+        "logging.getLogger('flood').addHandler(Seen())\n"
+        "def interrupt():\n"  # once the parts are logging, mid-stream
+        "    logging_.wait(120)\n"
+        "    time.sleep(2)\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "threading.Thread(target=interrupt, daemon=True).start()\n"
         "try:\n"
         "    run_parts(flood, [(120,), (120,)])\n"
         "except KeyboardInterrupt:\n"
@@ -115,13 +124,15 @@ def test_a_schedulers_signal_to_the_whole_group_is_the_callers_alone(tmp_path):
         "result = run_parts(time.sleep, [(12,), (12,)])\n"
         "from multiprocessing import forkserver\n"
         "server = forkserver._forkserver._forkserver_pid\n"
-        "print(result, got, os.waitpid(server, os.WNOHANG) == (0, 0), flush=True)\n"
+        "blocked = signal.SIGUSR2 in signal.pthread_sigmask(signal.SIG_BLOCK, [])\n"
+        "print(result, got, os.waitpid(server, os.WNOHANG) == (0, 0), blocked, flush=True)\n"
     )
     out = subprocess.run(
         _script(body), capture_output=True, text=True, timeout=120, start_new_session=True
     )
     # ... and the parts' server is still running (a dead server misreports its parts).
-    assert out.stdout.strip() == "[None, None] [1] True", (out.stdout, out.stderr[-2000:])
+    # (and the caller's own mask is as it was: the signal was its main thread's to take).
+    assert out.stdout.strip() == "[None, None] [1] True False", (out.stdout, out.stderr[-2000:])
 
 
 def test_a_parts_log_records_reach_the_callers_handlers(caplog):
@@ -289,6 +300,9 @@ def test_stopped_seeds_of_a_split_pack_fail_it_now_and_on_every_rerun(tmp_path):
     summary_path.write_text(json.dumps({**summary, "complete": False, "stopped": why}))
     again = VarianceTrainer(make_cfg("seed=0", "seeds=4", "processes=2", "resume=true"), job)
     assert again.run_state.status == "complete" and again.stopped_seeds == {1: why}
+    # Complete in any split, its stopped seed counted as finished: one process skips it too.
+    alone = VarianceTrainer(make_cfg("seed=0", "seeds=4", "resume=true"), job)
+    assert alone.run_state.status == "complete"
     for s in (2, 3):  # the other part killed after its last checkpoint, before its files
         (seed_run_dir(job, s) / "summary.json").unlink()
     mixed = VarianceTrainer(make_cfg("seed=0", "seeds=4", "processes=2", "resume=true"), job)

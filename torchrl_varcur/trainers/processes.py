@@ -135,8 +135,10 @@ def _part_main(function, args, results, caller, log_queue, level) -> None:
 
 
 class _LogRelay:
-    """The parts' log records, handled by the caller's loggers (``logging``'s multiprocessing
-    recipe) on a daemon thread that :meth:`stop` leaves behind if a part died mid-record."""
+    """One part's log records, handled by the caller's loggers (``logging``'s multiprocessing
+    recipe) on a daemon thread that :meth:`stop` leaves behind if its part died mid-record.
+    Each part has its own queue: a part killed while writing one (holding the queue's lock,
+    or halfway through a record) can tear only its own stream, not stall the others'."""
 
     def __init__(self, log_queue):
         self.queue = log_queue
@@ -154,7 +156,14 @@ class _LogRelay:
                 continue
             except (EOFError, OSError, ValueError):  # the queue closed, or a torn record
                 return
-            logging.getLogger(record.name).handle(record)
+            except Exception:  # a record that cannot be rebuilt here: skip it, go on
+                continue
+            try:
+                logger = logging.getLogger(record.name)
+                if logger.isEnabledFor(record.levelno):
+                    logger.handle(record)
+            except Exception:  # a failing handler loses this record, not the relay
+                continue
 
     def stop(self, timeout: float) -> None:
         self.done.set()
@@ -179,15 +188,17 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
     propagates; the parts' log records are handled by the caller's loggers as they come.
     """
     ctx = _context()
-    log_queue = ctx.Queue()
     level = logging.getLogger().getEffectiveLevel()
-    procs, pipes, lifelines = [], [], []
-    relay = _LogRelay(log_queue)
+    procs, pipes, lifelines, queues, relays = [], [], [], [], []
     finished = False
     try:
         for args in args_per_part:
             receive, send = ctx.Pipe(duplex=False)
             watched, lifeline = ctx.Pipe(duplex=False)
+            lifelines.append(lifeline)  # before the start: an interrupted start is covered
+            log_queue = ctx.Queue()
+            queues.append(log_queue)
+            relays.append(_LogRelay(log_queue))
             proc = ctx.Process(
                 target=_part_main,
                 args=(function, tuple(args), send, watched, log_queue, level),
@@ -197,7 +208,6 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
             watched.close()  # the child's end: EOF there once this process has gone
             procs.append(proc)
             pipes.append(receive)
-            lifelines.append(lifeline)
         outcomes = _gather(procs, pipes)
         finished = True
     except BaseException:
@@ -205,16 +215,17 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
             if proc.is_alive():
                 proc.terminate()
         for proc in procs:
-            proc.join()
+            _join(proc)
         raise
     finally:
         for lifeline in lifelines:
             lifeline.close()
-        # Every part has ended: the queue holds what they logged, drained here (a part
-        # terminated mid-record may have torn one: the relay is then left behind).
-        relay.stop(timeout=10.0 if finished else 2.0)
-        log_queue.close()
-        log_queue.cancel_join_thread()
+        # Every part has ended: the queues hold what they logged, drained here (a part
+        # terminated mid-record may have torn its own: that relay is then left behind).
+        for relay in relays:
+            relay.stop(timeout=10.0 if finished else 2.0)
+        for log_queue in queues:
+            log_queue.close()
     for k, outcome in enumerate(outcomes):
         if outcome is None:
             raise PartError(
@@ -248,8 +259,21 @@ def _gather(procs, pipes) -> list:
             conn.close()
             del open_pipes[k]
     for proc in procs:
-        proc.join()
+        _join(proc)
     return outcomes
+
+
+def _join(proc, grace: float = 60.0) -> None:
+    # A part whose result arrived (or whose pipe closed) exits on its own; one that does not
+    # within ``grace`` seconds (stuck flushing its log queue, say) is terminated, then killed.
+    proc.join(grace)
+    if proc.exitcode is None:
+        log.warning("part process %d did not exit: terminating it", proc.pid)
+        proc.terminate()
+        proc.join(10.0)
+    if proc.exitcode is None:
+        proc.kill()
+        proc.join()
 
 
 __all__ = ["PRELOAD", "PartError", "pack_parts", "run_parts"]

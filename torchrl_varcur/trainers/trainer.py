@@ -431,7 +431,7 @@ class VarianceTrainer:
         its own seeds): another ``processes`` is refused, naming the one it had; a pack whose
         every seed is complete is complete in any split (a sweep re-run with another
         ``processes`` skips it)."""
-        if all(is_complete(seed_run_dir(self.job_dir, s)) for s in self.job_seeds):
+        if all(_finished(seed_run_dir(self.job_dir, s)) for s in self.job_seeds):
             return
         expected = {pack_checkpoint(seeds, self.job_seeds) for seeds in self.parts}
         found = pack_checkpoints(self.job_dir)
@@ -476,9 +476,10 @@ class VarianceTrainer:
             found = check_run_dir(run_dir, config, resume and has_record(run_dir))
             states.append(RunDirState(found.status))  # the pack's checkpoint is the state
         if not pack_path.is_file():
-            if resume and all(s.status == "complete" for s in states):
-                # Every seed's record is complete (committed records keep no checkpoints):
-                # the pack is complete, as a single run without its checkpoint is.
+            if resume and all(_finished(seed_run_dir(self.job_dir, s)) for s in seeds):
+                # Every seed's record is complete or says it stopped (committed records, or
+                # another split's, keep no checkpoint of this pack): the pack is complete,
+                # as a single run without its checkpoint is.
                 return "complete", None, states
             if resume and not any(has_record(seed_run_dir(self.job_dir, s)) for s in seeds):
                 raise ConfigError(
@@ -521,6 +522,16 @@ class VarianceTrainer:
         # (A pack killed after its last checkpoint, before every seed's summary, resumes at
         # its end: the seeds' checkpoints and summaries are written then.)
         return "resume", state, states
+
+
+def _finished(run_dir) -> bool:
+    """A seed whose run trained to its end, or stopped (its summary says why)."""
+    if is_complete(run_dir):
+        return True
+    try:
+        return bool((read_summary(run_dir) or {}).get("stopped"))
+    except Exception:  # a corrupt summary: not finished (check_run_dir names it)
+        return False
 
 
 def _fit_part(cfg, job_dir: str, overrides, seeds) -> tuple[list[dict], dict[int, str]]:

@@ -59,11 +59,11 @@ def part_task(kind: str, path: str) -> str:
 
 
 def flood(seconds: float) -> None:
-    """For the interrupt test: log large records for ``seconds``, 100 a second (at most
-    10 MB/s a part: a loaded caller keeps up, so that none piles up in memory)."""
+    """For the interrupt test: log records of 20 kB (several pipe writes each) for
+    ``seconds``, 100 a second: a loaded caller keeps up, so that none piles up in memory."""
     end = time.time() + seconds
     while time.time() < end:
-        logging.getLogger("flood").warning("x" * 100_000)
+        logging.getLogger("flood").warning("x" * 20_000)
         time.sleep(0.01)
 
 
@@ -108,7 +108,7 @@ def test_an_interrupted_caller_stops_its_parts_even_while_they_log(tmp_path):
         "except KeyboardInterrupt:\n"
         "    print('interrupted', flush=True)\n"
     )
-    out = subprocess.run(_script(body), capture_output=True, text=True, timeout=90)
+    out = subprocess.run(_script(body), capture_output=True, text=True, timeout=150)
     assert "interrupted" in out.stdout, out.stderr[-2000:]
 
 

@@ -38,6 +38,7 @@ import pickle
 import queue
 import signal
 import threading
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import wait
@@ -214,8 +215,7 @@ def run_parts(function: Callable, args_per_part: Sequence[tuple]) -> list:
         for proc in procs:
             if proc.is_alive():
                 proc.terminate()
-        for proc in procs:
-            _join(proc)
+        _join(procs, grace=15.0)  # SIGTERM'd: they finish a write and leave
         raise
     finally:
         for lifeline in lifelines:
@@ -258,22 +258,24 @@ def _gather(procs, pipes) -> list:
                 )
             conn.close()
             del open_pipes[k]
-    for proc in procs:
-        _join(proc)
+    _join(procs, grace=60.0)
     return outcomes
 
 
-def _join(proc, grace: float = 60.0) -> None:
-    # A part whose result arrived (or whose pipe closed) exits on its own; one that does not
-    # within ``grace`` seconds (stuck flushing its log queue, say) is terminated, then killed.
-    proc.join(grace)
-    if proc.exitcode is None:
-        log.warning("part process %d did not exit: terminating it", proc.pid)
-        proc.terminate()
-        proc.join(10.0)
-    if proc.exitcode is None:
-        proc.kill()
-        proc.join()
+def _join(procs, grace: float) -> None:
+    # Parts whose results arrived (or whose pipes closed) exit on their own; those that do
+    # not within ``grace`` seconds, together (stuck flushing a log queue, say), are
+    # terminated, and those still there 10 s later killed.
+    for timeout, stop in ((grace, "terminate"), (10.0, "kill"), (None, None)):
+        deadline = None if timeout is None else time.monotonic() + timeout
+        for proc in procs:
+            proc.join(None if deadline is None else max(0.0, deadline - time.monotonic()))
+        left = [proc for proc in procs if proc.exitcode is None]
+        if not left:
+            return
+        for proc in left:
+            log.warning("part process %d did not exit: %s", proc.pid, stop)
+            getattr(proc, stop)()
 
 
 __all__ = ["PRELOAD", "PartError", "pack_parts", "run_parts"]

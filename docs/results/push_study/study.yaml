@@ -1,7 +1,7 @@
 # The Push plateau (issue 22, part 1), pre-registered in PLAN.md beside this file: what each
 # stage runs. examples/run_study.py reads it; nothing here may change once the first run started.
 name: "The Push plateau: can any signal leave it? (PandaPushDense)"
-code_commit: f34a0f8dce92860cd100d72149d2ae5970a9e808 # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 42f2117c13b1e3f7323cf14341ca772d91063bc0 # the code every stage runs (a clean checkout of it: git worktree)
 budget: 600               # cycles of ppo=fast (1,228,800 frames per run)
 processes: 2              # each pack job as 2 processes of one physics thread (the same numbers)
 common:

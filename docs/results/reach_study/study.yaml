@@ -2,7 +2,7 @@
 # in PLAN.md beside this file. examples/run_study.py reads it; nothing here may change once
 # the first run started.
 name: "No local optimum: does any signal hurt on PandaReachDense? (10 seeds, part 1's coefficients)"
-code_commit: f34a0f8dce92860cd100d72149d2ae5970a9e808 # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 42f2117c13b1e3f7323cf14341ca772d91063bc0 # the code every stage runs (a clean checkout of it: git worktree)
 budget: 60                # cycles of ppo=fast (122,880 frames), as the committed Reach study
 processes: 2              # each pack job as 2 processes of one physics thread (the same numbers)
 common:

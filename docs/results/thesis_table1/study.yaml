@@ -2,7 +2,7 @@
 # what each stage runs. examples/run_study.py reads it; nothing here may change once the
 # first run started.
 name: "The thesis' Table 1 as run: seed noise and pseudo-replication (PandaReachDense, PandaPushDense)"
-code_commit: f34a0f8dce92860cd100d72149d2ae5970a9e808 # the code every stage runs (a clean checkout of it: git worktree)
+code_commit: 42f2117c13b1e3f7323cf14341ca772d91063bc0 # the code every stage runs (a clean checkout of it: git worktree)
 budget: 60                # cycles of ppo=angorapy (368,640 frames per run)
 processes: 2              # each pack job as 2 processes of one physics thread (the same numbers)
 common:

@@ -87,33 +87,38 @@ def _script(body: str) -> list[str]:
     return [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT)!r})\n{body}"]
 
 
-# Slow: it passes alone and in this file here, but on the fresh-clone CI run beside a
-# training job it failed twice (the caller's output empty, the parts' records on stderr);
-# not understood yet, so it is kept out of CI until it is (run it with -m slow).
-@pytest.mark.slow
 def test_an_interrupted_caller_stops_its_parts_even_while_they_log(tmp_path):
+    # The caller's root handler writes to /dev/null (force: absl's first log, on importing
+    # dm_control, installs a stderr handler that a plain basicConfig would keep, and 4 MB/s
+    # of relayed records would then go through the captured stderr pipe). The caller prints
+    # where it got to, so that a failure says which step did not happen.
     body = (
-        "import logging, os, signal, threading, time\n"
+        "import logging, os, signal, threading, time, traceback\n"
         "from tests.test_processes import flood\n"
         "from torchrl_varcur.trainers.processes import run_parts\n"
-        "logging.basicConfig(stream=open(os.devnull, 'w'))\n"
+        "logging.basicConfig(stream=open(os.devnull, 'w'), force=True)\n"
+        "t0 = time.monotonic()\n"
         "logging_ = threading.Event()\n"
         "class Seen(logging.Handler):\n"
         "    def emit(self, record):\n"
         "        logging_.set()\n"
         "logging.getLogger('flood').addHandler(Seen())\n"
         "def interrupt():\n"  # once the parts are logging, mid-stream
-        "    logging_.wait(120)\n"
+        "    seen = logging_.wait(120)\n"
+        "    print(f'records seen: {seen} at {time.monotonic() - t0:.1f} s', flush=True)\n"
         "    time.sleep(2)\n"
         "    os.kill(os.getpid(), signal.SIGINT)\n"
         "threading.Thread(target=interrupt, daemon=True).start()\n"
         "try:\n"
         "    run_parts(flood, [(120,), (120,)])\n"
+        "    print('returned without an interrupt', flush=True)\n"
         "except KeyboardInterrupt:\n"
-        "    print('interrupted', flush=True)\n"
+        "    print(f'interrupted, stopped at {time.monotonic() - t0:.1f} s', flush=True)\n"
+        "except BaseException:\n"
+        "    traceback.print_exc(file=sys.stdout)\n"
     )
     out = subprocess.run(_script(body), capture_output=True, text=True, timeout=150)
-    assert "interrupted" in out.stdout, out.stderr[-2000:]
+    assert "interrupted" in out.stdout, (out.returncode, out.stdout, out.stderr[-2000:])
 
 
 def test_a_schedulers_signal_to_the_whole_group_is_the_callers_alone(tmp_path):

@@ -176,11 +176,8 @@ class VarianceTrainer:
         """The seeds that stopped (seed -> why), in this attempt or one before it."""
         if self.engine is None:  # a pack split over processes: its parts said
             return dict(sorted(self._part_stopped.items()))
-        if self.status == "complete" and self.state is not None and "members" in self.state:
-            saved = [m["stopped"] for m in self.state["members"]]
-        else:
-            saved = [r.stopped for r in self.runs]
-        return {s: why for s, why in zip(self.seeds, saved, strict=True) if why is not None}
+        state = self.state if self.status == "complete" else None
+        return _stops(self.seeds, state, lambda: [r.stopped for r in self.runs])
 
     @property
     def overrides(self) -> list[str] | None:
@@ -419,12 +416,13 @@ class VarianceTrainer:
     def _saved_stops(self, seeds, state) -> dict[int, str]:
         """The stopped seeds of a complete part (seed -> why): from its checkpoint, else from
         the seeds' summaries (records kept without checkpoints)."""
-        if state is not None and "members" in state:
-            saved = [m["stopped"] for m in state["members"]]
-        else:
-            summaries = [read_summary(seed_run_dir(self.job_dir, s)) or {} for s in seeds]
-            saved = [summary.get("stopped") for summary in summaries]
-        return {s: why for s, why in zip(seeds, saved, strict=True) if why is not None}
+        return _stops(
+            seeds,
+            state,
+            lambda: [
+                (read_summary(seed_run_dir(self.job_dir, s)) or {}).get("stopped") for s in seeds
+            ],
+        )
 
     def _check_parts(self) -> None:
         """A pack resumes in the parts it was checkpointed in (each part's checkpoint holds
@@ -522,6 +520,16 @@ class VarianceTrainer:
         # (A pack killed after its last checkpoint, before every seed's summary, resumes at
         # its end: the seeds' checkpoints and summaries are written then.)
         return "resume", state, states
+
+
+def _stops(seeds, state, saved_otherwise) -> dict[int, str]:
+    """The stopped ``seeds`` (seed -> why): from a pack checkpoint's members where ``state``
+    has them, else from ``saved_otherwise()`` (one reason or None per seed)."""
+    if state is not None and "members" in state:
+        saved = [member["stopped"] for member in state["members"]]
+    else:
+        saved = saved_otherwise()
+    return {s: why for s, why in zip(seeds, saved, strict=True) if why is not None}
 
 
 def _finished(run_dir) -> bool:

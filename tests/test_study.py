@@ -13,6 +13,7 @@ from torchrl_varcur.analysis.study import (
     paired_mcnemar,
     select_coefficients,
     signal_places,
+    solved_differences,
     solved_fractions,
     survival,
 )
@@ -208,3 +209,51 @@ def test_the_budget_is_the_shortest_length_whose_classes_hold_to_twice_it():
     assert table.loc[120, "changed_class"] == 0 and table.loc[120, "stable"]
     assert table.loc[240, "trapped_to_solved"] == 1 and table.loc[240, "stable"]
     assert not stable_budget(classes, max_changes=0).set_index("budget").loc[240, "stable"]
+
+
+def _wilson(k, n, z=1.959963984540054):
+    """Wilson's score interval, written out."""
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
+def test_how_sure_newcombes_interval_and_the_fewest_solved_runs_a_test_could_detect():
+    ref = [1, 1, 1, 1] + [0] * 16  # original 4/20
+    done = _runs(
+        {
+            ("original", None): ref,
+            ("tv", 0.06): [1] * 5 + [0] * 15,  # 5/20
+            ("ev", 0.06): [1] * 20,  # 20/20
+            ("evad", 0.06): [0] * 10,  # 0/10: another n
+        }
+    )
+    table = solved_differences(done).set_index("variant")
+    assert list(table.index) == ["ev", "evad", "tv"]
+    # Newcombe's hybrid score interval of p1 - p2 from the two Wilson intervals (Newcombe
+    # 1998, method 10), by hand.
+    for variant, k, n in (("tv", 5, 20), ("ev", 20, 20), ("evad", 0, 10)):
+        (l1, u1), (l2, u2) = _wilson(k, n), _wilson(4, 20)
+        p1, p2 = k / n, 4 / 20
+        low = p1 - p2 - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2)
+        high = p1 - p2 + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
+        row = table.loc[variant]
+        assert row.difference == pytest.approx(p1 - p2)
+        assert (row.diff_ci_low, row.diff_ci_high) == pytest.approx((low, high), rel=1e-9)
+    # The fewest solved runs (of the variant's n) whose two-sided Fisher p against 4/20
+    # would pass Holm's strictest threshold, alpha / 3 here: defined by scipy's test.
+    threshold = 0.05 / 3
+    for variant, n in (("tv", 20), ("evad", 10)):
+        x = int(table.loc[variant, "detectable_solved"])
+        assert sps.fisher_exact([[x, n - x], [4, 16]])[1] < threshold
+        assert sps.fisher_exact([[x - 1, n - x + 1], [4, 16]])[1] >= threshold
+        assert x > 4 * n / 20
+    assert table.loc["tv", "detectable_solved"] == table.loc["ev", "detectable_solved"]
+    # A hand case: 0/10 against 10/10, two-sided p = 2 / C(20, 10); nothing smaller exists,
+    # so with a threshold below it no count out of 10 can be detected (NaN).
+    assert sps.fisher_exact([[10, 0], [0, 10]])[1] == pytest.approx(2 / math.comb(20, 10))
+    tiny = _runs({("original", None): [0] * 10, ("tv", 0.06): [1] * 10})
+    assert solved_differences(tiny, alpha=1e-6).detectable_solved.isna().all()
+    assert solved_differences(tiny).detectable_solved.iloc[0] == 5  # p(5/10 vs 0/10) = 0.033
+    assert sps.fisher_exact([[5, 5], [0, 10]])[1] < 0.05 <= sps.fisher_exact([[4, 6], [0, 10]])[1]

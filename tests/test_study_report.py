@@ -7,6 +7,7 @@ import pathlib
 
 import pytest
 import yaml
+from scipy import stats as sps
 
 from torchrl_varcur.analysis.study_report import study_report
 
@@ -108,7 +109,14 @@ def test_the_report_confirms_on_fresh_seeds_and_says_so(records, tmp_path):
     headline = tables["headline"]
     assert list(headline.variant) == ["original", "tv (c3=0.3)"]
     assert list(headline["screening solved"]) == ["0/4", "3/4"]
+    diff = tables["differences"].set_index("variant").loc["tv[variance_coeff=0.3]"]
+    assert diff.difference == pytest.approx(0.7)
+    assert headline["solved - original [95% CI]"].iloc[1].startswith("+0.70 [")
+    # The fewest of 10 that Fisher's test tells from original's 1/10 (one variant: alpha).
+    need = min(x for x in range(11) if sps.fisher_exact([[x, 10 - x], [1, 9]])[1] < 0.05)
+    assert diff.detectable_solved == need
     text = (tmp_path / "report.md").read_text()
+    assert f"at least {need} of 10 runs" in text
     assert "Plain PPO (original) solved 1 of 10 confirmation runs" in text
     assert "Solved significantly more often than original" in text
     assert "tv (c3=0.3) (8/10" in text

@@ -24,10 +24,11 @@ import math
 
 import numpy as np
 import pandas as pd
+from scipy import stats as sps
 from statsmodels.duration.survfunc import SurvfuncRight, survdiff
 from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
-from statsmodels.stats.proportion import proportion_confint
+from statsmodels.stats.proportion import confint_proportions_2indep, proportion_confint
 
 from torchrl_varcur.analysis.outcomes import MAJORITY
 
@@ -216,6 +217,57 @@ def solved_fractions(done: pd.DataFrame, stage: str, alpha: float = 0.05) -> pd.
                 "ci_high": float(high),
             }
         )
+    return pd.DataFrame(rows)
+
+
+def _detectable(n: int, k_ref: int, n_ref: int, threshold: float) -> float:
+    """The fewest solved runs of ``n`` above ``k_ref / n_ref`` whose two-sided Fisher p
+    against ``k_ref`` of ``n_ref`` is below ``threshold``; NaN if no count is."""
+    for x in range(n + 1):
+        if x * n_ref > k_ref * n and sps.fisher_exact([[x, n - x], [k_ref, n_ref - k_ref]])[1] < (
+            threshold
+        ):
+            return float(x)
+    return math.nan
+
+
+def solved_differences(
+    done: pd.DataFrame, reference: str = REFERENCE, alpha: float = 0.05
+) -> pd.DataFrame:
+    """How sure the solved counts are, per env and variant against ``reference``: the
+    difference in solved fraction with Newcombe's hybrid score ``1 - alpha`` interval
+    (statsmodels' ``confint_proportions_2indep``, ``method="newcomb"``), and
+    ``detectable_solved``, the fewest solved runs (of the variant's) that Fisher's exact
+    test against ``reference``'s count would reject at Holm's strictest threshold, ``alpha``
+    over the number of variants compared (NaN if none would): a smaller improvement than
+    that cannot be told from chance with these runs."""
+    rows = []
+    for env, d in done.groupby("env", sort=True):
+        ref = d[d.variant == reference]
+        others = d[d.variant != reference]
+        if not len(ref) or not len(others):
+            continue
+        k_ref, n_ref = int(solved(ref).sum()), len(ref)
+        threshold = alpha / others.variant.nunique()
+        for variant, v in others.groupby("variant", sort=True):
+            k, n = int(solved(v).sum()), len(v)
+            low, high = confint_proportions_2indep(
+                k, n, k_ref, n_ref, method="newcomb", compare="diff", alpha=alpha
+            )
+            rows.append(
+                {
+                    "env": env,
+                    "variant": variant,
+                    "runs": n,
+                    "solved": k,
+                    "reference_runs": n_ref,
+                    "reference_solved": k_ref,
+                    "difference": k / n - k_ref / n_ref,
+                    "diff_ci_low": float(low),
+                    "diff_ci_high": float(high),
+                    "detectable_solved": _detectable(n, k_ref, n_ref, threshold),
+                }
+            )
     return pd.DataFrame(rows)
 
 

@@ -33,6 +33,7 @@ from torchrl_varcur.analysis.study import (  # noqa: E402
     paired_mcnemar,
     select_coefficients,
     signal_places,
+    solved_differences,
     solved_fractions,
     strength,
     survival,
@@ -90,6 +91,7 @@ def study_tables(records, budget: int) -> dict[str, pd.DataFrame]:
     )
     tables["outcomes"] = outcome_table(done, REFERENCE)
     tables["mcnemar"] = paired_mcnemar(done)
+    tables["differences"] = solved_differences(done)
     tables["iqm"] = iqm_table(done, "final_eval_success")
     tables["improvement"] = improvement_table(done, "final_eval_success", REFERENCE)
     budget_frames = int(done.frames.max()) if len(done) else 0
@@ -117,6 +119,7 @@ def headline_table(tables: dict, done: pd.DataFrame) -> pd.DataFrame:
     lr = tables["logrank"].set_index("variant") if len(tables["logrank"]) else None
     iqm = tables["iqm"].set_index("variant")
     pi = tables["improvement"].set_index("variant") if len(tables["improvement"]) else None
+    diff = tables["differences"].set_index("variant") if len(tables["differences"]) else None
     screen = tables["solved"][tables["solved"].stage == "screening"].set_index("variant_name")
     for variant in out.index:
         o, name = out.loc[variant], done[done.variant == variant].variant_name.iloc[0]
@@ -127,6 +130,10 @@ def headline_table(tables: dict, done: pd.DataFrame) -> pd.DataFrame:
                 "screening solved": f"{int(s.solved)}/{int(s.runs)}" if s is not None else "",
                 "solved": f"{int(o.solved)}/{int(o.runs)}",
                 "trapped": f"{int(o.trapped)}/{int(o.runs)}" if "trapped" in o else "",
+                "solved - original [95% CI]": f"{diff.loc[variant, 'difference']:+.2f} "
+                f"[{diff.loc[variant, 'diff_ci_low']:+.2f}, {diff.loc[variant, 'diff_ci_high']:+.2f}]"
+                if diff is not None and variant in diff.index
+                else "",
                 "Fisher p (Holm)": o.fisher_p_holm,
                 "McNemar p (Holm)": mc.loc[variant, "mcnemar_p_holm"]
                 if mc is not None and variant in mc.index
@@ -198,6 +205,24 @@ def answer(tables: dict) -> list[str]:
             "Significantly fewer: "
             + ", ".join(f"{name(r.variant)} ({r.solved}/{r.runs})" for r in worse.itertuples())
             + "."
+        )
+    diff = tables["differences"]
+    if len(diff):
+        need = diff.detectable_solved.dropna()
+        runs = int(diff.runs.max())
+        parts.append(
+            "How sure (a description of the tests' reach, added after the plan, not a test): "
+            "the 95 % intervals (Newcombe) of the difference in solved fraction "
+            f"against original span {diff.diff_ci_low.min():+.2f} to "
+            f"{diff.diff_ci_high.max():+.2f}"
+            + (
+                f"; against original's {int(ref.solved)}/{int(ref.runs)}, a variant would have "
+                f"had to solve at least {int(need.min())} of {runs} runs for the test to tell it "
+                f"from chance (Fisher's exact test at Holm's strictest threshold, alpha / "
+                f"{len(others)})."
+                if len(need)
+                else "; with these runs no count could be told from chance."
+            )
         )
     parts.append(
         "Paired by seed (exact McNemar, Holm-adjusted): "
@@ -326,7 +351,8 @@ def study_report(records, out_dir, budget: int, title: str = "Study report") -> 
         (
             "p",
             "Confirmation runs only (seeds that screening never saw). Solved: final evaluation "
-            "success >= 0.5 over 32 episodes; trapped: final trapped rate >= 0.5. P(better): "
+            "success >= 0.5 over 32 episodes; trapped: final trapped rate >= 0.5. Solved - "
+            "original: the difference in solved fraction, Newcombe's 95% interval. P(better): "
             "rliable's probability of improvement on final success.",
         ),
         ("h2", "How fast: frames to solve"),
@@ -364,6 +390,10 @@ def study_report(records, out_dir, budget: int, title: str = "Study report") -> 
             ),
         ),
         ("details", ("Paired exact McNemar tests", "mcnemar.csv", tables["mcnemar"])),
+        (
+            "details",
+            ("Solved fraction against original", "differences.csv", tables["differences"]),
+        ),
         ("details", ("IQM of final success", "iqm.csv", tables["iqm"])),
         ("details", ("Probability of improvement", "improvement.csv", tables["improvement"])),
         ("details", ("Frames to solve per run", "frames_to_solve.csv", tables["frames_to_solve"])),

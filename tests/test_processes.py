@@ -11,6 +11,7 @@ import logging
 import operator
 import os
 import pathlib
+import re
 import shutil
 import signal
 import subprocess
@@ -113,12 +114,19 @@ def test_an_interrupted_caller_stops_its_parts_even_while_they_log(tmp_path):
         "    run_parts(flood, [(120,), (120,)])\n"
         "    print('returned without an interrupt', flush=True)\n"
         "except KeyboardInterrupt:\n"
-        "    print(f'interrupted, stopped at {time.monotonic() - t0:.1f} s', flush=True)\n"
+        "    print(f'interrupted, stopped at {time.monotonic() - t0:.0f} s', flush=True)\n"
         "except BaseException:\n"
         "    traceback.print_exc(file=sys.stdout)\n"
+        "import multiprocessing\n"
+        "print(f'parts left: {len(multiprocessing.active_children())}', flush=True)\n"
     )
     out = subprocess.run(_script(body), capture_output=True, text=True, timeout=150)
-    assert "interrupted" in out.stdout, (out.returncode, out.stdout, out.stderr[-2000:])
+    why = (out.returncode, out.stdout, out.stderr[-2000:])
+    assert "records seen: True" in out.stdout, why  # interrupted while the parts log
+    stopped = re.search(r"interrupted, stopped at (\d+) s", out.stdout)
+    assert stopped, why
+    # ... and stopped them: well before their 120 s of logging ended by itself.
+    assert int(stopped.group(1)) < 80 and "parts left: 0" in out.stdout, why
 
 
 def test_a_schedulers_signal_to_the_whole_group_is_the_callers_alone(tmp_path):

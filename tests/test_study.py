@@ -1,5 +1,6 @@
 """A study's statistics against hand computations: the selection rule, the paired exact
-McNemar test, Kaplan-Meier and the log-rank test, the signal by place, Wilson intervals."""
+McNemar test, Kaplan-Meier and the log-rank test, the signal by place, Wilson intervals,
+Newcombe's interval of a difference and the fewest solved runs Fisher's test detects."""
 
 import math
 
@@ -242,18 +243,24 @@ def test_how_sure_newcombes_interval_and_the_fewest_solved_runs_a_test_could_det
         assert row.difference == pytest.approx(p1 - p2)
         assert (row.diff_ci_low, row.diff_ci_high) == pytest.approx((low, high), rel=1e-9)
     # The fewest solved runs (of the variant's n) whose two-sided Fisher p against 4/20
-    # would pass Holm's strictest threshold, alpha / 3 here: defined by scipy's test.
-    threshold = 0.05 / 3
-    for variant, n in (("tv", 20), ("evad", 10)):
-        x = int(table.loc[variant, "detectable_solved"])
-        assert sps.fisher_exact([[x, n - x], [4, 16]])[1] < threshold
-        assert sps.fisher_exact([[x - 1, n - x + 1], [4, 16]])[1] >= threshold
-        assert x > 4 * n / 20
-    assert table.loc["tv", "detectable_solved"] == table.loc["ev", "detectable_solved"]
+    # passes Holm's first step (alpha / 3 here) and its last (alpha): defined by scipy's test.
+    for column, threshold in (("detectable_first", 0.05 / 3), ("detectable_last", 0.05)):
+        for variant, n in (("tv", 20), ("evad", 10)):
+            x = int(table.loc[variant, column])
+            assert sps.fisher_exact([[x, n - x], [4, 16]])[1] < threshold
+            assert sps.fisher_exact([[x - 1, n - x + 1], [4, 16]])[1] >= threshold
+            assert x > 4 * n / 20
+        assert table.loc["tv", column] == table.loc["ev", column]
+    assert table.loc["tv", "detectable_first"] > table.loc["tv", "detectable_last"]
     # A hand case: 0/10 against 10/10, two-sided p = 2 / C(20, 10); nothing smaller exists,
     # so with a threshold below it no count out of 10 can be detected (NaN).
     assert sps.fisher_exact([[10, 0], [0, 10]])[1] == pytest.approx(2 / math.comb(20, 10))
     tiny = _runs({("original", None): [0] * 10, ("tv", 0.06): [1] * 10})
-    assert solved_differences(tiny, alpha=1e-6).detectable_solved.isna().all()
-    assert solved_differences(tiny).detectable_solved.iloc[0] == 5  # p(5/10 vs 0/10) = 0.033
+    assert solved_differences(tiny, alpha=1e-6).detectable_first.isna().all()
+    assert solved_differences(tiny).detectable_first.iloc[0] == 5  # p(5/10 vs 0/10) = 0.033
     assert sps.fisher_exact([[5, 5], [0, 10]])[1] < 0.05 <= sps.fisher_exact([[4, 6], [0, 10]])[1]
+    # Original solved every run: nothing can be better; no original: nothing to compare.
+    full = _runs({("original", None): [1] * 10, ("tv", 0.06): [1] * 10})
+    assert solved_differences(full)[["detectable_first", "detectable_last"]].isna().all().all()
+    alone = solved_differences(_runs({("tv", 0.06): [1] * 10}))
+    assert alone.empty and "detectable_first" in alone.columns

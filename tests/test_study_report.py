@@ -111,14 +111,49 @@ def test_the_report_confirms_on_fresh_seeds_and_says_so(records, tmp_path):
     assert list(headline["screening solved"]) == ["0/4", "3/4"]
     diff = tables["differences"].set_index("variant").loc["tv[variance_coeff=0.3]"]
     assert diff.difference == pytest.approx(0.7)
-    assert headline["solved - original [95% CI]"].iloc[1].startswith("+0.70 [")
+    assert headline["solved - original [95% CI, unadjusted]"].iloc[1].startswith("+0.70 [")
     # The fewest of 10 that Fisher's test tells from original's 1/10 (one variant: alpha).
     need = min(x for x in range(11) if sps.fisher_exact([[x, 10 - x], [1, 9]])[1] < 0.05)
-    assert diff.detectable_solved == need
+    assert diff.detectable_first == diff.detectable_last == need
     text = (tmp_path / "report.md").read_text()
-    assert f"at least {need} of 10 runs" in text
+    assert f"with 10 runs a variant would have had to solve at least {need} of 10" in text
     assert "Plain PPO (original) solved 1 of 10 confirmation runs" in text
     assert "Solved significantly more often than original" in text
     assert "tv (c3=0.3) (8/10" in text
     for name in ("solved.png", "survival.png", "signal_places.png", "report.html"):
         assert (tmp_path / name).is_file(), name
+
+
+def test_the_reach_sentence_gives_each_run_count_its_own_fewest_detectable():
+    # original 4/20; tv ran 20 seeds, ev 19 (a stopped seed): each count is named with its own
+    # run count, from scipy's Fisher test at alpha / 2 and at alpha.
+    import pandas as pd
+
+    from torchrl_varcur.analysis.study import solved_differences
+    from torchrl_varcur.analysis.study_report import _reach
+
+    def runs(variant, solved, n):
+        return [
+            {"env": "D", "variant": variant, "seed": s, "final_eval_success": float(s < solved)}
+            for s in range(n)
+        ]
+
+    done = pd.DataFrame(runs("original", 4, 20) + runs("tv", 5, 20) + runs("ev", 5, 19))
+    diff = solved_differences(done)
+    ref = pd.Series({"solved": 4, "runs": 20})
+    (sentence,) = _reach(diff, ref)
+
+    def fewest(n, threshold):
+        return min(
+            x for x in range(n + 1) if sps.fisher_exact([[x, n - x], [4, 16]])[1] < threshold
+        )
+
+    for n in (19, 20):
+        assert (
+            f"with {n} runs a variant would have had to solve at least {fewest(n, 0.025)} of {n}"
+            in sentence
+        )
+        assert f"at least {fewest(n, 0.05)} even if every other variant" in sentence
+    assert sentence.startswith("Exploratory, added after the plan")
+    (full,) = _reach(diff, pd.Series({"solved": 20, "runs": 20}))
+    assert "original solved every run" in full

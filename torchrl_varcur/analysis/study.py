@@ -11,11 +11,14 @@ confirmed at, and the outcomes of runs that share seeds.
   log-rank test against ``original`` (statsmodels' ``SurvfuncRight`` and ``survdiff``),
   Holm-adjusted;
 * :func:`signal_places`: where the signal points, its mean at the decoy, at the goal and
-  elsewhere over training.
+  elsewhere over training;
+* :func:`solved_differences` (exploratory, added after the decoy study's plan): how far the
+  tests reach, the difference in solved fraction from ``original`` with its unadjusted
+  interval, and the fewest solved runs Fisher's test could tell from ``original``'s count.
 
-Fisher's exact test of solved counts, the IQM and the probability of improvement are the
-sweep analysis' own (:mod:`~torchrl_varcur.analysis.outcomes`,
-:mod:`~torchrl_varcur.analysis.robust`).
+Fisher's exact test of solved counts (in :mod:`~torchrl_varcur.analysis.outcomes`), the IQM
+and the probability of improvement (:mod:`~torchrl_varcur.analysis.robust`) are the sweep
+analysis' own.
 """
 
 from __future__ import annotations
@@ -31,8 +34,23 @@ from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import confint_proportions_2indep, proportion_confint
 
 from torchrl_varcur.analysis.outcomes import MAJORITY
+from torchrl_varcur.analysis.stats import ALPHA
 
 REFERENCE = "original"
+DIFFERENCE_COLUMNS = [
+    "env",
+    "variant",
+    "runs",
+    "solved",
+    "reference_runs",
+    "reference_solved",
+    "variants",
+    "difference",
+    "diff_ci_low",
+    "diff_ci_high",
+    "detectable_first",
+    "detectable_last",
+]
 #: The variant whose grid is over c2 (the entropy bonus); every other over c3 (RND: c_int).
 ENTROPY_VARIANT = "original_entropy"
 
@@ -224,23 +242,25 @@ def _detectable(n: int, k_ref: int, n_ref: int, threshold: float) -> float:
     """The fewest solved runs of ``n`` above ``k_ref / n_ref`` whose two-sided Fisher p
     against ``k_ref`` of ``n_ref`` is below ``threshold``; NaN if no count is."""
     for x in range(n + 1):
-        if x * n_ref > k_ref * n and sps.fisher_exact([[x, n - x], [k_ref, n_ref - k_ref]])[1] < (
-            threshold
-        ):
+        if x * n_ref <= k_ref * n:
+            continue
+        p = sps.fisher_exact([[x, n - x], [k_ref, n_ref - k_ref]])[1]
+        if p < threshold:
             return float(x)
     return math.nan
 
 
 def solved_differences(
-    done: pd.DataFrame, reference: str = REFERENCE, alpha: float = 0.05
+    done: pd.DataFrame, reference: str = REFERENCE, alpha: float = ALPHA
 ) -> pd.DataFrame:
-    """How sure the solved counts are, per env and variant against ``reference``: the
-    difference in solved fraction with Newcombe's hybrid score ``1 - alpha`` interval
-    (statsmodels' ``confint_proportions_2indep``, ``method="newcomb"``), and
-    ``detectable_solved``, the fewest solved runs (of the variant's) that Fisher's exact
-    test against ``reference``'s count would reject at Holm's strictest threshold, ``alpha``
-    over the number of variants compared (NaN if none would): a smaller improvement than
-    that cannot be told from chance with these runs."""
+    """How far the solved-count tests reach, per env and variant against ``reference``
+    (exploratory): the difference in solved fraction with Newcombe's hybrid score
+    ``1 - alpha`` interval, unadjusted for the other variants (statsmodels'
+    ``confint_proportions_2indep``, ``method="newcomb"``), and the fewest solved runs (of the
+    variant's) that Fisher's exact test against ``reference``'s count would reject below
+    ``alpha / m`` (``detectable_first``: Holm's first step, m variants; no variant is
+    rejected unless one gets there) and below ``alpha`` (``detectable_last``: Holm's last
+    step, reached only once every other variant is rejected); NaN where no count would."""
     rows = []
     for env, d in done.groupby("env", sort=True):
         ref = d[d.variant == reference]
@@ -248,7 +268,7 @@ def solved_differences(
         if not len(ref) or not len(others):
             continue
         k_ref, n_ref = int(solved(ref).sum()), len(ref)
-        threshold = alpha / others.variant.nunique()
+        m = others.variant.nunique()
         for variant, v in others.groupby("variant", sort=True):
             k, n = int(solved(v).sum()), len(v)
             low, high = confint_proportions_2indep(
@@ -262,13 +282,15 @@ def solved_differences(
                     "solved": k,
                     "reference_runs": n_ref,
                     "reference_solved": k_ref,
+                    "variants": m,
                     "difference": k / n - k_ref / n_ref,
                     "diff_ci_low": float(low),
                     "diff_ci_high": float(high),
-                    "detectable_solved": _detectable(n, k_ref, n_ref, threshold),
+                    "detectable_first": _detectable(n, k_ref, n_ref, alpha / m),
+                    "detectable_last": _detectable(n, k_ref, n_ref, alpha),
                 }
             )
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=DIFFERENCE_COLUMNS)
 
 
 def outcome_classes(curves: pd.DataFrame, cycles) -> pd.DataFrame:

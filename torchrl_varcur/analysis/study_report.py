@@ -130,7 +130,7 @@ def headline_table(tables: dict, done: pd.DataFrame) -> pd.DataFrame:
                 "screening solved": f"{int(s.solved)}/{int(s.runs)}" if s is not None else "",
                 "solved": f"{int(o.solved)}/{int(o.runs)}",
                 "trapped": f"{int(o.trapped)}/{int(o.runs)}" if "trapped" in o else "",
-                "solved - original [95% CI]": f"{diff.loc[variant, 'difference']:+.2f} "
+                "solved - original [95% CI, unadjusted]": f"{diff.loc[variant, 'difference']:+.2f} "
                 f"[{diff.loc[variant, 'diff_ci_low']:+.2f}, {diff.loc[variant, 'diff_ci_high']:+.2f}]"
                 if diff is not None and variant in diff.index
                 else "",
@@ -206,24 +206,6 @@ def answer(tables: dict) -> list[str]:
             + ", ".join(f"{name(r.variant)} ({r.solved}/{r.runs})" for r in worse.itertuples())
             + "."
         )
-    diff = tables["differences"]
-    if len(diff):
-        need = diff.detectable_solved.dropna()
-        runs = int(diff.runs.max())
-        parts.append(
-            "How sure (a description of the tests' reach, added after the plan, not a test): "
-            "the 95 % intervals (Newcombe) of the difference in solved fraction "
-            f"against original span {diff.diff_ci_low.min():+.2f} to "
-            f"{diff.diff_ci_high.max():+.2f}"
-            + (
-                f"; against original's {int(ref.solved)}/{int(ref.runs)}, a variant would have "
-                f"had to solve at least {int(need.min())} of {runs} runs for the test to tell it "
-                f"from chance (Fisher's exact test at Holm's strictest threshold, alpha / "
-                f"{len(others)})."
-                if len(need)
-                else "; with these runs no count could be told from chance."
-            )
-        )
     parts.append(
         "Paired by seed (exact McNemar, Holm-adjusted): "
         + (
@@ -238,7 +220,39 @@ def answer(tables: dict) -> list[str]:
         )
         + "."
     )
+    parts += _reach(tables["differences"], ref)
     return parts
+
+
+def _reach(diff: pd.DataFrame, ref) -> list[str]:
+    """How far the solved-count tests reach (exploratory): per run count, the fewest solved
+    runs Fisher's test could tell from original's, and the intervals' typical half-width."""
+    if not len(diff):
+        return []
+    head = "Exploratory, added after the plan (how far the tests reach, not a test): "
+    if int(ref.solved) == int(ref.runs):
+        return [head + "original solved every run; no variant could do better."]
+    reach = []
+    for runs, d in diff.groupby("runs", sort=True):
+        first, last = d.detectable_first.iloc[0], d.detectable_last.iloc[0]
+        if math.isnan(last):
+            reach.append(f"with {runs} runs no count could be told from chance")
+            continue
+        reach.append(
+            f"with {runs} runs a variant would have had to solve at least "
+            + (f"{int(first)}" if not math.isnan(first) else "more than all")
+            + f" of {runs} for Holm's procedure to reject anything (its first step, alpha / "
+            f"{int(d.variants.iloc[0])}), and at least {int(last)} even if every other variant "
+            "had been rejected (its last step, alpha)"
+        )
+    half = ((diff.diff_ci_high - diff.diff_ci_low) / 2).median()
+    return [
+        head
+        + f"against original's {int(ref.solved)}/{int(ref.runs)}, "
+        + "; ".join(reach)
+        + f". The unadjusted 95% intervals (Newcombe) of the difference in solved fraction "
+        f"are about +-{half:.2f} wide (median half-width)."
+    ]
 
 
 def _solved_plot(solved: pd.DataFrame, out_dir) -> str:
@@ -352,7 +366,8 @@ def study_report(records, out_dir, budget: int, title: str = "Study report") -> 
             "p",
             "Confirmation runs only (seeds that screening never saw). Solved: final evaluation "
             "success >= 0.5 over 32 episodes; trapped: final trapped rate >= 0.5. Solved - "
-            "original: the difference in solved fraction, Newcombe's 95% interval. P(better): "
+            "original: the difference in solved fraction with Newcombe's 95% interval, "
+            "unadjusted for the other variants (exploratory, added after the plan). P(better): "
             "rliable's probability of improvement on final success.",
         ),
         ("h2", "How fast: frames to solve"),
@@ -392,7 +407,11 @@ def study_report(records, out_dir, budget: int, title: str = "Study report") -> 
         ("details", ("Paired exact McNemar tests", "mcnemar.csv", tables["mcnemar"])),
         (
             "details",
-            ("Solved fraction against original", "differences.csv", tables["differences"]),
+            (
+                "Exploratory: solved fraction against original, and the fewest detectable",
+                "differences.csv",
+                tables["differences"],
+            ),
         ),
         ("details", ("IQM of final success", "iqm.csv", tables["iqm"])),
         ("details", ("Probability of improvement", "improvement.csv", tables["improvement"])),

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Confirmation's remaining sweeps (decoy study, issue 18), two at a time, each pack on one
-# physics thread (env.num_threads is number-neutral). Run from the plan's clean worktree.
+# physics thread (env.num_threads is number-neutral): RUNLOG.md. The worktree of the plan's
+# commit is /work/study, the runs directory /work/runs/decoy_study (the queue's paths).
+queue="$(cd "$(dirname "$0")" && pwd)/confirmation_part2_queue.txt"
 cd /work/study
 export MUJOCO_GL=egl
 run_one() {
@@ -10,5 +12,5 @@ run_one() {
   echo "=== end $v rc=$? $(date -u +%FT%TZ)"
 }
 export -f run_one
-tr '\n' '\0' < /work/runs/confirmation_queue.txt | xargs -0 -P 2 -I{} bash -c 'run_one "$@"' _ {}
+tr '\n' '\0' < "$queue" | xargs -0 -P 2 -I{} bash -c 'run_one "$@"' _ {}
 echo "=== queue done $(date -u +%FT%TZ)"

@@ -89,15 +89,21 @@ def _script(body: str) -> list[str]:
 
 
 def test_an_interrupted_caller_stops_its_parts_even_while_they_log(tmp_path):
-    # The caller's root handler writes to /dev/null (force: absl's first log, on importing
-    # dm_control, installs a stderr handler that a plain basicConfig would keep, and 4 MB/s
-    # of relayed records would then go through the captured stderr pipe). The caller prints
-    # where it got to, so that a failure says which step did not happen.
+    # The caller takes SIGINT as KeyboardInterrupt whatever disposition or mask it inherits
+    # from the test runner: on fresh-clone runs of the whole suite started in the background
+    # beside training jobs, the interrupt never arrived ("records seen: True", then "returned
+    # without an interrupt": run_parts was fine, the signal was not delivered); a shell
+    # without job control starts background commands with SIGINT ignored, and Python keeps
+    # an ignored SIGINT ignored. Its root handler writes to /dev/null (force: absl's first
+    # log, on importing dm_control, installs a stderr handler that a plain basicConfig would
+    # keep). It prints where it got to, so that a failure says which step did not happen.
     body = (
         "import logging, os, signal, threading, time, traceback\n"
         "from tests.test_processes import flood\n"
         "from torchrl_varcur.trainers.processes import run_parts\n"
         "logging.basicConfig(stream=open(os.devnull, 'w'), force=True)\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])\n"
         "t0 = time.monotonic()\n"
         "logging_ = threading.Event()\n"
         "class Seen(logging.Handler):\n"

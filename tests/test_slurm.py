@@ -91,9 +91,11 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                     # Slurm sends the warning at its first 30 s check once the time left is
                     # within delay + 30 s: with 15 s, between 15 and 45 s into an attempt,
                     # never before submitit's handler exists. ~100 s of training is then cut
-                    # at least twice and at most about ten times.
+                    # at least twice and, on an idle machine, at most about ten times; beside
+                    # two training jobs it was cut more than 15 (submitit gave up): the cap is
+                    # 40, and the 900 s wait below bounds the test.
                     "hydra.launcher.signal_delay_s=15",
-                    "hydra.launcher.max_num_timeout=15",
+                    "hydra.launcher.max_num_timeout=40",
                     *RUN,
                     f"hydra.sweep.dir={sweep}",
                 ],

@@ -5,11 +5,13 @@ import csv
 import json
 import pathlib
 
+import pandas as pd
 import pytest
 import yaml
 from scipy import stats as sps
 
-from torchrl_varcur.analysis.study_report import study_report
+from torchrl_varcur.analysis.study import solved_differences
+from torchrl_varcur.analysis.study_report import _reach, study_report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TEMPLATE = (
@@ -127,11 +129,6 @@ def test_the_report_confirms_on_fresh_seeds_and_says_so(records, tmp_path):
 def test_the_reach_sentence_gives_each_run_count_its_own_fewest_detectable():
     # original 4/20; tv ran 20 seeds, ev 19 (a stopped seed): each count is named with its own
     # run count, from scipy's Fisher test at alpha / 2 and at alpha.
-    import pandas as pd
-
-    from torchrl_varcur.analysis.study import solved_differences
-    from torchrl_varcur.analysis.study_report import _reach
-
     def runs(variant, solved, n):
         return [
             {"env": "D", "variant": variant, "seed": s, "final_eval_success": float(s < solved)}

@@ -99,11 +99,16 @@ def _holm(rows: list[dict], key: str) -> None:
         r[f"{key}_holm"] = q
 
 
+def fisher_p(k: int, n: int, k_ref: int, n_ref: int) -> float:
+    """Fisher's exact test (two-sided, scipy) of ``k`` of ``n`` runs against ``k_ref`` of
+    ``n_ref``: the p-value of the 2 x 2 table [[k, n - k], [k_ref, n_ref - k_ref]]."""
+    return float(sps.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue)
+
+
 def _fisher(c, ref, column: str, is_reference: bool) -> float:
     if ref is None or is_reference:
         return math.nan
-    table = [[c[column], c.runs - c[column]], [ref[column], ref.runs - ref[column]]]
-    return float(sps.fisher_exact(table).pvalue)
+    return fisher_p(c[column], c.runs, ref[column], ref.runs)
 
 
 def _chi2(table: pd.DataFrame) -> float:

@@ -27,13 +27,12 @@ import math
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 from statsmodels.duration.survfunc import SurvfuncRight, survdiff
 from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import confint_proportions_2indep, proportion_confint
 
-from torchrl_varcur.analysis.outcomes import MAJORITY
+from torchrl_varcur.analysis.outcomes import MAJORITY, fisher_p
 from torchrl_varcur.analysis.stats import ALPHA
 
 REFERENCE = "original"
@@ -239,13 +238,12 @@ def solved_fractions(done: pd.DataFrame, stage: str, alpha: float = 0.05) -> pd.
 
 
 def _detectable(n: int, k_ref: int, n_ref: int, threshold: float) -> float:
-    """The fewest solved runs of ``n`` above ``k_ref / n_ref`` whose two-sided Fisher p
-    against ``k_ref`` of ``n_ref`` is below ``threshold``; NaN if no count is."""
+    """The fewest solved runs of ``n`` above ``k_ref / n_ref`` whose Fisher p (the outcome
+    table's own test) against ``k_ref`` of ``n_ref`` is below ``threshold``; NaN if none."""
     for x in range(n + 1):
         if x * n_ref <= k_ref * n:
             continue
-        p = sps.fisher_exact([[x, n - x], [k_ref, n_ref - k_ref]])[1]
-        if p < threshold:
+        if fisher_p(x, n, k_ref, n_ref) < threshold:
             return float(x)
     return math.nan
 

@@ -245,3 +245,48 @@ def test_a_stage_resumed_with_another_selection_is_refused(tmp_path):
     assert run_study.stage_selection(plan, "push", runs) == {"evad": 0.3, "rnd": 0.06}
     with pytest.raises(PlanError, match="takes no selection="):
         run_study.stage_selection(plan, "disjoint", runs, other)
+
+
+COMMITTED_PLANS = sorted((ROOT / "docs" / "results").glob("*/study*.yaml"))
+
+
+@pytest.mark.parametrize("path", COMMITTED_PLANS, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_committed_plan_gives_its_sweeps(path):
+    """Each pre-registered plan loads, and every stage turns into its sweeps (with the
+    committed selection where it takes one): a plan that cannot run is caught before its
+    study is started."""
+    from torchrl_varcur.studies.selection import read_selection
+
+    plan = StudyPlan.load(path)
+    for stage, spec in plan.stages.items():
+        selected = None
+        if spec.get("grid") != "all":
+            selected, _ = read_selection(
+                plan.selection_path(stage) or path.parent / "selection.csv", plan, stage
+            )
+        sweeps = plan.sweeps(stage, selected)
+        assert [s.variant for s in sweeps] == [v.name for v in plan.stage_variants(stage)]
+        for s in sweeps:
+            assert f"cycles={plan.budget}" in s.overrides
+            assert any(o.startswith(("seed=", "seed=range(")) for o in s.overrides)
+
+
+def test_the_push_extension_runs_part_1s_best_two_at_their_coefficients():
+    """study_thesis_length.yaml by its rule, against the decoy confirmation's committed counts
+    (rnd 13/20, noise 4/20 the runner-up) and selection (rnd c_int 1, noise c3 0.3)."""
+    import pandas as pd
+
+    from torchrl_varcur.studies.selection import read_selection
+
+    decoy = ROOT / "docs" / "results" / "decoy_study"
+    solved = pd.read_csv(decoy / "headline.csv").set_index("variant")["solved"]
+    solved.index = solved.index.str.split(" ").str[0]
+    candidates = ["original_entropy", "noise", "tvad", "evad", "tdv", "tdvad", "rnd"]
+    counts = {v: int(solved[v].split("/")[0]) for v in candidates}
+    best_two = sorted(candidates, key=lambda v: (-counts[v], candidates.index(v)))[:2]
+    # (no tie at the cut, so the Fisher p tie-break is not reached)
+    assert sorted(counts.values(), reverse=True)[1] > sorted(counts.values(), reverse=True)[2]
+    plan = StudyPlan.load(ROOT / "docs" / "results" / "push_study" / "study_thesis_length.yaml")
+    assert {v.name for v in plan.stage_variants("thesis_length")} == {"original", *best_two}
+    selected, _ = read_selection(plan.selection_path("thesis_length"), plan, "thesis_length")
+    assert selected == {"noise": 0.3, "rnd": 1.0}

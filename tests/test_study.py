@@ -14,9 +14,11 @@ from torchrl_varcur.analysis.study import (
     paired_mcnemar,
     select_coefficients,
     signal_places,
+    signal_scale,
     solved_differences,
     solved_fractions,
     survival,
+    trapped,
 )
 
 
@@ -98,6 +100,20 @@ def test_paired_mcnemar_is_the_binomial_test_on_discordant_seeds():
     assert again.loc["tv", "mcnemar_p"] == table.loc["tv", "mcnemar_p"]
 
 
+def test_paired_mcnemar_on_trapped_pairs_the_trapped_runs_not_the_solved():
+    # Final success and trapped rate per seed: original trapped on 5 seeds, tv on 1 of them;
+    # solved counts tie (0 each), so the solved test sees no discordant seed at all.
+    ref_trapped = [0.9, 0.6, 1.0, 0.5, 0.7, 0.0, 0.2]
+    tv_trapped = [0.1, 0.0, 0.0, 0.6, 0.0, 0.0, 0.4]
+    done = _runs({("original", None): [0.0] * 7, ("tv", 0.06): [0.0] * 7})
+    done["final_eval_trapped"] = ref_trapped + tv_trapped
+    row = paired_mcnemar(done, outcome=trapped).set_index("variant").loc["tv"]
+    # original only: seeds 0, 1, 2, 4; both: seed 3; tv only: none; neither: 5, 6
+    assert (row.both, row.variant_only, row.reference_only, row.neither) == (1, 0, 4, 2)
+    assert row.mcnemar_p == pytest.approx(_exact_mcnemar(0, 4), rel=1e-12)
+    assert paired_mcnemar(done).set_index("variant").loc["tv", "mcnemar_p"] == 1.0
+
+
 def _naive_logrank(t1, e1, t2, e2):
     """The log-rank statistic summed over the distinct event times, written out."""
     times = sorted({t for t, e in zip(t1 + t2, e1 + e2, strict=True) if e})
@@ -146,6 +162,7 @@ def test_frames_to_solve_kaplan_meier_and_log_rank_against_hand_computations():
     assert evad[10] == pytest.approx(3 / 4)
     assert evad[20] == pytest.approx(3 / 4 * 2 / 3)
     assert evad[30] == pytest.approx(3 / 4 * 2 / 3 * 1 / 2)
+    assert evad[60] == evad[30] and list(evad.index) == [0, 10, 20, 30, 60]  # flat to the budget
     original = km[km.variant == "original"].set_index("frames").unsolved
     assert original[40] == pytest.approx(3 / 4)
     assert original[60] == pytest.approx(3 / 4 * 2 / 3)  # 3 at risk at 60, one event
@@ -155,7 +172,7 @@ def test_frames_to_solve_kaplan_meier_and_log_rank_against_hand_computations():
     row = tests.set_index("variant").loc["evad"]
     assert row.logrank_chi2 == pytest.approx(chi2, rel=1e-9)
     assert row.logrank_p == pytest.approx(p, rel=1e-9)
-    assert row.solved == 3 and row.runs == 4
+    assert row.reached == 3 and row.runs == 4
 
 
 def test_signal_places_and_wilson_intervals_by_hand():
@@ -264,3 +281,45 @@ def test_how_sure_newcombes_interval_and_the_fewest_solved_runs_a_test_could_det
     assert solved_differences(full)[["detectable_first", "detectable_last"]].isna().all().all()
     alone = solved_differences(_runs({("tv", 0.06): [1] * 10}))
     assert alone.empty and "detectable_first" in alone.columns
+
+
+def test_signal_scale_is_each_runs_first_cycle_and_second_half_averaged_over_runs():
+    # Two tv runs of 4 cycles and an original run without a signal.
+    rows = []
+    for run, stds, terms in (
+        ("tv/0", [1.0, 0.2, 0.1, 0.3], [0.5, 0.1, 0.0, 0.2]),
+        ("tv/1", [0.8, 0.4, 0.5, 0.1], [0.3, 0.1, 0.2, 0.0]),
+    ):
+        for cycle, (sd, term) in enumerate(zip(stds, terms, strict=True)):
+            rows.append(
+                {
+                    "run_dir": run,
+                    "env": "D",
+                    "variant": "tv",
+                    "cycle": cycle,
+                    "variance_bonus_std": sd,
+                    "variance_term_mean": term,
+                }
+            )
+    for cycle in range(4):
+        rows.append(
+            {
+                "run_dir": "original/0",
+                "env": "D",
+                "variant": "original",
+                "cycle": cycle,
+                "variance_bonus_std": float("nan"),
+                "variance_term_mean": float("nan"),
+            }
+        )
+    curves = pd.DataFrame(rows)
+    done = pd.DataFrame({"run_dir": ["tv/0", "tv/1", "original/0"]})
+    table = signal_scale(curves, done).set_index("variant")
+    assert list(table.index) == ["tv"]
+    row = table.loc["tv"]
+    assert row.runs == 2
+    assert row.std_first == pytest.approx((1.0 + 0.8) / 2)
+    # second half: cycles 2 and 3 of each run, each run's mean, then the runs' mean
+    assert row.std_second_half == pytest.approx(((0.1 + 0.3) / 2 + (0.5 + 0.1) / 2) / 2)
+    assert row.term_first == pytest.approx(0.4)
+    assert row.term_second_half == pytest.approx(((0.0 + 0.2) / 2 + (0.2 + 0.0) / 2) / 2)

@@ -124,6 +124,46 @@ def test_the_report_confirms_on_fresh_seeds_and_says_so(records, tmp_path):
     assert "tv (c3=0.3) (8/10" in text
     for name in ("solved.png", "survival.png", "signal_places.png", "report.html"):
         assert (tmp_path / name).is_file(), name
+    # Trapped (secondary): original 9/10, tv 2/10 (seeds 18, 19, where original is trapped too).
+    trapped_p = sps.fisher_exact([[2, 8], [9, 1]])[1]
+    assert tv.trapped == 2 and tv.trapped_fisher_p_holm == pytest.approx(trapped_p)
+    mct = tables["mcnemar_trapped"].set_index("variant").loc["tv[variance_coeff=0.3]"]
+    assert (mct.both, mct.variant_only, mct.reference_only, mct.neither) == (2, 0, 7, 1)
+    assert mct.mcnemar_p == pytest.approx(2 * 0.5**7)
+    assert headline["trapped Fisher p (Holm)"].iloc[1] == pytest.approx(trapped_p)
+    assert f"tv (c3=0.3) less often (2/10, p = {trapped_p:.2g}" in text
+
+
+def test_the_sparse_stage_is_reported_apart_and_exploratory(records, tmp_path):
+    import shutil
+
+    root = tmp_path / "records"
+    shutil.copytree(records, root)
+    for seed in (30, 31):  # original never solves; tv solves seed 30
+        _write(root / "sparse" / "original", "original", seed, None, 0.0, 0.0)
+        ok = seed == 30
+        _write(root / "sparse" / "tv", "tv", seed, 40 if ok else None, float(ok), 0.0, 0.3)
+    tables = study_report(root, tmp_path / "out", budget=60, title="t")
+    sparse = tables["sparse_outcomes"].set_index("variant")
+    assert (
+        sparse.loc["original", "solved"] == 0
+        and sparse.loc["tv[variance_coeff=0.3]", "solved"] == 1
+    )
+    assert (
+        tables["sparse_mcnemar"].set_index("variant").loc["tv[variance_coeff=0.3]", "variant_only"]
+        == 1
+    )
+    # the confirmation's tests do not see the sparse runs
+    assert tables["outcomes"].set_index("variant").loc["original", "runs"] == 10
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "Exploratory: the sparse decoy" in text
+
+
+def test_report_tables_print_whole_floats_whole():
+    from torchrl_varcur.analysis.document import fmt_table
+
+    shown = fmt_table(pd.DataFrame({"frames": [245760.0, 0.0], "p": [0.123456, float("nan")]}))
+    assert list(shown.frames) == ["245760", "0"] and list(shown.p) == ["0.1235", "nan"]
 
 
 def test_the_reach_sentence_gives_each_run_count_its_own_fewest_detectable():

@@ -24,8 +24,17 @@ def write_report(blocks, out_dir, title: str) -> None:
     atomic_write_text(out_dir / "report.html", _html(blocks, title))
 
 
+def _fmt(v):
+    if not isinstance(v, float):
+        return v
+    if v.is_integer() and abs(v) < 1e15:  # frames, counts: every digit (245760, not 2.458e+05)
+        return f"{v:.0f}"
+    return f"{v:.4g}"
+
+
 def fmt_table(df: pd.DataFrame) -> pd.DataFrame:
-    return df.map(lambda v: f"{v:.4g}" if isinstance(v, float) else v) if len(df) else df
+    """``df`` for display: floats to 4 significant digits, whole floats as integers."""
+    return df.map(_fmt) if len(df) else df
 
 
 def _markdown(blocks) -> str:

@@ -59,6 +59,11 @@ def solved(runs: pd.DataFrame) -> pd.Series:
     return runs.final_eval_success >= MAJORITY
 
 
+def trapped(runs: pd.DataFrame) -> pd.Series:
+    """Whether each run ended trapped at the decoy: final evaluation trapped rate >= 0.5."""
+    return runs.final_eval_trapped >= MAJORITY
+
+
 def strength(runs: pd.DataFrame) -> pd.Series:
     """The coefficient a variant's grid varies, per run: c2 (``entropy_coeff``) for
     ``original_entropy``, else c3 (``variance_coeff``; RND's ``c_int``); NaN for ``original``."""
@@ -94,17 +99,18 @@ def _holm(p: pd.Series) -> pd.Series:
     return out
 
 
-def paired_mcnemar(done: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
-    """Per env and variant: the seeds both it and ``reference`` ran, split by who solved
-    (``both``, ``variant_only``, ``reference_only``, ``neither``), the exact McNemar p
+def paired_mcnemar(done: pd.DataFrame, reference: str = REFERENCE, outcome=solved) -> pd.DataFrame:
+    """Per env and variant: the seeds both it and ``reference`` ran, split by which of the two
+    had the ``outcome`` (a function of runs: :func:`solved`, the default, or :func:`trapped`;
+    ``both``, ``variant_only``, ``reference_only``, ``neither``), the exact McNemar p
     (binomial on the discordant seeds) and its Holm adjustment over the variants."""
     rows = []
     for env, d in done.groupby("env", sort=True):
         ref = d[d.variant == reference].set_index("seed")
-        ref_solved = solved(ref)
+        ref_had = outcome(ref)
         for variant, v in d[d.variant != reference].groupby("variant", sort=True):
             pairs = pd.concat(
-                [solved(v.set_index("seed")).rename("v"), ref_solved.rename("r")],
+                [outcome(v.set_index("seed")).rename("v"), ref_had.rename("r")],
                 axis=1,
                 join="inner",
             )
@@ -145,15 +151,21 @@ def frames_to_solve(curves: pd.DataFrame, done: pd.DataFrame, budget_frames: int
 
 def survival(fts: pd.DataFrame, reference: str = REFERENCE) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(curves, tests)`` from :func:`frames_to_solve`: each variant's Kaplan-Meier estimate
-    of the fraction of runs not yet solved after ``frames`` (from ``1`` at 0), and the
+    of the fraction of runs not yet solved after ``frames`` (from ``1`` at 0 to the last
+    run's frames, the budget where runs are censored), and the
     log-rank test of each variant against ``reference`` in its env (chi-square with 1 df,
     its p and Holm's adjustment over the variants)."""
     curves, tests = [], []
     for env, d in fts.groupby("env", sort=True):
         for variant, v in d.groupby("variant", sort=True):
             fit = SurvfuncRight(v.frames.to_numpy(float), v.event.to_numpy(int))
-            times = np.concatenate([[0.0], fit.surv_times])
-            probs = np.concatenate([[1.0], fit.surv_prob])
+            # from 1 at 0 to the budget (the largest frames: censored runs end there), the
+            # estimate rounded to 12 places (its last bits depend on the CPU's float kernels)
+            last = fit.surv_prob[-1] if len(fit.surv_prob) else 1.0
+            times = np.concatenate([[0.0], fit.surv_times, [v.frames.max()]])
+            probs = np.round(np.concatenate([[1.0], fit.surv_prob, [last]]), 12)
+            if times[-2] == times[-1]:  # the last event at the budget: no flat end to add
+                times, probs = times[:-1], probs[:-1]
             curves += [
                 {"env": env, "variant": variant, "frames": t, "unsolved": p}
                 for t, p in zip(times, probs, strict=True)
@@ -174,7 +186,7 @@ def survival(fts: pd.DataFrame, reference: str = REFERENCE) -> tuple[pd.DataFram
                     "env": env,
                     "variant": variant,
                     "runs": len(v),
-                    "solved": int(v.event.sum()),
+                    "reached": int(v.event.sum()),  # runs with an evaluation >= 0.5
                     "logrank_chi2": float(stat),
                     "logrank_p": float(p),
                 }
@@ -212,6 +224,47 @@ def signal_places(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
     if "at_decoy" in table and "elsewhere" in table:
         table["decoy_over_elsewhere"] = table.at_decoy / table.elsewhere
     return table.reindex(columns=columns)
+
+
+#: The signal's scale per cycle (``metrics.csv``): its std after ``bonus_norm`` over the
+#: rollout, and the mean term that enters the advantage (c3 x the signal or its division).
+SCALES = {"std": "variance_bonus_std", "term": "variance_term_mean"}
+
+
+def signal_scale(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
+    """Per env and variant with a signal: the mean over its runs of :data:`SCALES` at the first
+    cycle (``*_first``) and of each run's mean over the second half of its cycles
+    (``*_second_half``). ``bonus_norm=running_std`` divides by the std of everything seen so
+    far: where the raw signal shrinks after the first rollouts, ``std_second_half`` falls
+    well below 1 and the signal's strength with it."""
+    columns = ["env", "variant", "runs"] + [
+        f"{k}_{w}" for k in SCALES for w in ("first", "second_half")
+    ]
+    if not set(SCALES.values()) <= set(curves):
+        return pd.DataFrame(columns=columns)
+    c = curves[curves.run_dir.isin(set(done.run_dir))]
+    c = c[c[SCALES["std"]].notna()]
+    if not len(c):
+        return pd.DataFrame(columns=columns)
+    first = c.cycle == c.groupby("run_dir").cycle.transform("min")
+    half = c.cycle >= c.groupby("run_dir").cycle.transform(lambda x: (x.min() + x.max() + 1) / 2)
+    keys = ["env", "variant", "run_dir"]
+    per_run = pd.concat(
+        [
+            c[first].groupby(keys)[list(SCALES.values())].mean().add_suffix("@first"),
+            c[half].groupby(keys)[list(SCALES.values())].mean().add_suffix("@second_half"),
+        ],
+        axis=1,
+    )
+    per_run.columns = [
+        f"{k}_{col.split('@')[1]}"
+        for col in per_run.columns
+        for k, v in SCALES.items()
+        if col.split("@")[0] == v
+    ]
+    table = per_run.groupby(["env", "variant"]).mean()
+    table["runs"] = per_run.groupby(["env", "variant"]).size()
+    return table.reset_index().reindex(columns=columns)
 
 
 def solved_fractions(done: pd.DataFrame, stage: str, alpha: float = 0.05) -> pd.DataFrame:

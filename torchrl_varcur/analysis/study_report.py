@@ -33,10 +33,12 @@ from torchrl_varcur.analysis.study import (  # noqa: E402
     paired_mcnemar,
     select_coefficients,
     signal_places,
+    signal_scale,
     solved_differences,
     solved_fractions,
     strength,
     survival,
+    trapped,
 )
 from torchrl_varcur.records.files import atomic_write_text  # noqa: E402
 
@@ -91,6 +93,8 @@ def study_tables(records, budget: int) -> dict[str, pd.DataFrame]:
     )
     tables["outcomes"] = outcome_table(done, REFERENCE)
     tables["mcnemar"] = paired_mcnemar(done)
+    if "final_eval_trapped" in done and done.final_eval_trapped.notna().any():
+        tables["mcnemar_trapped"] = paired_mcnemar(done, outcome=trapped)
     tables["differences"] = solved_differences(done)
     tables["iqm"] = iqm_table(done, "final_eval_success")
     tables["improvement"] = improvement_table(done, "final_eval_success", REFERENCE)
@@ -98,6 +102,7 @@ def study_tables(records, budget: int) -> dict[str, pd.DataFrame]:
     tables["frames_to_solve"] = frames_to_solve(curves, done, budget_frames)
     tables["survival"], tables["logrank"] = survival(tables["frames_to_solve"])
     tables["signals"] = signal_places(curves, done)
+    tables["signal_scale"] = signal_scale(curves, done)
     tables["headline"] = headline_table(tables, done)
     sparse, sparse_curves = _load(records, "sparse")
     if sparse is not None:
@@ -116,6 +121,8 @@ def headline_table(tables: dict, done: pd.DataFrame) -> pd.DataFrame:
     rows = []
     out = tables["outcomes"].set_index("variant")
     mc = tables["mcnemar"].set_index("variant") if len(tables["mcnemar"]) else None
+    mct = tables.get("mcnemar_trapped")
+    mct = mct.set_index("variant") if mct is not None and len(mct) else None
     lr = tables["logrank"].set_index("variant") if len(tables["logrank"]) else None
     iqm = tables["iqm"].set_index("variant")
     pi = tables["improvement"].set_index("variant") if len(tables["improvement"]) else None
@@ -137,6 +144,10 @@ def headline_table(tables: dict, done: pd.DataFrame) -> pd.DataFrame:
                 "Fisher p (Holm)": o.fisher_p_holm,
                 "McNemar p (Holm)": mc.loc[variant, "mcnemar_p_holm"]
                 if mc is not None and variant in mc.index
+                else math.nan,
+                "trapped Fisher p (Holm)": o.get("trapped_fisher_p_holm", math.nan),
+                "trapped McNemar p (Holm)": mct.loc[variant, "mcnemar_p_holm"]
+                if mct is not None and variant in mct.index
                 else math.nan,
                 "log-rank p (Holm)": lr.loc[variant, "logrank_p_holm"]
                 if lr is not None and variant in lr.index
@@ -220,8 +231,83 @@ def answer(tables: dict) -> list[str]:
         )
         + "."
     )
+    parts += _trapped(tables, others, ref, name)
     parts += _reach(tables["differences"], ref)
     return parts
+
+
+def _trapped(tables: dict, others: pd.DataFrame, ref, name) -> list[str]:
+    """The secondary outcome in a sentence: the variants that ended trapped at the decoy
+    significantly more or less often than original (Fisher, Holm; and paired by seed)."""
+    if "trapped_fisher_p_holm" not in others:
+        return []
+    differ = others[others.trapped_fisher_p_holm < ALPHA]
+    mct = tables.get("mcnemar_trapped")
+    paired = mct[mct.mcnemar_p_holm < ALPHA] if mct is not None and len(mct) else pd.DataFrame()
+    head = (
+        f"Trapped at the decoy (secondary), against original's {int(ref.trapped)}/{int(ref.runs)} "
+        f"(Fisher's exact test, Holm-adjusted over {len(others)} variants): "
+    )
+    if not len(differ):
+        return [head + "no variant differs."]
+    said = ", ".join(
+        f"{name(r.variant)} {'less' if r.trapped_frac < ref.trapped_frac else 'more'} often "
+        f"({r.trapped}/{r.runs}, p = {r.trapped_fisher_p_holm:.2g}"
+        + (
+            f"; paired by seed, exact McNemar p = "
+            f"{paired.set_index('variant').loc[r.variant, 'mcnemar_p_holm']:.2g}"
+            if len(paired) and r.variant in set(paired.variant)
+            else "; paired by seed: not significant"
+        )
+        + ")"
+        for r in differ.itertuples()
+    )
+    return [head + said + "; no other variant differs."]
+
+
+#: A signal whose normalised std over the second half of training is below this ran at
+#: under a tenth of the strength its coefficient names.
+WEAK_SCALE = 0.1
+
+
+def signal_reading(tables: dict, labels: dict) -> list[str]:
+    """Where the signal is large and how large it stayed, in sentences (exploratory, added
+    after the plan): per variant the signal at the decoy and at the goal relative to
+    elsewhere, and the variants whose normalised std fell below :data:`WEAK_SCALE`."""
+    out = []
+    places = tables["signals"]
+    if len(places) and places.decoy_over_elsewhere.notna().any():
+        out.append(
+            "Where it is large (mean over training, relative to steps ending elsewhere; > 1 at "
+            "the decoy draws the policy there): "
+            + "; ".join(
+                f"{labels.get(r.variant, r.variant)} x{r.decoy_over_elsewhere:.2f} at the decoy, "
+                f"x{r.at_goal / r.elsewhere:.2f} at the goal"
+                for r in places.sort_values("decoy_over_elsewhere").itertuples()
+            )
+            + "."
+        )
+    scale = tables.get("signal_scale")
+    if scale is not None and len(scale):
+        weak = scale[scale.std_second_half < WEAK_SCALE].sort_values("std_second_half")
+        out.append(
+            "How large it stayed (exploratory, added after the plan): bonus_norm=running_std "
+            "(and rnd's own reward normaliser, TorchRL's RNDTransform) divides by the std of "
+            "every signal seen since the start, so a signal that shrinks after the first "
+            "rollouts shrinks after normalisation too. "
+            + (
+                f"Over the second half of training the normalised std was below {WEAK_SCALE:g} "
+                "(at the first cycle it is about 1) for "
+                + ", ".join(
+                    f"{labels.get(r.variant, r.variant)} ({r.std_second_half:.3f})"
+                    for r in weak.itertuples()
+                )
+                + ": these ran at a small fraction of the strength their coefficient names."
+                if len(weak)
+                else f"Every signal's normalised std stayed above {WEAK_SCALE:g}."
+            )
+        )
+    return out
 
 
 def _reach(diff: pd.DataFrame, ref) -> list[str]:
@@ -286,15 +372,21 @@ def _solved_plot(solved: pd.DataFrame, out_dir) -> str:
 
 
 def _survival_plot(km: pd.DataFrame, labels: dict, out_dir) -> str:
+    """Each variant's Kaplan-Meier curve of the fraction solved, flat to the budget;
+    ``original``, the reference, in a thick black line above the others."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for i, (variant, d) in enumerate(km.groupby("variant", sort=True)):
+        style = series_style(i)
+        if variant == REFERENCE:
+            style = {**style, "color": "black", "linestyle": "-"}
         ax.step(
             d.frames,
             1 - d.unsolved,
             where="post",
             label=labels.get(variant, variant),
-            lw=1.4,
-            **series_style(i),
+            lw=2.6 if variant == REFERENCE else 1.4,
+            zorder=3 if variant == REFERENCE else 2,
+            **style,
         )
     ax.set(
         xlabel="frames",
@@ -375,10 +467,19 @@ def study_report(records, out_dir, budget: int, title: str = "Study report") -> 
         ("table", fmt_table(tables["logrank"])),
         ("h2", "What the signal did"),
         *([("img", signal)] if signal else []),
+        ("list", signal_reading(tables, labels)),
         (
             "table",
             fmt_table(
                 tables["signals"].assign(
+                    variant=lambda d: d.variant.map(lambda v: labels.get(v, v))
+                )
+            ),
+        ),
+        (
+            "table",
+            fmt_table(
+                tables["signal_scale"].assign(
                     variant=lambda d: d.variant.map(lambda v: labels.get(v, v))
                 )
             ),

@@ -163,6 +163,8 @@ def test_frames_to_solve_kaplan_meier_and_log_rank_against_hand_computations():
     assert evad[20] == pytest.approx(3 / 4 * 2 / 3)
     assert evad[30] == pytest.approx(3 / 4 * 2 / 3 * 1 / 2)
     assert evad[60] == evad[30] and list(evad.index) == [0, 10, 20, 30, 60]  # flat to the budget
+    longer, _ = survival(fts, budget_frames=100)  # a budget past every run's last evaluation
+    assert longer.groupby("variant").frames.max().to_dict() == {"evad": 100, "original": 100}
     original = km[km.variant == "original"].set_index("frames").unsolved
     assert original[40] == pytest.approx(3 / 4)
     assert original[60] == pytest.approx(3 / 4 * 2 / 3)  # 3 at risk at 60, one event
@@ -284,34 +286,26 @@ def test_how_sure_newcombes_interval_and_the_fewest_solved_runs_a_test_could_det
 
 
 def test_signal_scale_is_each_runs_first_cycle_and_second_half_averaged_over_runs():
-    # Two tv runs of 4 cycles and an original run without a signal.
+    # tv/0: 4 cycles, tv/1: 6 cycles (unequal: a pooled mean would weigh tv/1 more), tv/2 not
+    # complete (not in done), and an original run without a signal.
     rows = []
     for run, stds, terms in (
         ("tv/0", [1.0, 0.2, 0.1, 0.3], [0.5, 0.1, 0.0, 0.2]),
-        ("tv/1", [0.8, 0.4, 0.5, 0.1], [0.3, 0.1, 0.2, 0.0]),
+        ("tv/1", [0.8, 0.4, 0.6, 0.5, 0.1, 0.3], [0.3, 0.1, 0.0, 0.2, 0.0, 0.4]),
+        ("tv/2", [9.0, 9.0], [9.0, 9.0]),
+        ("original/0", [float("nan")] * 4, [float("nan")] * 4),
     ):
         for cycle, (sd, term) in enumerate(zip(stds, terms, strict=True)):
             rows.append(
                 {
                     "run_dir": run,
                     "env": "D",
-                    "variant": "tv",
+                    "variant": run.split("/")[0],
                     "cycle": cycle,
                     "variance_bonus_std": sd,
                     "variance_term_mean": term,
                 }
             )
-    for cycle in range(4):
-        rows.append(
-            {
-                "run_dir": "original/0",
-                "env": "D",
-                "variant": "original",
-                "cycle": cycle,
-                "variance_bonus_std": float("nan"),
-                "variance_term_mean": float("nan"),
-            }
-        )
     curves = pd.DataFrame(rows)
     done = pd.DataFrame({"run_dir": ["tv/0", "tv/1", "original/0"]})
     table = signal_scale(curves, done).set_index("variant")
@@ -319,7 +313,7 @@ def test_signal_scale_is_each_runs_first_cycle_and_second_half_averaged_over_run
     row = table.loc["tv"]
     assert row.runs == 2
     assert row.std_first == pytest.approx((1.0 + 0.8) / 2)
-    # second half: cycles 2 and 3 of each run, each run's mean, then the runs' mean
-    assert row.std_second_half == pytest.approx(((0.1 + 0.3) / 2 + (0.5 + 0.1) / 2) / 2)
+    # second half: cycles 2-3 of tv/0, 3-5 of tv/1; each run's mean, then the runs' mean
+    assert row.std_second_half == pytest.approx(((0.1 + 0.3) / 2 + (0.5 + 0.1 + 0.3) / 3) / 2)
     assert row.term_first == pytest.approx(0.4)
-    assert row.term_second_half == pytest.approx(((0.0 + 0.2) / 2 + (0.2 + 0.0) / 2) / 2)
+    assert row.term_second_half == pytest.approx(((0.0 + 0.2) / 2 + (0.2 + 0.0 + 0.4) / 3) / 2)

@@ -11,7 +11,7 @@ import yaml
 from scipy import stats as sps
 
 from torchrl_varcur.analysis.study import solved_differences
-from torchrl_varcur.analysis.study_report import _reach, study_report
+from torchrl_varcur.analysis.study_report import _reach, answer, signal_reading, study_report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TEMPLATE = (
@@ -131,7 +131,7 @@ def test_the_report_confirms_on_fresh_seeds_and_says_so(records, tmp_path):
     assert (mct.both, mct.variant_only, mct.reference_only, mct.neither) == (2, 0, 7, 1)
     assert mct.mcnemar_p == pytest.approx(2 * 0.5**7)
     assert headline["trapped Fisher p (Holm)"].iloc[1] == pytest.approx(trapped_p)
-    assert f"tv (c3=0.3) less often (2/10, p = {trapped_p:.2g}" in text
+    assert f"tv (c3=0.3) less often (2/10; Fisher p = {trapped_p:.2g}, McNemar p = 0.016)" in text
 
 
 def test_the_sparse_stage_is_reported_apart_and_exploratory(records, tmp_path):
@@ -194,3 +194,60 @@ def test_the_reach_sentence_gives_each_run_count_its_own_fewest_detectable():
     assert sentence.startswith("Exploratory, added after the plan")
     (full,) = _reach(diff, pd.Series({"solved": 20, "runs": 20}))
     assert "original solved every run" in full
+
+
+def test_the_answer_of_a_task_without_a_decoy_has_no_trapped_sentence(records):
+    from torchrl_varcur.analysis.study_report import study_tables
+
+    tables = study_tables(records, budget=60)
+    conf = tables["confirmation_runs"].assign(final_eval_trapped=float("nan"))
+    tables["confirmation_runs"] = conf
+    tables["outcomes"] = tables["outcomes"].assign(
+        trapped=float("nan"), trapped_frac=float("nan"), trapped_fisher_p_holm=float("nan")
+    )
+    tables.pop("mcnemar_trapped")
+    text = " ".join(answer(tables))
+    assert "solved 1 of 10 confirmation runs." in text and "Trapped" not in text
+
+
+def test_a_trapped_difference_only_the_paired_test_finds_is_said():
+    from torchrl_varcur.analysis.study_report import _trapped
+
+    ref = pd.Series({"variant": "original", "trapped": 9, "runs": 10, "trapped_frac": 0.9})
+    others = pd.DataFrame(
+        [
+            {
+                "variant": "tv",
+                "trapped": 4,
+                "runs": 10,
+                "trapped_frac": 0.4,
+                "trapped_fisher_p_holm": 0.06,
+            }
+        ]
+    )
+    tables = {"mcnemar_trapped": pd.DataFrame([{"variant": "tv", "mcnemar_p_holm": 0.03}])}
+    (text,) = _trapped(tables, others, ref, str)
+    assert "tv less often (4/10; Fisher not significant (p = 0.06), McNemar p = 0.03)" in text
+
+
+def test_the_signal_sentences_name_where_it_is_large_and_the_weak_ones():
+    signals = pd.DataFrame(
+        [
+            {
+                "variant": "tv",
+                "at_decoy": 0.5,
+                "at_goal": 2.0,
+                "elsewhere": 1.0,
+                "decoy_over_elsewhere": 0.5,
+                "goal_over_elsewhere": 2.0,
+            }
+        ]
+    )
+    scale = pd.DataFrame(
+        [{"variant": "tv", "std_second_half": 0.002}, {"variant": "ev", "std_second_half": 0.2}]
+    )
+    where, how = signal_reading({"signals": signals, "signal_scale": scale}, {"tv": "tv (c3=0.3)"})
+    assert "tv (c3=0.3) x0.50 at the decoy, x2.00 at the goal" in where
+    assert "tv (c3=0.3) (0.002)" in how and "ev" not in how.split("for ")[-1]
+    (every,) = signal_reading({"signals": signals.iloc[:0], "signal_scale": scale.iloc[1:]}, {})
+    assert "Every signal's normalised std stayed above 0.1" in every

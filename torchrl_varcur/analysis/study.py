@@ -3,15 +3,18 @@ confirmed at, and the outcomes of runs that share seeds.
 
 * :func:`select_coefficients`: per variant, the coefficient with the most solved screening
   runs; ties go to the smaller coefficient (the rule fixed in the study's ``PLAN.md``);
+* :func:`solved` and :func:`trapped`: a run's primary and secondary outcome;
 * :func:`paired_mcnemar`: every variant runs on the seeds ``original`` runs on (the same
   initial weights and goal draws), so each seed is a pair: the exact McNemar test on the
-  seeds where the two disagree (statsmodels), Holm-adjusted over the variants;
+  seeds where the two disagree (statsmodels), Holm-adjusted over the variants, of either
+  outcome;
 * :func:`frames_to_solve` and :func:`survival`: frames to the first evaluation with success
   >= 0.5, censored at the budget where a run never gets there; Kaplan-Meier curves and the
   log-rank test against ``original`` (statsmodels' ``SurvfuncRight`` and ``survdiff``),
   Holm-adjusted;
 * :func:`signal_places`: where the signal points, its mean at the decoy, at the goal and
-  elsewhere over training;
+  elsewhere over training; :func:`signal_scale` (exploratory): how large it stayed after
+  ``bonus_norm``, at the first cycle and over the second half;
 * :func:`solved_differences` (exploratory, added after the decoy study's plan): how far the
   tests reach, the difference in solved fraction from ``original`` with its unadjusted
   interval, and the fewest solved runs Fisher's test could tell from ``original``'s count.
@@ -149,10 +152,12 @@ def frames_to_solve(curves: pd.DataFrame, done: pd.DataFrame, budget_frames: int
     return out.reset_index(drop=True)
 
 
-def survival(fts: pd.DataFrame, reference: str = REFERENCE) -> tuple[pd.DataFrame, pd.DataFrame]:
+def survival(
+    fts: pd.DataFrame, reference: str = REFERENCE, budget_frames: float | None = None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(curves, tests)`` from :func:`frames_to_solve`: each variant's Kaplan-Meier estimate
-    of the fraction of runs not yet solved after ``frames`` (from ``1`` at 0 to the last
-    run's frames, the budget where runs are censored), and the
+    of the fraction of runs not yet solved after ``frames`` (from ``1`` at 0 to
+    ``budget_frames``, default the last run's frames, where runs are censored), and the
     log-rank test of each variant against ``reference`` in its env (chi-square with 1 df,
     its p and Holm's adjustment over the variants)."""
     curves, tests = [], []
@@ -162,7 +167,8 @@ def survival(fts: pd.DataFrame, reference: str = REFERENCE) -> tuple[pd.DataFram
             # from 1 at 0 to the budget (the largest frames: censored runs end there), the
             # estimate rounded to 12 places (its last bits depend on the CPU's float kernels)
             last = fit.surv_prob[-1] if len(fit.surv_prob) else 1.0
-            times = np.concatenate([[0.0], fit.surv_times, [v.frames.max()]])
+            end = v.frames.max() if budget_frames is None else max(budget_frames, v.frames.max())
+            times = np.concatenate([[0.0], fit.surv_times, [end]])
             probs = np.round(np.concatenate([[1.0], fit.surv_prob, [last]]), 12)
             if times[-2] == times[-1]:  # the last event at the budget: no flat end to add
                 times, probs = times[:-1], probs[:-1]
@@ -209,9 +215,9 @@ PLACES = {
 
 def signal_places(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
     """Per env and variant with a signal: the mean over its runs of each run's mean over
-    training of :data:`PLACES`, and ``decoy_over_elsewhere``, their ratio (> 1: the signal
-    is larger at the decoy than elsewhere)."""
-    columns = ["env", "variant", "runs", *PLACES, "decoy_over_elsewhere"]
+    training of :data:`PLACES`, and ``decoy_over_elsewhere`` and ``goal_over_elsewhere``,
+    their ratios (> 1: the signal is larger at the decoy, or the goal, than elsewhere)."""
+    columns = ["env", "variant", "runs", *PLACES, "decoy_over_elsewhere", "goal_over_elsewhere"]
     present = {k: v for k, v in PLACES.items() if v in curves}
     if "signal_mean" not in present:
         return pd.DataFrame(columns=columns)
@@ -223,6 +229,8 @@ def signal_places(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
     table = table[table.signal_mean.notna()].reset_index()
     if "at_decoy" in table and "elsewhere" in table:
         table["decoy_over_elsewhere"] = table.at_decoy / table.elsewhere
+    if "at_goal" in table and "elsewhere" in table:
+        table["goal_over_elsewhere"] = table.at_goal / table.elsewhere
     return table.reindex(columns=columns)
 
 

@@ -100,7 +100,9 @@ def study_tables(records, budget: int) -> dict[str, pd.DataFrame]:
     tables["improvement"] = improvement_table(done, "final_eval_success", REFERENCE)
     budget_frames = int(done.frames.max()) if len(done) else 0
     tables["frames_to_solve"] = frames_to_solve(curves, done, budget_frames)
-    tables["survival"], tables["logrank"] = survival(tables["frames_to_solve"])
+    tables["survival"], tables["logrank"] = survival(
+        tables["frames_to_solve"], budget_frames=budget_frames
+    )
     tables["signals"] = signal_places(curves, done)
     tables["signal_scale"] = signal_scale(curves, done)
     tables["headline"] = headline_table(tables, done)
@@ -179,7 +181,11 @@ def answer(tables: dict) -> list[str]:
     ref = ref.iloc[0]
     parts.append(
         f"Plain PPO (original) solved {int(ref.solved)} of {int(ref.runs)} confirmation runs"
-        + (f" and ended trapped at the decoy in {int(ref.trapped)}." if "trapped" in ref else ".")
+        + (
+            f" and ended trapped at the decoy in {int(ref.trapped)}."
+            if pd.notna(ref.get("trapped"))
+            else "."
+        )
     )
     others = out[out.variant != REFERENCE]
     better = others[(others.fisher_p_holm < ALPHA) & (others.solved_frac > ref.solved_frac)]
@@ -239,30 +245,29 @@ def answer(tables: dict) -> list[str]:
 def _trapped(tables: dict, others: pd.DataFrame, ref, name) -> list[str]:
     """The secondary outcome in a sentence: the variants that ended trapped at the decoy
     significantly more or less often than original (Fisher, Holm; and paired by seed)."""
-    if "trapped_fisher_p_holm" not in others:
-        return []
-    differ = others[others.trapped_fisher_p_holm < ALPHA]
+    if pd.isna(ref.get("trapped")) or not others.trapped_fisher_p_holm.notna().any():
+        return []  # a task without a decoy
     mct = tables.get("mcnemar_trapped")
-    paired = mct[mct.mcnemar_p_holm < ALPHA] if mct is not None and len(mct) else pd.DataFrame()
+    mc = mct.set_index("variant").mcnemar_p_holm if mct is not None and len(mct) else pd.Series()
+    rows = others.assign(mcnemar=others.variant.map(mc))
+    differ = rows[(rows.trapped_fisher_p_holm < ALPHA) | (rows.mcnemar < ALPHA)]
     head = (
         f"Trapped at the decoy (secondary), against original's {int(ref.trapped)}/{int(ref.runs)} "
-        f"(Fisher's exact test, Holm-adjusted over {len(others)} variants): "
+        f"(Fisher's exact test and, paired by seed, the exact McNemar test, each Holm-adjusted "
+        f"over {len(others)} variants): "
     )
     if not len(differ):
-        return [head + "no variant differs."]
+        return [head + "no variant differs in either test."]
+
+    def p(value):
+        return f"p = {value:.2g}" if value < ALPHA else f"not significant (p = {value:.2g})"
+
     said = ", ".join(
         f"{name(r.variant)} {'less' if r.trapped_frac < ref.trapped_frac else 'more'} often "
-        f"({r.trapped}/{r.runs}, p = {r.trapped_fisher_p_holm:.2g}"
-        + (
-            f"; paired by seed, exact McNemar p = "
-            f"{paired.set_index('variant').loc[r.variant, 'mcnemar_p_holm']:.2g}"
-            if len(paired) and r.variant in set(paired.variant)
-            else "; paired by seed: not significant"
-        )
-        + ")"
+        f"({r.trapped}/{r.runs}; Fisher {p(r.trapped_fisher_p_holm)}, McNemar {p(r.mcnemar)})"
         for r in differ.itertuples()
     )
-    return [head + said + "; no other variant differs."]
+    return [head + said + "; no other variant differs in either test."]
 
 
 #: A signal whose normalised std over the second half of training is below this ran at
@@ -282,7 +287,7 @@ def signal_reading(tables: dict, labels: dict) -> list[str]:
             "the decoy draws the policy there): "
             + "; ".join(
                 f"{labels.get(r.variant, r.variant)} x{r.decoy_over_elsewhere:.2f} at the decoy, "
-                f"x{r.at_goal / r.elsewhere:.2f} at the goal"
+                f"x{r.goal_over_elsewhere:.2f} at the goal"
                 for r in places.sort_values("decoy_over_elsewhere").itertuples()
             )
             + "."
@@ -372,7 +377,8 @@ def _solved_plot(solved: pd.DataFrame, out_dir) -> str:
 
 
 def _survival_plot(km: pd.DataFrame, labels: dict, out_dir) -> str:
-    """Each variant's Kaplan-Meier curve of the fraction solved, flat to the budget;
+    """Each variant's Kaplan-Meier curve of the fraction of runs that reached an evaluation
+    with success >= 0.5, flat to the budget;
     ``original``, the reference, in a thick black line above the others."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for i, (variant, d) in enumerate(km.groupby("variant", sort=True)):
@@ -390,7 +396,7 @@ def _survival_plot(km: pd.DataFrame, labels: dict, out_dir) -> str:
         )
     ax.set(
         xlabel="frames",
-        ylabel="fraction of runs solved (Kaplan-Meier)",
+        ylabel="fraction of runs that reached success >= 0.5 (Kaplan-Meier)",
         title="Frames to the first evaluation with success >= 0.5 (censored at the budget)",
         ylim=(-0.02, 1.02),
     )
@@ -465,6 +471,12 @@ def study_report(records, out_dir, budget: int, title: str = "Study report") -> 
         ("h2", "How fast: frames to solve"),
         ("img", figures[1]),
         ("table", fmt_table(tables["logrank"])),
+        (
+            "p",
+            "Reached: the runs with an evaluation of success >= 0.5 at some point (the event of "
+            "the survival curves), which a run may reach and then lose; solved counts the final "
+            "evaluation only.",
+        ),
         ("h2", "What the signal did"),
         *([("img", signal)] if signal else []),
         ("list", signal_reading(tables, labels)),

@@ -1,0 +1,12 @@
+- env=panda_reach
+- ppo=fast
+- form=effective
+- eval_every=10
+- eval_episodes=32
+- checkpoint_every=10
+- progress=False
+- cycles=60
+- variant=rnd
+- variant.c_int=1
+- seed=7
+- env.num_threads=1

@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
+from torchrl_varcur.analysis.outcomes import trapped
 from torchrl_varcur.analysis.study import (
     frames_to_solve,
     paired_mcnemar,
@@ -18,7 +19,6 @@ from torchrl_varcur.analysis.study import (
     solved_differences,
     solved_fractions,
     survival,
-    trapped,
 )
 
 

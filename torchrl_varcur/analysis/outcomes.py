@@ -34,6 +34,26 @@ OUTCOME_COLUMNS = [
 ]
 
 
+def solved(runs: pd.DataFrame) -> pd.Series:
+    """Whether each run solved the task: final evaluation success >= :data:`MAJORITY`."""
+    return runs.final_eval_success >= MAJORITY
+
+
+def trapped(runs: pd.DataFrame) -> pd.Series:
+    """Whether each run ended trapped at the decoy: final evaluation trapped rate >=
+    :data:`MAJORITY`."""
+    return runs.final_eval_trapped >= MAJORITY
+
+
+def holm(p: pd.Series) -> pd.Series:
+    """Holm's adjustment (statsmodels) of the p-values that are not NaN; NaN stays NaN."""
+    out = pd.Series(np.nan, index=p.index)
+    tested = p.notna()
+    if tested.any():
+        out[tested] = multipletests(p[tested].to_numpy(float), method="holm")[1]
+    return out
+
+
 def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFrame:
     """Per env and variant: runs solved (final evaluation success >= 0.5) and, where the task
     has a decoy, trapped (final trapped rate >= 0.5), each with Fisher's exact test of the
@@ -43,11 +63,11 @@ def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFra
     final evaluation touch rate and cube movement per variant."""
     rows = []
     for env, d in done.groupby("env", sort=True):
-        solved = d.assign(_s=d.final_eval_success >= MAJORITY)
+        marked = d.assign(_s=solved(d))
         has_decoy = "final_eval_trapped" in d and d.final_eval_trapped.notna().any()
         if has_decoy:
-            solved = solved.assign(_t=d.final_eval_trapped >= MAJORITY)
-        counts = solved.groupby("variant", sort=True).agg(
+            marked = marked.assign(_t=trapped(d))
+        counts = marked.groupby("variant", sort=True).agg(
             runs=("_s", "size"),
             solved=("_s", "sum"),
             **({"trapped": ("_t", "sum")} if has_decoy else {}),
@@ -89,12 +109,8 @@ def outcome_table(done: pd.DataFrame, reference: str = "original") -> pd.DataFra
 
 
 def _holm(rows: list[dict], key: str) -> None:
-    # Holm's adjustment over the variants tested (statsmodels), as ``key + "_holm"``.
-    p = np.array([r[key] for r in rows], dtype=float)
-    tested = ~np.isnan(p)
-    adjusted = np.full_like(p, np.nan)
-    if tested.any():
-        adjusted[tested] = multipletests(p[tested], method="holm")[1]
+    # Holm's adjustment over the variants tested, as ``key + "_holm"``.
+    adjusted = holm(pd.Series([r[key] for r in rows], dtype=float))
     for r, q in zip(rows, adjusted, strict=True):
         r[f"{key}_holm"] = q
 

@@ -3,7 +3,8 @@ confirmed at, and the outcomes of runs that share seeds.
 
 * :func:`select_coefficients`: per variant, the coefficient with the most solved screening
   runs; ties go to the smaller coefficient (the rule fixed in the study's ``PLAN.md``);
-* :func:`solved` and :func:`trapped`: a run's primary and secondary outcome;
+* :func:`solved` and :func:`trapped` (from :mod:`~torchrl_varcur.analysis.outcomes`): a run's
+  primary and secondary outcome;
 * :func:`paired_mcnemar`: every variant runs on the seeds ``original`` runs on (the same
   initial weights and goal draws), so each seed is a pair: the exact McNemar test on the
   seeds where the two disagree (statsmodels), Holm-adjusted over the variants, of either
@@ -32,10 +33,9 @@ import numpy as np
 import pandas as pd
 from statsmodels.duration.survfunc import SurvfuncRight, survdiff
 from statsmodels.stats.contingency_tables import mcnemar
-from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import confint_proportions_2indep, proportion_confint
 
-from torchrl_varcur.analysis.outcomes import MAJORITY, fisher_p
+from torchrl_varcur.analysis.outcomes import MAJORITY, fisher_p, holm, solved
 from torchrl_varcur.analysis.stats import ALPHA
 
 REFERENCE = "original"
@@ -55,16 +55,6 @@ DIFFERENCE_COLUMNS = [
 ]
 #: The variant whose grid is over c2 (the entropy bonus); every other over c3 (RND: c_int).
 ENTROPY_VARIANT = "original_entropy"
-
-
-def solved(runs: pd.DataFrame) -> pd.Series:
-    """Whether each run solved the task: final evaluation success >= 0.5."""
-    return runs.final_eval_success >= MAJORITY
-
-
-def trapped(runs: pd.DataFrame) -> pd.Series:
-    """Whether each run ended trapped at the decoy: final evaluation trapped rate >= 0.5."""
-    return runs.final_eval_trapped >= MAJORITY
 
 
 def strength(runs: pd.DataFrame) -> pd.Series:
@@ -92,14 +82,6 @@ def select_coefficients(screening: pd.DataFrame) -> pd.DataFrame:
         table.loc[best, "selected"] = True
     table["solved"] = table.solved.astype(int)
     return table
-
-
-def _holm(p: pd.Series) -> pd.Series:
-    out = pd.Series(np.nan, index=p.index)
-    tested = p.notna()
-    if tested.any():
-        out[tested] = multipletests(p[tested].to_numpy(float), method="holm")[1]
-    return out
 
 
 def paired_mcnemar(done: pd.DataFrame, reference: str = REFERENCE, outcome=solved) -> pd.DataFrame:
@@ -136,7 +118,7 @@ def paired_mcnemar(done: pd.DataFrame, reference: str = REFERENCE, outcome=solve
             )
     out = pd.DataFrame(rows)
     if len(out):
-        out["mcnemar_p_holm"] = out.groupby("env", group_keys=False).mcnemar_p.apply(_holm)
+        out["mcnemar_p_holm"] = out.groupby("env", group_keys=False).mcnemar_p.apply(holm)
     return out
 
 
@@ -199,7 +181,7 @@ def survival(
             )
     tests = pd.DataFrame(tests)
     if len(tests):
-        tests["logrank_p_holm"] = tests.groupby("env", group_keys=False).logrank_p.apply(_holm)
+        tests["logrank_p_holm"] = tests.groupby("env", group_keys=False).logrank_p.apply(holm)
     return pd.DataFrame(curves), tests
 
 
@@ -256,20 +238,14 @@ def signal_scale(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
         return pd.DataFrame(columns=columns)
     first = c.cycle == c.groupby("run_dir").cycle.transform("min")
     half = c.cycle >= c.groupby("run_dir").cycle.transform(lambda x: (x.min() + x.max() + 1) / 2)
-    keys = ["env", "variant", "run_dir"]
+    keys, short = ["env", "variant", "run_dir"], {v: k for k, v in SCALES.items()}
     per_run = pd.concat(
         [
-            c[first].groupby(keys)[list(SCALES.values())].mean().add_suffix("@first"),
-            c[half].groupby(keys)[list(SCALES.values())].mean().add_suffix("@second_half"),
+            c[rows].groupby(keys)[list(short)].mean().rename(columns=short).add_suffix(f"_{when}")
+            for rows, when in ((first, "first"), (half, "second_half"))
         ],
         axis=1,
     )
-    per_run.columns = [
-        f"{k}_{col.split('@')[1]}"
-        for col in per_run.columns
-        for k, v in SCALES.items()
-        if col.split("@")[0] == v
-    ]
     table = per_run.groupby(["env", "variant"]).mean()
     table["runs"] = per_run.groupby(["env", "variant"]).size()
     return table.reset_index().reindex(columns=columns)

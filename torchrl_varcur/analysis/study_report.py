@@ -24,7 +24,7 @@ import pandas as pd  # noqa: E402
 from torchrl_varcur.analysis.collect import collect_runs  # noqa: E402
 from torchrl_varcur.analysis.document import fmt_table, write_report  # noqa: E402
 from torchrl_varcur.analysis.figures import learning_curves, save_figure, series_style  # noqa: E402
-from torchrl_varcur.analysis.outcomes import outcome_table  # noqa: E402
+from torchrl_varcur.analysis.outcomes import outcome_table, trapped  # noqa: E402
 from torchrl_varcur.analysis.robust import improvement_table, iqm_table  # noqa: E402
 from torchrl_varcur.analysis.stats import ALPHA  # noqa: E402
 from torchrl_varcur.analysis.study import (  # noqa: E402
@@ -38,7 +38,6 @@ from torchrl_varcur.analysis.study import (  # noqa: E402
     solved_fractions,
     strength,
     survival,
-    trapped,
 )
 from torchrl_varcur.records.files import atomic_write_text  # noqa: E402
 

@@ -546,3 +546,73 @@ def test_thesis_pseudo_replication_counts_each_runs_best_iteration_once_per_cycl
     means = done.groupby("variant").best_iteration.mean()
     assert t1.loc["tv", "meandiff"] == pytest.approx(means["tv"] - means["original"])
     assert set(tables["anova_pseudo"].metric) == {"best_iteration", "best_reward"}
+
+
+def test_table1_hypotheses_apply_the_plans_rule_to_both_analyses():
+    from torchrl_varcur.analysis.thesis import table1_hypotheses
+
+    # Four ANOVAs per analysis (2 envs x 2 metrics), as the plan's H1 and H2 count them, and
+    # a row of another metric that the rule does not count.
+    def anovas(ps, df_within):
+        rows = [
+            {"env": e, "metric": m, "F": 1.0, "p": p, "df_between": 6, "df_within": df_within}
+            for (e, m), p in zip(
+                [(e, m) for e in ("Push", "Reach") for m in ("best_iteration", "best_reward")],
+                ps,
+                strict=True,
+            )
+        ]
+        rows.append({"env": "Reach", "metric": "final_eval_success", "F": 9.0, "p": 1e-9})
+        return pd.DataFrame(rows)
+
+    per_run = anovas([0.02, 0.3, 0.01, np.nan], 63)
+    pseudo = anovas([1e-4, 0.04, 1e-6, 0.5], 4193)
+    out = table1_hypotheses(per_run, pseudo).set_index(["env", "metric"])
+    assert len(out) == 4  # final_eval_success is not one of the plan's four
+    # Holm by hand over the three defined p-values (0.01, 0.02, 0.3): 0.03, 0.04, 0.3.
+    assert out.loc[("Reach", "best_iteration"), "per_run_p_holm"] == pytest.approx(0.03)
+    assert out.loc[("Push", "best_iteration"), "per_run_p_holm"] == pytest.approx(0.04)
+    assert out.loc[("Push", "best_reward"), "per_run_p_holm"] == pytest.approx(0.3)
+    assert np.isnan(out.loc[("Reach", "best_reward"), "per_run_p_holm"])
+    assert out.per_run_rejects.tolist() == [True, False, True, False]
+    # Pseudo by hand: 1e-6 * 4, 1e-4 * 3, 0.04 * 2 = 0.08, 0.5 (monotone: max with 0.08).
+    assert out.loc[("Push", "best_reward"), "pseudo_p_holm"] == pytest.approx(0.08)
+    assert out.loc[("Reach", "best_reward"), "pseudo_p_holm"] == pytest.approx(0.5)
+    assert out.pseudo_rejects.tolist() == [True, False, True, False]
+    assert out.loc[("Push", "best_iteration"), "pseudo_df_within"] == 4193
+    # H2's artefact: the thesis' method rejects where one observation per run does not.
+    assert not out.artefact.any()
+    again = table1_hypotheses(anovas([0.2, 0.3, 0.01, 0.6], 63), pseudo)
+    assert again.set_index(["env", "metric"]).artefact.tolist() == [True, False, False, False]
+    # A missing analysis is a clear error, not an empty verdict.
+    with pytest.raises(ValueError, match="best_reward"):
+        table1_hypotheses(per_run[per_run.metric != "best_reward"], pseudo)
+    with pytest.raises(ValueError, match="twice"):  # two analyses of one env
+        table1_hypotheses(pd.concat([per_run, per_run]), pseudo)
+
+
+def test_table1_hypotheses_script_reads_one_analysis_per_env(tmp_path):
+    # Two envs' analysis outputs as analyze.py writes them; the script's table and verdicts.
+    for env, p in (("PandaPushDense", 0.2), ("PandaReachDense", 0.6)):
+        d = tmp_path / env
+        d.mkdir()
+        rows = [
+            {"env": env, "metric": m, "F": 1.0, "p": p, "df_between": 6, "df_within": 63}
+            for m in ("best_iteration", "best_reward")
+        ]
+        pd.DataFrame(rows).to_csv(d / "anova.csv", index=False)
+        pseudo = [{**r, "p": 1e-5, "df_within": 4193} for r in rows]
+        pd.DataFrame(pseudo).to_csv(d / "anova_pseudo.csv", index=False)
+    script = str(ROOT / "examples" / "table1_hypotheses.py")
+    dirs = f"analyses={tmp_path / 'PandaPushDense'},{tmp_path / 'PandaReachDense'}"
+    out = tmp_path / "hypotheses.csv"
+    done = subprocess.run(
+        [sys.executable, script, dirs, f"out={out}"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert "H1 (one observation per run, no ANOVA rejects): holds" in done.stdout
+    table = pd.read_csv(out)
+    assert table.artefact.all() and len(table) == 4
+    (tmp_path / "PandaReachDense" / "anova_pseudo.csv").unlink()
+    missing = subprocess.run([sys.executable, script, dirs], capture_output=True, text=True)
+    assert missing.returncode != 0 and "anova_pseudo.csv" in missing.stderr

@@ -27,6 +27,7 @@ _WHERE = {
     "tukey_hsd": "stats",
     "welch_anova": "stats",
     "same_seed_control": "thesis",
+    "table1_hypotheses": "thesis",
     "three_way_table1": "thesis",
 }
 

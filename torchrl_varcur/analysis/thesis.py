@@ -6,6 +6,8 @@
 * :func:`three_way_table1`: per env and model, the thesis' difference from ``original`` in
   ``best_iteration`` and its verdict, ours on the same question with one observation per run
   (Tukey HSD), and the thesis' method on our runs;
+* :func:`table1_hypotheses`: the study plan's decision rule (H1, H2) over both analyses'
+  ANOVAs;
 * :func:`same_seed_control`: where models share seeds, whether each model's runs behaved
   exactly as ``original``'s on the same seed (in the as-run form they must: the variance
   term never reaches the gradient).
@@ -16,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from torchrl_varcur.analysis.outcomes import holm
 from torchrl_varcur.analysis.stats import pseudo_replicated
 
 #: The thesis' Table 1 (section 4.2): each variance model's mean difference from ``original``
@@ -100,6 +103,48 @@ def three_way_table1(per_run: pd.DataFrame, pseudo: pd.DataFrame) -> pd.DataFram
     return out.reindex(columns=THREE_WAY_COLUMNS).reset_index(drop=True)
 
 
+#: The metrics of Table 1's hypotheses (``docs/results/thesis_table1/PLAN.md``, H1 and H2).
+HYPOTHESIS_METRICS = ("best_iteration", "best_reward")
+
+
+def table1_hypotheses(
+    per_run: pd.DataFrame, pseudo: pd.DataFrame, alpha: float = 0.05
+) -> pd.DataFrame:
+    """The Table 1 plan's decision rule: per env and metric (``best_iteration``,
+    ``best_reward``), the one-way ANOVA with one observation per run (``per_run``: the
+    analyses' ``anova`` tables, concatenated over envs) and the thesis' method
+    (``pseudo``: their ``anova_pseudo`` tables), each family Holm-adjusted over its rows
+    (:func:`~torchrl_varcur.analysis.outcomes.holm`; an undefined ANOVA, NaN, stays NaN and
+    rejects nothing) and ``*_rejects`` at ``alpha``. H1 holds where no ``per_run_rejects``;
+    ``artefact`` marks where H2 holds: the thesis' method rejects, one observation per run
+    does not. Raises if either side lacks an env or metric the other has, or holds one twice."""
+    sides = {}
+    for name, table in (("per_run", per_run), ("pseudo", pseudo)):
+        t = table[table.metric.isin(HYPOTHESIS_METRICS)]
+        t = t[["env", "metric", "F", "p", "df_between", "df_within"]].copy()
+        t["p_holm"] = holm(t.p.reset_index(drop=True)).to_numpy()
+        t["rejects"] = t.p_holm < alpha  # NaN compares False
+        sides[name] = t.rename(columns={c: f"{name}_{c}" for c in t.columns[2:]})
+    keys = {}
+    for name, t in sides.items():
+        twice = t[t.duplicated(["env", "metric"])]
+        if len(twice):
+            raise ValueError(
+                f"the {name} ANOVAs hold {twice.env.iloc[0]} {twice.metric.iloc[0]} twice: "
+                "one analysis per env"
+            )
+        keys[name] = set(zip(t.env, t.metric, strict=True))
+    envs = {e for k in keys.values() for e, _ in k}
+    wanted = {(e, m) for e in envs for m in HYPOTHESIS_METRICS}
+    for name, k in keys.items():
+        if k != wanted:
+            missing = sorted(f"{e} {m}" for e, m in wanted - k)
+            raise ValueError(f"the {name} ANOVAs lack {', '.join(missing)}")
+    out = sides["per_run"].merge(sides["pseudo"], on=["env", "metric"])
+    out["artefact"] = out.pseudo_rejects & ~out.per_run_rejects
+    return out.sort_values(["env", "metric"]).reset_index(drop=True)
+
+
 #: What a run did (not what it computed on the side, like its variance signal).
 BEHAVIOUR = ("cycle_reward", "eval_return", "eval_success")
 
@@ -160,7 +205,9 @@ def _largest_difference(a, b) -> float:
 __all__ = [
     "BEHAVIOUR",
     "THESIS_TABLE1",
+    "HYPOTHESIS_METRICS",
     "same_seed_control",
+    "table1_hypotheses",
     "thesis_pseudo_replicated",
     "three_way_table1",
 ]

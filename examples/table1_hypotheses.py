@@ -2,10 +2,11 @@
 analyses=<dir>,<dir> [out=<csv>]``.
 
 Each ``<dir>`` is an ``examples/analyze.py ... pseudo_replicated=true`` output (its
-``anova.csv`` and ``anova_pseudo.csv``), one per env; the plan's rule
-(``docs/results/thesis_table1/PLAN.md``: Holm at 0.05 over the four ANOVAs of each analysis)
-through :func:`~torchrl_varcur.analysis.thesis.table1_hypotheses`. Prints the table and
-the verdicts; ``out`` writes the table as CSV (atomically).
+``anova.csv`` and ``anova_pseudo.csv``), one per env (PandaPushDense and PandaReachDense);
+the plan's rule (``docs/results/thesis_table1/PLAN.md``; per side, one observation per run
+and the thesis' method, Holm at 0.05 over the four ANOVAs of both envs) through
+:func:`~torchrl_varcur.analysis.thesis.table1_hypotheses`. Prints the table and the
+verdicts; ``out`` writes the table as CSV (atomically).
 """
 
 from __future__ import annotations
@@ -22,9 +23,15 @@ from torchrl_varcur.records.files import atomic_write_text
 
 def main() -> None:
     args = OmegaConf.from_cli()
-    if "analyses" not in args or set(args) - {"analyses", "out"}:
+    if "analyses" not in args:
         sys.exit(__doc__)
-    dirs = [pathlib.Path(d) for d in str(args.analyses).split(",")]
+    unknown = set(args) - {"analyses", "out"}
+    if unknown:
+        sys.exit(f"error: unknown option(s) {sorted(unknown)}\n\n{__doc__}")
+    items = [d.strip() for d in str(args.analyses).split(",")]
+    if not all(items):
+        sys.exit(f"error: an empty directory in analyses={args.analyses}")
+    dirs = [pathlib.Path(d) for d in items]
     tables = {}
     for name in ("anova", "anova_pseudo"):
         paths = [d / f"{name}.csv" for d in dirs]

@@ -551,44 +551,70 @@ def test_thesis_pseudo_replication_counts_each_runs_best_iteration_once_per_cycl
 def test_table1_hypotheses_apply_the_plans_rule_to_both_analyses():
     from torchrl_varcur.analysis.thesis import table1_hypotheses
 
-    # Four ANOVAs per analysis (2 envs x 2 metrics), as the plan's H1 and H2 count them, and
-    # a row of another metric that the rule does not count.
-    def anovas(ps, df_within):
-        rows = [
-            {"env": e, "metric": m, "F": 1.0, "p": p, "df_between": 6, "df_within": df_within}
-            for (e, m), p in zip(
-                [(e, m) for e in ("Push", "Reach") for m in ("best_iteration", "best_reward")],
-                ps,
-                strict=True,
-            )
-        ]
-        rows.append({"env": "Reach", "metric": "final_eval_success", "F": 9.0, "p": 1e-9})
-        return pd.DataFrame(rows)
+    push, reach = "PandaPushDense", "PandaReachDense"
 
-    per_run = anovas([0.02, 0.3, 0.01, np.nan], 63)
-    pseudo = anovas([1e-4, 0.04, 1e-6, 0.5], 4193)
-    out = table1_hypotheses(per_run, pseudo).set_index(["env", "metric"])
-    assert len(out) == 4  # final_eval_success is not one of the plan's four
-    # Holm by hand over the three defined p-values (0.01, 0.02, 0.3): 0.03, 0.04, 0.3.
-    assert out.loc[("Reach", "best_iteration"), "per_run_p_holm"] == pytest.approx(0.03)
-    assert out.loc[("Push", "best_iteration"), "per_run_p_holm"] == pytest.approx(0.04)
-    assert out.loc[("Push", "best_reward"), "per_run_p_holm"] == pytest.approx(0.3)
-    assert np.isnan(out.loc[("Reach", "best_reward"), "per_run_p_holm"])
-    assert out.per_run_rejects.tolist() == [True, False, True, False]
-    # Pseudo by hand: 1e-6 * 4, 1e-4 * 3, 0.04 * 2 = 0.08, 0.5 (monotone: max with 0.08).
-    assert out.loc[("Push", "best_reward"), "pseudo_p_holm"] == pytest.approx(0.08)
-    assert out.loc[("Reach", "best_reward"), "pseudo_p_holm"] == pytest.approx(0.5)
+    # The plan's four ANOVAs per analysis (2 envs x 2 metrics), in the order the analyses'
+    # files hold them once concatenated (best_reward first, another metric between, an index
+    # that is not 0..n-1), p given per (env, metric).
+    def anovas(p, df_within):
+        rows = []
+        for env in (reach, push):
+            for metric in ("best_reward", "final_eval_success", "best_iteration"):
+                q = 1e-9 if metric == "final_eval_success" else p[(env, metric)]
+                rows.append(
+                    {"env": env, "metric": metric, "F": 1.0, "p": q}
+                    | {"df_between": 6, "df_within": df_within}
+                )
+        return pd.DataFrame(rows, index=range(100, 100 + len(rows)))
+
+    def ps(push_it, push_rew, reach_it, reach_rew):
+        return {
+            (push, "best_iteration"): push_it,
+            (push, "best_reward"): push_rew,
+            (reach, "best_iteration"): reach_it,
+            (reach, "best_reward"): reach_rew,
+        }
+
+    per_run = anovas(ps(0.02, 0.3, 0.01, np.nan), 63)
+    pseudo = anovas(ps(1e-4, 0.04, 1e-6, 0.5), 4193)
+    out = table1_hypotheses(per_run, pseudo)
+    keys = [(push, "best_iteration"), (push, "best_reward")]
+    keys += [(reach, "best_iteration"), (reach, "best_reward")]
+    assert list(zip(out.env, out.metric, strict=True)) == keys  # final_eval_success is not one
+    out = out.set_index(["env", "metric"])
+    # Holm by hand over all four, the undefined ANOVA as p = 1: 0.01, 0.02, 0.3, 1 ->
+    # 0.04, 0.06, 0.6, 1.
+    expected = {keys[0]: 0.06, keys[1]: 0.6, keys[2]: 0.04, keys[3]: 1.0}
+    for key, value in expected.items():
+        assert out.loc[key, "per_run_p_holm"] == pytest.approx(value), key
+    assert np.isnan(out.loc[keys[3], "per_run_p"])  # the raw p stays as the analysis gave it
+    assert out.per_run_rejects.tolist() == [False, False, True, False]
+    # The thesis' method, the same Holm: 1e-6 * 4, 1e-4 * 3, 0.04 * 2 = 0.08, 0.5.
+    expected = {keys[0]: 3e-4, keys[1]: 0.08, keys[2]: 4e-6, keys[3]: 0.5}
+    for key, value in expected.items():
+        assert out.loc[key, "pseudo_p_holm"] == pytest.approx(value), key
     assert out.pseudo_rejects.tolist() == [True, False, True, False]
-    assert out.loc[("Push", "best_iteration"), "pseudo_df_within"] == 4193
+    assert out.loc[keys[0], "pseudo_df_within"] == 4193
     # H2's artefact: the thesis' method rejects where one observation per run does not.
-    assert not out.artefact.any()
-    again = table1_hypotheses(anovas([0.2, 0.3, 0.01, 0.6], 63), pseudo)
-    assert again.set_index(["env", "metric"]).artefact.tolist() == [True, False, False, False]
-    # A missing analysis is a clear error, not an empty verdict.
+    assert out.artefact.tolist() == [True, False, False, False]
+    # 0.001, 0.01, 0.3, 0.6 -> 0.004, 0.03, 0.6, 0.6: both reject Push best_iteration.
+    again = table1_hypotheses(anovas(ps(0.001, 0.3, 0.01, 0.6), 63), pseudo)
+    assert again.per_run_rejects.tolist() == [True, False, True, False]
+    assert not again.artefact.any()
+    # Clear errors before any test: a missing metric, one env only, an env twice, a
+    # missing column, the two sides of different analyses.
     with pytest.raises(ValueError, match="best_reward"):
         table1_hypotheses(per_run[per_run.metric != "best_reward"], pseudo)
-    with pytest.raises(ValueError, match="twice"):  # two analyses of one env
+    with pytest.raises(ValueError, match="PandaPushDense"):
+        table1_hypotheses(per_run[per_run.env == reach], pseudo[pseudo.env == reach])
+    one = table1_hypotheses(per_run[per_run.env == reach], pseudo[pseudo.env == reach], envs=None)
+    assert len(one) == 2
+    with pytest.raises(ValueError, match="twice"):
         table1_hypotheses(pd.concat([per_run, per_run]), pseudo)
+    with pytest.raises(ValueError, match="df_within"):
+        table1_hypotheses(per_run.drop(columns="df_within"), pseudo)
+    with pytest.raises(ValueError, match="df_between"):
+        table1_hypotheses(per_run.assign(df_between=1), pseudo)
 
 
 def test_table1_hypotheses_script_reads_one_analysis_per_env(tmp_path):
@@ -616,3 +642,7 @@ def test_table1_hypotheses_script_reads_one_analysis_per_env(tmp_path):
     (tmp_path / "PandaReachDense" / "anova_pseudo.csv").unlink()
     missing = subprocess.run([sys.executable, script, dirs], capture_output=True, text=True)
     assert missing.returncode != 0 and "anova_pseudo.csv" in missing.stderr
+    unknown = subprocess.run(
+        [sys.executable, script, dirs, "outt=x"], capture_output=True, text=True
+    )
+    assert unknown.returncode != 0 and "unknown option(s) ['outt']" in unknown.stderr

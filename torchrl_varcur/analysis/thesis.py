@@ -103,46 +103,70 @@ def three_way_table1(per_run: pd.DataFrame, pseudo: pd.DataFrame) -> pd.DataFram
     return out.reindex(columns=THREE_WAY_COLUMNS).reset_index(drop=True)
 
 
-#: The metrics of Table 1's hypotheses (``docs/results/thesis_table1/PLAN.md``, H1 and H2).
+#: The metrics and envs of Table 1's hypotheses (``docs/results/thesis_table1/PLAN.md``, H1
+#: and H2): the four ANOVAs of each family.
 HYPOTHESIS_METRICS = ("best_iteration", "best_reward")
+HYPOTHESIS_ENVS = ("PandaPushDense", "PandaReachDense")
+_ANOVA_COLUMNS = ["env", "metric", "F", "p", "df_between", "df_within"]
 
 
 def table1_hypotheses(
-    per_run: pd.DataFrame, pseudo: pd.DataFrame, alpha: float = 0.05
+    per_run: pd.DataFrame,
+    pseudo: pd.DataFrame,
+    alpha: float = 0.05,
+    envs: tuple[str, ...] | None = HYPOTHESIS_ENVS,
 ) -> pd.DataFrame:
     """The Table 1 plan's decision rule: per env and metric (``best_iteration``,
     ``best_reward``), the one-way ANOVA with one observation per run (``per_run``: the
     analyses' ``anova`` tables, concatenated over envs) and the thesis' method
-    (``pseudo``: their ``anova_pseudo`` tables), each family Holm-adjusted over its rows
-    (:func:`~torchrl_varcur.analysis.outcomes.holm`; an undefined ANOVA, NaN, stays NaN and
-    rejects nothing) and ``*_rejects`` at ``alpha``. H1 holds where no ``per_run_rejects``;
-    ``artefact`` marks where H2 holds: the thesis' method rejects, one observation per run
-    does not. Raises if either side lacks an env or metric the other has, or holds one twice."""
+    (``pseudo``: their ``anova_pseudo`` tables). Each family, the plan's four ANOVAs
+    (2 envs x 2 metrics), is Holm-adjusted over all four
+    (:func:`~torchrl_varcur.analysis.outcomes.holm`), an undefined ANOVA (p NaN: no
+    variance between or within models) counted as p = 1, so that it rejects nothing and the
+    family keeps its size; ``*_rejects`` is ``p_holm < alpha``. H1 holds where no
+    ``per_run_rejects``; ``artefact`` marks where H2 holds: the thesis' method rejects, one
+    observation per run does not (the same Holm on both sides, which works against H2).
+
+    Raises ``ValueError`` before any test where a side lacks a column, an env of ``envs``
+    (None: whichever envs the tables hold) or a metric, holds one twice, or where the two
+    sides' ANOVAs compare different numbers of models (tables of different analyses)."""
     sides = {}
     for name, table in (("per_run", per_run), ("pseudo", pseudo)):
-        t = table[table.metric.isin(HYPOTHESIS_METRICS)]
-        t = t[["env", "metric", "F", "p", "df_between", "df_within"]].copy()
-        t["p_holm"] = holm(t.p.reset_index(drop=True)).to_numpy()
-        t["rejects"] = t.p_holm < alpha  # NaN compares False
-        sides[name] = t.rename(columns={c: f"{name}_{c}" for c in t.columns[2:]})
-    keys = {}
-    for name, t in sides.items():
+        missing = [c for c in _ANOVA_COLUMNS if c not in table.columns]
+        if missing:
+            raise ValueError(f"the {name} ANOVAs lack the column(s) {missing}")
+        t = table.loc[table.metric.isin(HYPOTHESIS_METRICS), _ANOVA_COLUMNS]
         twice = t[t.duplicated(["env", "metric"])]
         if len(twice):
             raise ValueError(
                 f"the {name} ANOVAs hold {twice.env.iloc[0]} {twice.metric.iloc[0]} twice: "
                 "one analysis per env"
             )
-        keys[name] = set(zip(t.env, t.metric, strict=True))
-    envs = {e for k in keys.values() for e, _ in k}
-    wanted = {(e, m) for e in envs for m in HYPOTHESIS_METRICS}
-    for name, k in keys.items():
-        if k != wanted:
-            missing = sorted(f"{e} {m}" for e, m in wanted - k)
-            raise ValueError(f"the {name} ANOVAs lack {', '.join(missing)}")
+        sides[name] = t.sort_values(["env", "metric"]).reset_index(drop=True)
+    held = sorted(set(sides["per_run"].env) | set(sides["pseudo"].env))
+    wanted = {(e, m) for e in (held if envs is None else envs) for m in HYPOTHESIS_METRICS}
+    for name, t in sides.items():
+        got = set(zip(t.env, t.metric, strict=True))
+        if got != wanted:
+            lack = sorted(f"{e} {m}" for e, m in wanted - got)
+            extra = sorted(f"{e} {m}" for e, m in got - wanted)
+            raise ValueError(
+                f"the {name} ANOVAs lack {lack or 'nothing'} and hold {extra or 'nothing'} "
+                "beyond the plan's (one analysis per env: PandaPushDense, PandaReachDense)"
+            )
+    between = [t.df_between.to_numpy(float) for t in sides.values()]
+    if not np.array_equal(*between, equal_nan=True):
+        raise ValueError(
+            "the two sides compare different numbers of models (df_between): the anova and "
+            "anova_pseudo tables of different analyses?"
+        )
+    for name, t in sides.items():
+        t["p_holm"] = holm(t.p.fillna(1.0))
+        t["rejects"] = t.p_holm < alpha
+        sides[name] = t.rename(columns={c: f"{name}_{c}" for c in t.columns[2:]})
     out = sides["per_run"].merge(sides["pseudo"], on=["env", "metric"])
     out["artefact"] = out.pseudo_rejects & ~out.per_run_rejects
-    return out.sort_values(["env", "metric"]).reset_index(drop=True)
+    return out
 
 
 #: What a run did (not what it computed on the side, like its variance signal).
@@ -205,6 +229,7 @@ def _largest_difference(a, b) -> float:
 __all__ = [
     "BEHAVIOUR",
     "THESIS_TABLE1",
+    "HYPOTHESIS_ENVS",
     "HYPOTHESIS_METRICS",
     "same_seed_control",
     "table1_hypotheses",

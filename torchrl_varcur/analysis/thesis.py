@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from torchrl_varcur.analysis.outcomes import holm
-from torchrl_varcur.analysis.stats import pseudo_replicated
+from torchrl_varcur.analysis.stats import ALPHA, pseudo_replicated
 
 #: The thesis' Table 1 (section 4.2): each variance model's mean difference from ``original``
 #: (without entropy) in the convergence cycle (``best_iteration``) over 500 cycles (20 runs
@@ -113,7 +113,7 @@ _ANOVA_COLUMNS = ["env", "metric", "F", "p", "df_between", "df_within"]
 def table1_hypotheses(
     per_run: pd.DataFrame,
     pseudo: pd.DataFrame,
-    alpha: float = 0.05,
+    alpha: float = ALPHA,
     envs: tuple[str, ...] | None = HYPOTHESIS_ENVS,
 ) -> pd.DataFrame:
     """The Table 1 plan's decision rule: per env and metric (``best_iteration``,
@@ -143,8 +143,9 @@ def table1_hypotheses(
                 "one analysis per env"
             )
         sides[name] = t.sort_values(["env", "metric"]).reset_index(drop=True)
-    held = sorted(set(sides["per_run"].env) | set(sides["pseudo"].env))
-    wanted = {(e, m) for e in (held if envs is None else envs) for m in HYPOTHESIS_METRICS}
+    if envs is None:
+        envs = tuple(sorted(set(sides["per_run"].env) | set(sides["pseudo"].env)))
+    wanted = {(e, m) for e in envs for m in HYPOTHESIS_METRICS}
     for name, t in sides.items():
         got = set(zip(t.env, t.metric, strict=True))
         if got != wanted:
@@ -152,7 +153,7 @@ def table1_hypotheses(
             extra = sorted(f"{e} {m}" for e, m in got - wanted)
             raise ValueError(
                 f"the {name} ANOVAs lack {lack or 'nothing'} and hold {extra or 'nothing'} "
-                "beyond the plan's (one analysis per env: PandaPushDense, PandaReachDense)"
+                f"beyond the plan's (one analysis per env: {', '.join(envs)})"
             )
     between = [t.df_between.to_numpy(float) for t in sides.values()]
     if not np.array_equal(*between, equal_nan=True):

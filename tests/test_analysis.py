@@ -130,6 +130,82 @@ def test_signal_table_hand_computed():
     assert np.isnan(table.loc["original", "raw_abs_mean"])
 
 
+def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch):
+    from torchrl_varcur.analysis import figures
+    from torchrl_varcur.analysis.signals import magnitude_curves
+
+    done = pd.DataFrame({"run_dir": ["a", "b", "c", "d"], "env": "E"})
+    rows = []
+    for run, offset in (("a", 0.0), ("b", 2e-6)):
+        for frames in (100, 200):
+            rows.append(
+                {
+                    "run_dir": run,
+                    "env": "E",
+                    "variant": "tvad",
+                    "frames": frames,
+                    "variance_bonus_raw_abs_mean": frames * 1e-8 + offset,
+                    "variance_bonus_abs_mean": 1.0 + offset * 1e6,
+                    "variance_bonus_mean": 99.0,  # not read: the run has bonus_norm
+                    "variance_term_mean": -0.5 if frames == 100 else 0.25,
+                }
+            )
+    for frames, r_int in ((100, 0.5), (200, 0.25)):
+        signal = {"variance_bonus_mean": r_int, "variance_term_mean": r_int}
+        rows.append({"run_dir": "c", "env": "E", "variant": "rnd", "frames": frames, **signal})
+        rows.append({"run_dir": "d", "env": "E", "variant": "original", "frames": frames})
+    rows.append(
+        {
+            "run_dir": "x",
+            "env": "E",
+            "variant": "tvad",
+            "frames": 100,
+            "variance_bonus_raw_abs_mean": 1e9,
+        }
+    )  # an incomplete run: not counted
+    table = magnitude_curves(pd.DataFrame(rows), done)
+    got = table.set_index(["variant", "panel", "frames"]).sort_index()
+    assert got.loc[("tvad", "before bonus_norm", 100), "mean"] == pytest.approx(2e-6)
+    assert got.loc[("tvad", "before bonus_norm", 200), "mean"] == pytest.approx(3e-6)
+    assert got.loc[("tvad", "after bonus_norm", 200), "mean"] == pytest.approx(2.0)
+    assert got.loc[("tvad", "the term", 100), "mean"] == -0.5
+    assert (got.loc["tvad"].runs == 2).all()
+    rnd = table[table.variant == "rnd"]
+    assert set(rnd.panel) == {"after bonus_norm", "the term"}
+    assert (rnd[rnd.panel == "after bonus_norm"].metric == "variance_bonus_mean").all()
+    assert rnd[rnd.panel == "after bonus_norm"]["mean"].tolist() == [0.5, 0.25]
+    assert "original" not in set(table.variant)
+    assert (table[table.variant == "tvad"].metric != "variance_bonus_mean").all()
+
+    drawn = []
+
+    def keep(fig, out_dir, name):
+        drawn.append((fig, name))
+        return f"{name}.png"
+
+    monkeypatch.setattr(figures, "save_figure", keep)
+    assert figures.signal_magnitude_plot(table, tmp_path) == ["signal_magnitude_E.png"]
+    axes = drawn[0][0].axes
+    assert [ax.get_title() for ax in axes] == ["before bonus_norm", "after bonus_norm", "the term"]
+    assert [ax.get_yscale() for ax in axes] == ["log", "log", "symlog"]
+    styles = {}
+    for ax, panel in zip(axes, ("before bonus_norm", "after bonus_norm", "the term"), strict=True):
+        for line in ax.get_lines():
+            variant = line.get_label().split(" ")[0]
+            expected = got.loc[(variant, panel)]["mean"].to_numpy()
+            np.testing.assert_allclose(line.get_ydata(), expected)
+            styles.setdefault(variant, set()).add((line.get_color(), line.get_linestyle()))
+    assert all(len(s) == 1 for s in styles.values())  # one style per variant in every panel
+    assert len({next(iter(s)) for s in styles.values()}) == len(styles) == 2
+    labels = [t.get_text() for t in drawn[0][0].legends[0].get_texts()]
+    assert sorted(labels) == ["rnd (1)", "tvad (2)"]  # one legend, each variant once
+    # through the real writer: PNG and SVG
+    monkeypatch.undo()
+    figures.signal_magnitude_plot(table, tmp_path)
+    assert (tmp_path / "signal_magnitude_E.png").stat().st_size > 0
+    assert (tmp_path / "signal_magnitude_E.svg").is_file()
+
+
 def _fisher_two_sided(a, b, c, d):
     """Fisher's exact test by hand: the hypergeometric tables as likely as or less than this one."""
     from math import comb
@@ -259,6 +335,7 @@ def test_sweep_through_a_launcher_produces_a_complete_report(launcher, tmp_path)
         "curves_PandaReachDense.png",
         "iqm_PandaReachDense.png",
         "profiles_PandaReachDense.png",
+        "signal_magnitude_PandaReachDense.png",  # tv's signal, the real runs' metrics
     ):
         assert (tmp_path / "analysis" / name).is_file(), name
     # The answer first: headline figures and the summary table before the folded full tables.

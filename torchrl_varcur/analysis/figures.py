@@ -158,3 +158,56 @@ def performance_profile_plot(profiles: pd.DataFrame, out_dir) -> list[str]:
         ax.legend(fontsize=7, ncol=2)
         names.append(save_figure(fig, out_dir, f"profiles_{env}"))
     return names
+
+
+#: The y axes of :func:`signal_magnitude_plot`, per panel of ``magnitude_curves``.
+MAGNITUDE_LABELS = {
+    "before bonus_norm": "mean |sigma_hat| before bonus_norm",
+    "after bonus_norm": "mean |sigma_hat| after bonus_norm\n(without bonus_norm: the mean signal)",
+    "the term": "mean term the loss adds\n(variance_term_mean)",
+}
+
+
+def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir) -> list[str]:
+    """Per env: the signal over training, one panel per quantity of
+    :func:`~torchrl_varcur.analysis.signals.magnitude_curves` (before ``bonus_norm``, after
+    it, the term), the mean over runs per variant against frames, one style per variant in
+    every panel and one legend; a log axis (symmetric log where a panel has values <= 0), so
+    that a signal near zero stays visible (``signal_magnitude_<env>.png``). Nothing where no
+    run has a signal."""
+    out_dir = pathlib.Path(out_dir)
+    names = []
+    for env, e in magnitudes.groupby("env", sort=True):
+        panels = [p for p in MAGNITUDE_LABELS if (e.panel == p).any()]
+        style = {v: series_style(i) for i, v in enumerate(sorted(e.variant.unique()))}
+        fig, axes = plt.subplots(
+            1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False, sharex=True
+        )
+        legend = {}
+        for ax, panel in zip(axes[0], panels, strict=True):
+            d = e[e.panel == panel]
+            for variant, dv in d.groupby("variant", sort=True):
+                label = f"{variant} ({int(dv.runs.max())})"
+                (legend[label],) = ax.plot(
+                    dv.frames, dv["mean"], label=label, lw=1.4, **style[variant]
+                )
+            values = np.abs(d["mean"].to_numpy())
+            if (d["mean"] > 0).all():
+                ax.set_yscale("log")
+            else:  # linear within the smallest tenth of the non-zero magnitudes
+                values = values[values > 0]
+                ax.set_yscale("symlog", linthresh=np.quantile(values, 0.1) if len(values) else 1)
+            ax.set(xlabel="frames", ylabel=MAGNITUDE_LABELS[panel], title=panel)
+        legend = dict(sorted(legend.items()))
+        fig.legend(
+            legend.values(),
+            legend.keys(),
+            loc="center left",
+            bbox_to_anchor=(1.0, 0.5),
+            fontsize=8,
+            title="variant (runs)",
+        )
+        fig.suptitle(f"{env}: the signal over training (mean over runs)")
+        fig.tight_layout()
+        names.append(save_figure(fig, out_dir, f"signal_magnitude_{env}"))
+    return names

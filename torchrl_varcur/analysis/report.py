@@ -23,11 +23,12 @@ from torchrl_varcur.analysis.figures import (
     iqm_plot,
     learning_curves,
     performance_profile_plot,
+    signal_magnitude_plot,
 )
 from torchrl_varcur.analysis.outcomes import outcome_table
 from torchrl_varcur.analysis.plateau import above_chance_table, chance_of_success, plateau_runs
 from torchrl_varcur.analysis.robust import improvement_table, iqm_table, performance_profile
-from torchrl_varcur.analysis.signals import signal_table
+from torchrl_varcur.analysis.signals import magnitude_curves, signal_table
 from torchrl_varcur.analysis.stats import (
     ALPHA,
     games_howell,
@@ -150,6 +151,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
         # The cycle reward, then the episodes' outcomes where the runs report them.
         for value in ("cycle_reward", *OUTCOME_CURVES):
             figures += learning_curves(complete, out_dir, value)
+        figures += signal_magnitude_plot(magnitude_curves(complete, done), out_dir)
     if len(done):
         figures += iqm_plot(tables["iqm"], out_dir)
         figures += performance_profile_plot(tables["profiles"], out_dir)

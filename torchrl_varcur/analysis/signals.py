@@ -67,3 +67,43 @@ def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd
                 row[column] = c[metric].mean()
         rows.append(row)
     return pd.DataFrame(rows).reindex(columns=SIGNAL_COLUMNS)
+
+
+#: The panels of :func:`magnitude_curves`: name, the metric read, and the one read instead
+#: where a variant's runs have no bonus_norm (RND normalises its own reward: its
+#: ``variance_bonus_mean`` is the intrinsic reward the advantage gets, >= 0).
+MAGNITUDE_PANELS = (
+    ("before bonus_norm", "variance_bonus_raw_abs_mean", None),
+    ("after bonus_norm", "variance_bonus_abs_mean", "variance_bonus_mean"),
+    ("the term", "variance_term_mean", None),
+)
+MAGNITUDE_COLUMNS = ["env", "variant", "panel", "metric", "frames", "mean", "runs"]
+
+
+def magnitude_curves(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
+    """The signal over training, per env, variant and panel of :data:`MAGNITUDE_PANELS`:
+    at each frame count, the mean over complete runs of the signal's mean ``|sigma_hat|``
+    before ``bonus_norm`` divided it, after it, and of the term the loss adds
+    (``variance_term_mean``), with the number of runs averaged. A variant without
+    ``bonus_norm`` but with a signal (``rnd``) gets its ``variance_bonus_mean`` in the
+    "after" panel (``metric`` says which was read); variants without a metric get no rows."""
+    if not len(done) or not len(curves):
+        return pd.DataFrame(columns=MAGNITUDE_COLUMNS)
+    curves = curves[curves.run_dir.isin(set(done.run_dir))]
+    rows = []
+    for (env, variant), c in curves.groupby(["env", "variant"], sort=True):
+        for panel, metric, instead in MAGNITUDE_PANELS:
+            read = metric if _has(c, metric) else None
+            if read is None and instead and not _has(c, "variance_bonus_raw_abs_mean"):
+                read = instead if _has(c, instead) else None
+            if read is None:
+                continue
+            at = c[c[read].notna()].groupby("frames")[read]
+            for frames, mean, runs in zip(at.mean().index, at.mean(), at.count(), strict=True):
+                row = {"env": env, "variant": variant, "panel": panel, "metric": read}
+                rows.append({**row, "frames": frames, "mean": mean, "runs": runs})
+    return pd.DataFrame(rows, columns=MAGNITUDE_COLUMNS)
+
+
+def _has(curves: pd.DataFrame, metric: str) -> bool:
+    return metric in curves.columns and bool(curves[metric].notna().any())

@@ -4,6 +4,7 @@
     python examples/run_study.py plan=<study.yaml> stage=confirmation runs=<dir>  # selected coefficients
     python examples/run_study.py plan=<study.yaml> stage=sparse runs=<dir>
     python examples/run_study.py plan=<study.yaml> stage=export runs=<dir>        # records -> beside the plan
+    python examples/run_study.py plan=<study.yaml> stage=export runs=<dir> only=reach,push  # those stages
     python examples/run_study.py plan=<study.yaml> stage=report                   # from the committed records
 
 Every stage the plan names is a training stage (the decoy study's are ``screening``,
@@ -17,7 +18,8 @@ without ``grid: all`` runs each variant at the coefficient its study's screening
 study's: that study's exported ``selection.csv``, given as ``selection=<path>`` from
 outside the clean checkout (checked: one env, a complete screening, one selected value in
 each grid; copied to ``<runs>/selection.csv``). ``export`` copies every sweep's records
-(no checkpoints) to the plan's directory; ``report`` writes the study's report there from
+(no checkpoints) to the plan's directory (``only=<stage>[,<stage>...]``: those stages' sweeps
+alone, e.g. the finished one while another runs); ``report`` writes the study's report there from
 those records (the decoy study's report: solved and trapped counts; a plan of other stages
 is analysed with ``examples/analyze.py sweep_dir=<its records>``).
 ``dry_run=true`` prints the commands.
@@ -30,7 +32,7 @@ import shlex
 import subprocess
 import sys
 
-from omegaconf import OmegaConf
+from omegaconf import ListConfig, OmegaConf
 
 from torchrl_varcur.analysis.collect import collect_runs, export_records
 from torchrl_varcur.analysis.study import select_coefficients
@@ -40,7 +42,7 @@ from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
 from torchrl_varcur.studies.selection import checked_selection, read_selection
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-OPTIONS = {"plan", "stage", "runs", "dry_run", "selection"}
+OPTIONS = {"plan", "stage", "runs", "dry_run", "selection", "only"}
 
 
 def selected_coefficients(plan: StudyPlan, stage: str, runs_root: pathlib.Path, write=True) -> dict:
@@ -108,11 +110,18 @@ def train(plan: StudyPlan, stage: str, runs_root: pathlib.Path, dry_run: bool, g
     return 1 if failed else 0
 
 
-def export(plan: StudyPlan, runs_root: pathlib.Path, out: pathlib.Path) -> None:
-    """Each sweep's records to ``out/<stage>/<variant>``, replacing an earlier export of it."""
+def export(plan: StudyPlan, runs_root: pathlib.Path, out: pathlib.Path, only=None) -> None:
+    """Each sweep's records to ``out/<stage>/<variant>``, replacing an earlier export of it;
+    ``only`` (stage names): those stages' sweeps alone (names checked before any copy)."""
     import shutil
 
-    for stage in plan.stages:
+    stages = list(plan.stages) if only is None else list(only)
+    unknown = [s for s in stages if s not in plan.stages]
+    if unknown or not stages:
+        raise PlanError(
+            f"only= must name stages of the plan (not {unknown}): {', '.join(plan.stages)}"
+        )
+    for stage in stages:
         for sweep in sorted(p for p in (runs_root / stage).glob("*") if p.is_dir()):
             dst = out / stage / sweep.name
             tmp = dst.with_name(dst.name + ".exporting")
@@ -143,8 +152,14 @@ def main() -> int:
             raise PlanError(f"stage={stage} needs runs=<directory of the study's sweeps>")
         runs_root = pathlib.Path(args.runs).resolve()
         if stage == "export":
-            export(plan, runs_root, plan_path.parent)
+            only = args.get("only")
+            if only is not None:  # only=push, only=reach,push or only=[reach,push]
+                listed = only if isinstance(only, ListConfig) else str(only).split(",")
+                only = [str(s).strip() for s in listed]
+            export(plan, runs_root, plan_path.parent, only)
             return 0
+        if "only" in args:
+            raise PlanError("only= is an option of stage=export")
         if stage not in plan.stages:
             raise PlanError(
                 f"unknown stage {stage!r}: {', '.join([*plan.stages, 'export', 'report'])}"

@@ -247,6 +247,58 @@ def test_a_stage_resumed_with_another_selection_is_refused(tmp_path):
         run_study.stage_selection(plan, "disjoint", runs, other)
 
 
+def test_export_copies_only_the_stages_named(tmp_path, monkeypatch):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_study", ROOT / "examples" / "run_study.py")
+    run_study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run_study)
+    plan = _plan(tmp_path)
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    for stage in ("screening", "disjoint"):
+        for variant in ("original", "evad"):
+            (runs / stage / variant).mkdir(parents=True)
+    copied = []
+
+    def fake_export(sweep, dst):  # export_records' own copy is tested in test_analysis
+        dst.mkdir(parents=True)
+        copied.append(f"{sweep.parent.name}/{sweep.name}")
+        return 1
+
+    monkeypatch.setattr(run_study, "export_records", fake_export)
+    (out / "screening" / "evad").mkdir(parents=True)
+    (out / "screening" / "evad" / "old").write_text("an earlier export")
+    run_study.export(plan, runs, out, only=["disjoint"])
+    assert copied == ["disjoint/evad", "disjoint/original"]
+    assert (out / "screening" / "evad" / "old").is_file()  # a stage not named stays as it was
+    run_study.export(plan, runs, out)  # every stage: replaces the earlier export
+    assert sorted(copied[2:]) == ["disjoint/evad", "disjoint/original"] + [
+        "screening/evad",
+        "screening/original",
+    ]
+    assert not (out / "screening" / "evad" / "old").exists()
+    before = list(copied)
+    for only in (["disjoint", "nope"], []):
+        with pytest.raises(PlanError, match="only= must name stages"):
+            run_study.export(plan, runs, out, only=only)
+    assert copied == before  # refused before any copy
+    cmd = [
+        sys.executable,
+        str(ROOT / "examples" / "run_study.py"),
+        f"plan={tmp_path / 'study.yaml'}",
+    ]
+    refused = subprocess.run(
+        [*cmd, "stage=disjoint", f"runs={runs}", "only=disjoint"], capture_output=True, text=True
+    )
+    assert refused.returncode != 0 and "only= is an option of stage=export" in refused.stderr
+    listed = subprocess.run(  # only=a,b on the command line: two names
+        [*cmd, "stage=export", f"runs={runs}", "only=screening,nope"],
+        capture_output=True,
+        text=True,
+    )
+    assert listed.returncode != 0 and "not ['nope']" in listed.stderr, listed.stderr
+
+
 COMMITTED_PLANS = sorted((ROOT / "docs" / "results").glob("*/study*.yaml"))
 
 

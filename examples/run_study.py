@@ -4,7 +4,7 @@
     python examples/run_study.py plan=<study.yaml> stage=confirmation runs=<dir>  # selected coefficients
     python examples/run_study.py plan=<study.yaml> stage=sparse runs=<dir>
     python examples/run_study.py plan=<study.yaml> stage=export runs=<dir>        # records -> beside the plan
-    python examples/run_study.py plan=<study.yaml> stage=export runs=<dir> only=reach,push  # those stages
+    python examples/run_study.py plan=<study.yaml> stage=export runs=<dir> only=reach,push  # or [reach,push]
     python examples/run_study.py plan=<study.yaml> stage=report                   # from the committed records
 
 Every stage the plan names is a training stage (the decoy study's are ``screening``,
@@ -18,10 +18,11 @@ without ``grid: all`` runs each variant at the coefficient its study's screening
 study's: that study's exported ``selection.csv``, given as ``selection=<path>`` from
 outside the clean checkout (checked: one env, a complete screening, one selected value in
 each grid; copied to ``<runs>/selection.csv``). ``export`` copies every sweep's records
-(no checkpoints) to the plan's directory (``only=<stage>[,<stage>...]``: those stages' sweeps
-alone, e.g. the finished one while another runs); ``report`` writes the study's report there from
-those records (the decoy study's report: solved and trapped counts; a plan of other stages
-is analysed with ``examples/analyze.py sweep_dir=<its records>``).
+(no checkpoints) to the plan's directory, and ``<runs>/selection.csv`` where there is one
+(``only=<stage>[,<stage>...]`` or ``only=[...]``: those stages' sweeps alone, e.g. the
+finished one while another runs; each must have sweeps); ``report`` writes the study's
+report there from those records (the decoy study's report: solved and trapped counts; a
+plan of other stages is analysed with ``examples/analyze.py sweep_dir=<its records>``).
 ``dry_run=true`` prints the commands.
 """
 
@@ -115,12 +116,17 @@ def export(plan: StudyPlan, runs_root: pathlib.Path, out: pathlib.Path, only=Non
     ``only`` (stage names): those stages' sweeps alone (names checked before any copy)."""
     import shutil
 
-    stages = list(plan.stages) if only is None else list(only)
+    if isinstance(only, str):
+        only = [only]
+    stages = list(plan.stages) if only is None else list(dict.fromkeys(only))  # once each
     unknown = [s for s in stages if s not in plan.stages]
     if unknown or not stages:
-        raise PlanError(
-            f"only= must name stages of the plan (not {unknown}): {', '.join(plan.stages)}"
-        )
+        named = f"not {unknown}" if unknown else "none named"
+        raise PlanError(f"only= must name stages of the plan ({named}): {', '.join(plan.stages)}")
+    if only is not None:
+        empty = [s for s in stages if not any(p.is_dir() for p in (runs_root / s).glob("*"))]
+        if empty:
+            raise PlanError(f"only= names stages with no sweeps in {runs_root}: {empty}")
     for stage in stages:
         for sweep in sorted(p for p in (runs_root / stage).glob("*") if p.is_dir()):
             dst = out / stage / sweep.name
@@ -144,6 +150,8 @@ def main() -> int:
         plan_path = pathlib.Path(args.plan).resolve()
         plan = StudyPlan.load(plan_path)
         stage = str(args.stage)
+        if "only" in args and stage != "export":
+            raise PlanError("only= is an option of stage=export")
         if stage in ("report",):
             study_report(plan_path.parent, plan_path.parent, plan.budget, title=plan.name)
             print(f"wrote {plan_path.parent / 'report.md'}")
@@ -152,14 +160,13 @@ def main() -> int:
             raise PlanError(f"stage={stage} needs runs=<directory of the study's sweeps>")
         runs_root = pathlib.Path(args.runs).resolve()
         if stage == "export":
-            only = args.get("only")
-            if only is not None:  # only=push, only=reach,push or only=[reach,push]
-                listed = only if isinstance(only, ListConfig) else str(only).split(",")
-                only = [str(s).strip() for s in listed]
+            only = None
+            if "only" in args:  # only=push, only=reach,push or only=[reach,push]
+                given = args.only
+                listed = given if isinstance(given, ListConfig) else str(given).split(",")
+                only = [str(s).strip() for s in listed if str(s).strip()]
             export(plan, runs_root, plan_path.parent, only)
             return 0
-        if "only" in args:
-            raise PlanError("only= is an option of stage=export")
         if stage not in plan.stages:
             raise PlanError(
                 f"unknown stage {stage!r}: {', '.join([*plan.stages, 'export', 'report'])}"

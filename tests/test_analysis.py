@@ -134,9 +134,9 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
     from torchrl_varcur.analysis import figures
     from torchrl_varcur.analysis.signals import magnitude_curves
 
-    done = pd.DataFrame({"run_dir": ["a", "b", "c", "d"], "env": "E"})
+    done = pd.DataFrame({"run_dir": ["a", "b", "e", "c", "t", "d"], "env": "E"})
     rows = []
-    for run, offset in (("a", 0.0), ("b", 2e-6)):
+    for run, offset in (("a", 0.0), ("b", 2e-6), ("e", 4e-6)):  # tvad with bonus_norm
         for frames in (100, 200):
             rows.append(
                 {
@@ -153,6 +153,9 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
     for frames, r_int in ((100, 0.5), (200, 0.25)):
         signal = {"variance_bonus_mean": r_int, "variance_term_mean": r_int}
         rows.append({"run_dir": "c", "env": "E", "variant": "rnd", "frames": frames, **signal})
+        # tv in the thesis' form (no bonus_norm): only its mean signal and term
+        signal = {"variance_bonus_mean": 3 * r_int, "variance_term_mean": 0.0}
+        rows.append({"run_dir": "t", "env": "E", "variant": "tv", "frames": frames, **signal})
         rows.append({"run_dir": "d", "env": "E", "variant": "original", "frames": frames})
     rows.append(
         {
@@ -165,17 +168,19 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
     )  # an incomplete run: not counted
     table = magnitude_curves(pd.DataFrame(rows), done)
     got = table.set_index(["variant", "panel", "frames"]).sort_index()
-    assert got.loc[("tvad", "before bonus_norm", 100), "mean"] == pytest.approx(2e-6)
-    assert got.loc[("tvad", "before bonus_norm", 200), "mean"] == pytest.approx(3e-6)
-    assert got.loc[("tvad", "after bonus_norm", 200), "mean"] == pytest.approx(2.0)
+    before = got.loc[("tvad", "before bonus_norm")]
+    np.testing.assert_allclose(before["mean"], [3e-6, 4e-6])  # (1, 3, 5) and (2, 4, 6) x 1e-6
+    np.testing.assert_allclose(before.q25, [2e-6, 3e-6])  # numpy's linear quartiles of 3 runs
+    np.testing.assert_allclose(before.q75, [4e-6, 5e-6])
+    assert got.loc[("tvad", "after bonus_norm", 200), "mean"] == pytest.approx(3.0)
     assert got.loc[("tvad", "the term", 100), "mean"] == -0.5
-    assert (got.loc["tvad"].runs == 2).all()
-    rnd = table[table.variant == "rnd"]
-    assert set(rnd.panel) == {"after bonus_norm", "the term"}
-    assert (rnd[rnd.panel == "after bonus_norm"].metric == "variance_bonus_mean").all()
-    assert rnd[rnd.panel == "after bonus_norm"]["mean"].tolist() == [0.5, 0.25]
+    assert (got.loc["tvad"].runs == 3).all()
+    assert "without bonus_norm" not in set(got.loc["tvad"].index.get_level_values(0))
+    for variant, scale in (("rnd", 1), ("tv", 3)):
+        d = table[table.variant == variant]
+        assert set(d.panel) == {"without bonus_norm", "the term"}
+        assert d[d.panel == "without bonus_norm"]["mean"].tolist() == [0.5 * scale, 0.25 * scale]
     assert "original" not in set(table.variant)
-    assert (table[table.variant == "tvad"].metric != "variance_bonus_mean").all()
 
     drawn = []
 
@@ -184,21 +189,30 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
         return f"{name}.png"
 
     monkeypatch.setattr(figures, "save_figure", keep)
-    assert figures.signal_magnitude_plot(table, tmp_path) == ["signal_magnitude_E.png"]
-    axes = drawn[0][0].axes
-    assert [ax.get_title() for ax in axes] == ["before bonus_norm", "after bonus_norm", "the term"]
-    assert [ax.get_yscale() for ax in axes] == ["log", "log", "symlog"]
-    styles = {}
-    for ax, panel in zip(axes, ("before bonus_norm", "after bonus_norm", "the term"), strict=True):
-        for line in ax.get_lines():
+    everyone = {"E": ["original", "rnd", "tv", "tvad"]}  # learning_curves' styles: sorted
+    assert figures.signal_magnitude_plot(table, tmp_path, everyone) == ["signal_magnitude_E.png"]
+    fig = drawn[0][0]
+    panels = ["before bonus_norm", "after bonus_norm", "without bonus_norm", "the term"]
+    assert [ax.get_title() for ax in fig.axes] == panels
+    assert [ax.get_yscale() for ax in fig.axes] == ["log", "log", "log", "symlog"]
+    for ax, panel in zip(fig.axes, panels, strict=True):
+        lines = ax.get_lines()
+        assert sorted(line.get_label().split(" ")[0] for line in lines) == sorted(
+            set(got.xs(panel, level="panel").index.get_level_values("variant"))
+        )
+        for line in lines:
             variant = line.get_label().split(" ")[0]
-            expected = got.loc[(variant, panel)]["mean"].to_numpy()
-            np.testing.assert_allclose(line.get_ydata(), expected)
-            styles.setdefault(variant, set()).add((line.get_color(), line.get_linestyle()))
-    assert all(len(s) == 1 for s in styles.values())  # one style per variant in every panel
-    assert len({next(iter(s)) for s in styles.values()}) == len(styles) == 2
-    labels = [t.get_text() for t in drawn[0][0].legends[0].get_texts()]
-    assert sorted(labels) == ["rnd (1)", "tvad (2)"]  # one legend, each variant once
+            expected = got.loc[(variant, panel)]
+            np.testing.assert_allclose(line.get_xdata(), expected.index)
+            np.testing.assert_allclose(line.get_ydata(), expected["mean"])
+            assert line.get_color() == figures.series_style(everyone["E"].index(variant))["color"]
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels == ["rnd (1)", "tv (1)", "tvad (3)"]  # one legend, each variant once
+    # a panel of zeros only: symmetric log, linear up to 1
+    zeros = table.assign(mean=0.0, q25=0.0, q75=0.0)
+    figures.signal_magnitude_plot(zeros[zeros.panel == "the term"], tmp_path)
+    assert drawn[-1][0].axes[0].get_yscale() == "symlog"
+    assert figures.signal_magnitude_plot(table.iloc[:0], tmp_path) == []
     # through the real writer: PNG and SVG
     monkeypatch.undo()
     figures.signal_magnitude_plot(table, tmp_path)
@@ -336,8 +350,15 @@ def test_sweep_through_a_launcher_produces_a_complete_report(launcher, tmp_path)
         "iqm_PandaReachDense.png",
         "profiles_PandaReachDense.png",
         "signal_magnitude_PandaReachDense.png",  # tv's signal, the real runs' metrics
+        "signal_curves.csv",
     ):
         assert (tmp_path / "analysis" / name).is_file(), name
+    # tv ran without bonus_norm: its signal is the mean variance_bonus_mean of its runs
+    signal = tables["signal_curves"].query("variant == 'tv' and panel == 'without bonus_norm'")
+    tv_curves = collect_runs(tmp_path)[1].query("variant == 'tv'")
+    expected = tv_curves.groupby("frames").variance_bonus_mean.mean()
+    np.testing.assert_allclose(signal.set_index("frames")["mean"], expected.loc[signal.frames])
+    assert (signal.runs == 2).all()
     # The answer first: headline figures and the summary table before the folded full tables.
     page = (tmp_path / "analysis" / "report.html").read_text()
     assert page.index("curves_PandaReachDense.png") < page.index("<details>")

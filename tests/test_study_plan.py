@@ -1,6 +1,7 @@
 """A study's plan: the sweeps each stage runs, its checks, and the checkout it runs from."""
 
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -278,10 +279,14 @@ def test_export_copies_only_the_stages_named(tmp_path, monkeypatch):
     ]
     assert not (out / "screening" / "evad" / "old").exists()
     before = list(copied)
-    for only in (["disjoint", "nope"], []):
+    for only in (["disjoint", "nope"], [], "nope"):
         with pytest.raises(PlanError, match="only= must name stages"):
             run_study.export(plan, runs, out, only=only)
+    with pytest.raises(PlanError, match=r"no sweeps in .*\['confirmation'\]"):
+        run_study.export(plan, runs, out, only=["disjoint", "confirmation"])  # not begun
     assert copied == before  # refused before any copy
+    run_study.export(plan, runs, out, only=["disjoint", "disjoint"])
+    assert copied[len(before) :] == ["disjoint/evad", "disjoint/original"]  # each stage once
     cmd = [
         sys.executable,
         str(ROOT / "examples" / "run_study.py"),
@@ -297,6 +302,19 @@ def test_export_copies_only_the_stages_named(tmp_path, monkeypatch):
         text=True,
     )
     assert listed.returncode != 0 and "not ['nope']" in listed.stderr, listed.stderr
+    report = subprocess.run([*cmd, "stage=report", "only=disjoint"], capture_output=True, text=True)
+    assert report.returncode != 0 and "only= is an option of stage=export" in report.stderr
+    shutil.rmtree(out)
+    exported = subprocess.run(  # the real export, only=[...] on the command line
+        [*cmd, "stage=export", f"runs={runs}", "only=[disjoint]"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert exported.returncode == 0, exported.stderr
+    out = tmp_path  # the plan's directory
+    assert sorted(p.name for p in (out / "disjoint").iterdir()) == ["evad", "original"]
+    assert not (out / "screening").exists()
 
 
 COMMITTED_PLANS = sorted((ROOT / "docs" / "results").glob("*/study*.yaml"))

@@ -163,23 +163,28 @@ def performance_profile_plot(profiles: pd.DataFrame, out_dir) -> list[str]:
 #: The y axes of :func:`signal_magnitude_plot`, per panel of ``magnitude_curves``.
 MAGNITUDE_LABELS = {
     "before bonus_norm": "mean |sigma_hat| before bonus_norm",
-    "after bonus_norm": "mean |sigma_hat| after bonus_norm\n(without bonus_norm: the mean signal)",
+    "after bonus_norm": "mean |sigma_hat| after bonus_norm",
+    "without bonus_norm": "mean sigma_hat, no bonus_norm\n(rnd: its intrinsic reward)",
     "the term": "mean term the loss adds\n(variance_term_mean)",
 }
 
 
-def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir) -> list[str]:
+def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> list[str]:
     """Per env: the signal over training, one panel per quantity of
     :func:`~torchrl_varcur.analysis.signals.magnitude_curves` (before ``bonus_norm``, after
-    it, the term), the mean over runs per variant against frames, one style per variant in
-    every panel and one legend; a log axis (symmetric log where a panel has values <= 0), so
-    that a signal near zero stays visible (``signal_magnitude_<env>.png``). Nothing where no
-    run has a signal."""
+    it, without it, the term), the mean over runs per variant against frames with the runs'
+    interquartile band; a log axis (symmetric log where a panel has values <= 0), so that a
+    signal near zero stays visible (``signal_magnitude_<env>.png``). ``variants`` (env ->
+    variant names) gives each variant the style it has in :func:`learning_curves`, where the
+    variants without a signal take theirs; default: the variants drawn. Nothing where no run
+    has a signal."""
     out_dir = pathlib.Path(out_dir)
     names = []
     for env, e in magnitudes.groupby("env", sort=True):
         panels = [p for p in MAGNITUDE_LABELS if (e.panel == p).any()]
-        style = {v: series_style(i) for i, v in enumerate(sorted(e.variant.unique()))}
+        everyone = sorted(set(e.variant) | set((variants or {}).get(env, ())))
+        style = {v: series_style(i) for i, v in enumerate(everyone)}
+        runs = e.groupby("variant").runs.max()
         fig, axes = plt.subplots(
             1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False, sharex=True
         )
@@ -187,12 +192,15 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir) -> list[str]:
         for ax, panel in zip(axes[0], panels, strict=True):
             d = e[e.panel == panel]
             for variant, dv in d.groupby("variant", sort=True):
-                label = f"{variant} ({int(dv.runs.max())})"
+                label = f"{variant} ({int(runs[variant])})"
                 (legend[label],) = ax.plot(
                     dv.frames, dv["mean"], label=label, lw=1.4, **style[variant]
                 )
-            values = np.abs(d["mean"].to_numpy())
-            if (d["mean"] > 0).all():
+                ax.fill_between(
+                    dv.frames, dv.q25, dv.q75, color=style[variant]["color"], alpha=0.12, lw=0
+                )
+            values = np.abs(d[["mean", "q25", "q75"]].to_numpy().ravel())
+            if (d[["mean", "q25", "q75"]] > 0).all(axis=None):
                 ax.set_yscale("log")
             else:  # linear within the smallest tenth of the non-zero magnitudes
                 values = values[values > 0]
@@ -207,7 +215,9 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir) -> list[str]:
             fontsize=8,
             title="variant (runs)",
         )
-        fig.suptitle(f"{env}: the signal over training (mean over runs)")
+        fig.suptitle(
+            f"{env}: the signal over training (mean over runs, band: their interquartile range)"
+        )
         fig.tight_layout()
         names.append(save_figure(fig, out_dir, f"signal_magnitude_{env}"))
     return names

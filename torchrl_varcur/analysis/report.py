@@ -141,6 +141,7 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
     tables["groups"] = group_table(runs)
     tables["summary"] = summary_table(done, tables["iqm"], tables["tukey"])
     tables["signals"] = signal_table(curves, done, REFERENCE)
+    tables["signal_curves"] = magnitude_curves(curves, done)
     tables.update(_plateau(done, curves, bootstrap_reps))
     tables["outcomes"] = outcome_table(done, REFERENCE) if len(done) else pd.DataFrame()
     for name, table in tables.items():
@@ -151,7 +152,8 @@ def _analyze(sweep_dir, out_dir, runs, curves, bootstrap_reps):
         # The cycle reward, then the episodes' outcomes where the runs report them.
         for value in ("cycle_reward", *OUTCOME_CURVES):
             figures += learning_curves(complete, out_dir, value)
-        figures += signal_magnitude_plot(magnitude_curves(complete, done), out_dir)
+        variants = complete.groupby("env").variant.unique().to_dict()  # learning_curves' styles
+        figures += signal_magnitude_plot(tables["signal_curves"], out_dir, variants)
     if len(done):
         figures += iqm_plot(tables["iqm"], out_dir)
         figures += performance_profile_plot(tables["profiles"], out_dir)

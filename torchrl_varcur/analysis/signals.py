@@ -69,40 +69,46 @@ def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd
     return pd.DataFrame(rows).reindex(columns=SIGNAL_COLUMNS)
 
 
-#: The panels of :func:`magnitude_curves`: name, the metric read, and the one read instead
-#: where a variant's runs have no bonus_norm (RND normalises its own reward: its
-#: ``variance_bonus_mean`` is the intrinsic reward the advantage gets, >= 0).
+#: The panels of :func:`magnitude_curves`: name and the per-cycle metric it reads. A run
+#: with ``bonus_norm`` logs the first two (mean ``|sigma_hat|`` before and after); one with
+#: a signal and no ``bonus_norm`` (the thesis' form; ``rnd``, whose ``RNDTransform``
+#: normalises its own reward) only the signal's mean, ``variance_bonus_mean``: the third
+#: panel, read only where the first two are absent. Every signal logs the term it adds.
 MAGNITUDE_PANELS = (
-    ("before bonus_norm", "variance_bonus_raw_abs_mean", None),
-    ("after bonus_norm", "variance_bonus_abs_mean", "variance_bonus_mean"),
-    ("the term", "variance_term_mean", None),
+    ("before bonus_norm", "variance_bonus_raw_abs_mean"),
+    ("after bonus_norm", "variance_bonus_abs_mean"),
+    ("without bonus_norm", "variance_bonus_mean"),
+    ("the term", "variance_term_mean"),
 )
-MAGNITUDE_COLUMNS = ["env", "variant", "panel", "metric", "frames", "mean", "runs"]
+MAGNITUDE_COLUMNS = ["env", "variant", "panel", "metric", "frames", "mean", "q25", "q75", "runs"]
 
 
 def magnitude_curves(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
-    """The signal over training, per env, variant and panel of :data:`MAGNITUDE_PANELS`:
-    at each frame count, the mean over complete runs of the signal's mean ``|sigma_hat|``
-    before ``bonus_norm`` divided it, after it, and of the term the loss adds
-    (``variance_term_mean``), with the number of runs averaged. A variant without
-    ``bonus_norm`` but with a signal (``rnd``) gets its ``variance_bonus_mean`` in the
-    "after" panel (``metric`` says which was read); variants without a metric get no rows."""
+    """The signal over training, per env, variant and panel of :data:`MAGNITUDE_PANELS`: at
+    each frame count, the mean over complete runs of the signal's mean ``|sigma_hat|``
+    before ``bonus_norm`` divided it and after it (runs with ``bonus_norm``), of its mean
+    ``variance_bonus_mean`` (runs with a signal and no ``bonus_norm``, e.g. ``rnd``'s
+    intrinsic reward), and of the term the loss adds (``variance_term_mean``: c3 x the
+    signal or its division), with the runs' quartiles and how many runs were averaged.
+    Variants without the metric get no rows."""
     if not len(done) or not len(curves):
         return pd.DataFrame(columns=MAGNITUDE_COLUMNS)
     curves = curves[curves.run_dir.isin(set(done.run_dir))]
     rows = []
     for (env, variant), c in curves.groupby(["env", "variant"], sort=True):
-        for panel, metric, instead in MAGNITUDE_PANELS:
-            read = metric if _has(c, metric) else None
-            if read is None and instead and not _has(c, "variance_bonus_raw_abs_mean"):
-                read = instead if _has(c, instead) else None
-            if read is None:
+        normalised = _has(c, "variance_bonus_raw_abs_mean") or _has(c, "variance_bonus_abs_mean")
+        for panel, metric in MAGNITUDE_PANELS:
+            if not _has(c, metric) or (panel == "without bonus_norm" and normalised):
                 continue
-            at = c[c[read].notna()].groupby("frames")[read]
-            for frames, mean, runs in zip(at.mean().index, at.mean(), at.count(), strict=True):
-                row = {"env": env, "variant": variant, "panel": panel, "metric": read}
-                rows.append({**row, "frames": frames, "mean": mean, "runs": runs})
-    return pd.DataFrame(rows, columns=MAGNITUDE_COLUMNS)
+            at = c[c[metric].notna()].groupby("frames")[metric]
+            stats = pd.DataFrame(
+                {"mean": at.mean(), "q25": at.quantile(0.25), "q75": at.quantile(0.75)}
+            ).assign(runs=at.count())
+            for frames, row in stats.iterrows():
+                key = {"env": env, "variant": variant, "panel": panel, "metric": metric}
+                rows.append({**key, "frames": frames, **row.to_dict()})
+    out = pd.DataFrame(rows, columns=MAGNITUDE_COLUMNS)
+    return out.astype({"runs": int}) if len(out) else out
 
 
 def _has(curves: pd.DataFrame, metric: str) -> bool:

@@ -1,0 +1,110 @@
+variant:
+  name: evad
+  entropy_coeff: 0.0
+  variance_coeff: 0.06
+  signal: ev
+  division: signed
+  c_int: 0.0
+form:
+  name: thesis_as_run
+  placement: objective
+  tv_trace_decay: kappa_lmbda
+  division_override: signed_batch_mean
+  ev_targets: as_run
+  network_loss_scale: c3
+  network_loss: clipped_half_mse
+  truncation_as_termination: true
+  objective_sign: 1.0
+  bonus_norm: none
+env:
+  name: PandaPushDense
+  num_threads: 1
+  delta: null
+  delta_sparse: null
+  decoy_distance: null
+  goal_distance: null
+  min_angle: null
+ppo:
+  name: angorapy
+  frames_per_cycle: 6144
+  epochs: 3
+  minibatch_size: 64
+  lr: 0.001
+  adam_eps: 1.0e-05
+  gamma: 0.99
+  lmbda: 0.95
+  kappa: 0.99
+  clip_epsilon: 0.2
+  critic_coeff: 0.5
+  clip_value: 0.2
+  max_grad_norm: null
+  normalize_advantage: true
+  advantage_norm_scope: worker
+  reset_per_cycle: true
+  obs_norm: true
+  obs_norm_every_step: true
+  obs_norm_raw_reset: true
+  reward_scaling: true
+  policy: beta
+  policy_out_gain: 1.0
+  num_cells:
+  - 64
+  - 64
+  eval_action: mode
+logger:
+  backend: csv
+  project: torchrl_varcur
+  offline: true
+seed: 1067
+seeds: 10
+processes: 2
+cycles: 60
+num_envs: 12
+eval_every: 30
+eval_episodes: 32
+checkpoint_every: 10
+resume: false
+torch_threads: 1
+progress: false
+realised:
+  variant: evad
+  form: thesis_as_run
+  signal: ev
+  division: signed_batch_mean
+  entropy_coeff: 0.0
+  variance_coeff: 0.06
+  placement: objective
+  tv_trace: true
+  ev_targets: as_run
+  network_loss_scale: c3
+  network_loss: clipped_half_mse
+  truncation_as_termination: true
+  objective_sign: 1.0
+  bonus_norm: none
+overrides:
+- ppo=angorapy
+- form=thesis_as_run
+- eval_every=30
+- eval_episodes=32
+- checkpoint_every=10
+- progress=False
+- cycles=60
+- env=panda_push
+- variant=evad
+- seed=1060
+- seeds=10
+- processes=2
+- env.num_threads=1
+pack:
+  seeds:
+  - 1060
+  - 1061
+  - 1062
+  - 1063
+  - 1064
+  - 1065
+  - 1066
+  - 1067
+  - 1068
+  - 1069
+  index: 7

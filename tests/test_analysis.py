@@ -195,6 +195,7 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
     panels = ["before bonus_norm", "after bonus_norm", "without bonus_norm", "the term"]
     assert [ax.get_title() for ax in fig.axes] == panels
     assert [ax.get_yscale() for ax in fig.axes] == ["log", "log", "log", "symlog"]
+    assert fig.axes[3].yaxis.get_transform().linthresh == pytest.approx(0.5e-4)  # |-0.5| x 1e-4
     for ax, panel in zip(fig.axes, panels, strict=True):
         lines = ax.get_lines()
         assert sorted(line.get_label().split(" ")[0] for line in lines) == sorted(
@@ -212,6 +213,7 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
     zeros = table.assign(mean=0.0, q25=0.0, q75=0.0)
     figures.signal_magnitude_plot(zeros[zeros.panel == "the term"], tmp_path)
     assert drawn[-1][0].axes[0].get_yscale() == "symlog"
+    assert drawn[-1][0].axes[0].yaxis.get_transform().linthresh == 1.0
     assert figures.signal_magnitude_plot(table.iloc[:0], tmp_path) == []
     # through the real writer: PNG and SVG
     monkeypatch.undo()

@@ -173,8 +173,8 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
     """Per env: the signal over training, one panel per quantity of
     :func:`~torchrl_varcur.analysis.signals.magnitude_curves` (before ``bonus_norm``, after
     it, without it, the term), the mean over runs per variant against frames with the runs'
-    interquartile band; a log axis (symmetric log where a panel has values <= 0), so that a
-    signal near zero stays visible (``signal_magnitude_<env>.png``). ``variants`` (env ->
+    interquartile band; a log axis, so that a signal near zero stays visible (where a panel
+    has values <= 0, symmetric log: 4 decades below its largest magnitude, linear nearer 0) (``signal_magnitude_<env>.png``). ``variants`` (env ->
     variant names) gives each variant the style it has in :func:`learning_curves`, where the
     variants without a signal take theirs; default: the variants drawn. Nothing where no run
     has a signal."""
@@ -199,12 +199,12 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
                 ax.fill_between(
                     dv.frames, dv.q25, dv.q75, color=style[variant]["color"], alpha=0.12, lw=0
                 )
-            values = np.abs(d[["mean", "q25", "q75"]].to_numpy().ravel())
             if (d[["mean", "q25", "q75"]] > 0).all(axis=None):
                 ax.set_yscale("log")
-            else:  # linear within the smallest tenth of the non-zero magnitudes
-                values = values[values > 0]
-                ax.set_yscale("symlog", linthresh=np.quantile(values, 0.1) if len(values) else 1)
+            else:  # signed: logarithmic over 4 decades below the largest magnitude, then linear
+                largest = np.abs(d[["mean", "q25", "q75"]].to_numpy()).max()
+                ax.set_yscale("symlog", linthresh=largest * 1e-4 if largest > 0 else 1.0)
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
             ax.set(xlabel="frames", ylabel=MAGNITUDE_LABELS[panel], title=panel)
         legend = dict(sorted(legend.items()))
         fig.legend(

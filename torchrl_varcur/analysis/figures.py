@@ -173,11 +173,11 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
     """Per env: the signal over training, one panel per quantity of
     :func:`~torchrl_varcur.analysis.signals.magnitude_curves` (before ``bonus_norm``, after
     it, without it, the term), the mean over runs per variant against frames with the runs'
-    interquartile band; a log axis, so that a signal near zero stays visible (where a panel
-    has values <= 0, symmetric log: 4 decades below its largest magnitude, linear nearer 0) (``signal_magnitude_<env>.png``). ``variants`` (env ->
-    variant names) gives each variant the style it has in :func:`learning_curves`, where the
-    variants without a signal take theirs; default: the variants drawn. Nothing where no run
-    has a signal."""
+    interquartile band (``signal_magnitude_<env>.png``); a log axis, so that a signal near
+    zero stays visible (where a panel has values <= 0, symmetric log: 4 decades below its
+    largest magnitude, linear nearer 0). ``variants`` (env -> variant names) gives each
+    variant the style it has in :func:`learning_curves`, where the variants without a signal
+    take theirs; default: the variants drawn. Nothing where no run has a signal."""
     out_dir = pathlib.Path(out_dir)
     names = []
     for env, e in magnitudes.groupby("env", sort=True):

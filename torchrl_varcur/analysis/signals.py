@@ -53,7 +53,7 @@ def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd
             else float("nan")
         )
         c = curves[(curves.env == env) & (curves.variant == variant)] if len(curves) else curves
-        if len(c) and SIGNAL in c.columns and c[SIGNAL].notna().any():
+        if _has(c, SIGNAL):
             last = int(c.cycle.max())
             at = c.groupby("cycle")[SIGNAL].mean()
             row.update(
@@ -63,7 +63,7 @@ def signal_table(curves: pd.DataFrame, done: pd.DataFrame, reference: str) -> pd
                 signal_max=c[SIGNAL].max(),
             )
         for column, metric in MAGNITUDES.items():
-            if len(c) and metric in c.columns and c[metric].notna().any():
+            if _has(c, metric):
                 row[column] = c[metric].mean()
         rows.append(row)
     return pd.DataFrame(rows).reindex(columns=SIGNAL_COLUMNS)
@@ -103,12 +103,12 @@ def magnitude_curves(curves: pd.DataFrame, done: pd.DataFrame) -> pd.DataFrame:
             at = c[c[metric].notna()].groupby("frames")[metric]
             stats = pd.DataFrame(
                 {"mean": at.mean(), "q25": at.quantile(0.25), "q75": at.quantile(0.75)}
-            ).assign(runs=at.count())
-            for frames, row in stats.iterrows():
-                key = {"env": env, "variant": variant, "panel": panel, "metric": metric}
-                rows.append({**key, "frames": frames, **row.to_dict()})
-    out = pd.DataFrame(rows, columns=MAGNITUDE_COLUMNS)
-    return out.astype({"runs": int}) if len(out) else out
+            )
+            key = {"env": env, "variant": variant, "panel": panel, "metric": metric}
+            rows.append(stats.assign(runs=at.count(), **key).reset_index())
+    if not rows:
+        return pd.DataFrame(columns=MAGNITUDE_COLUMNS)
+    return pd.concat(rows, ignore_index=True)[MAGNITUDE_COLUMNS]
 
 
 def _has(curves: pd.DataFrame, metric: str) -> bool:

@@ -10,18 +10,12 @@ from __future__ import annotations
 
 import sys
 
-from omegaconf import OmegaConf
-
 from torchrl_varcur.analysis import analyze, plain_reading
+from torchrl_varcur.analysis.cli import script_args
 
 
 def main() -> None:
-    args = OmegaConf.from_cli()
-    if "sweep_dir" not in args:
-        sys.exit(__doc__)
-    unknown = set(args) - {"sweep_dir", "out_dir", "bootstrap_reps", "pseudo_replicated"}
-    if unknown:
-        sys.exit(f"error: unknown option(s) {sorted(unknown)}\n\n{__doc__}")
+    args = script_args(__doc__, ("sweep_dir",), ("out_dir", "bootstrap_reps", "pseudo_replicated"))
     try:
         tables = analyze(
             args.sweep_dir,

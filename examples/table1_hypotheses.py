@@ -14,31 +14,18 @@ from __future__ import annotations
 import pathlib
 import sys
 
-import pandas as pd
-from omegaconf import OmegaConf
-
 from torchrl_varcur.analysis import table1_hypotheses
+from torchrl_varcur.analysis.cli import read_tables, script_args
 from torchrl_varcur.records.files import atomic_write_text
 
 
 def main() -> None:
-    args = OmegaConf.from_cli()
-    if "analyses" not in args:
-        sys.exit(__doc__)
-    unknown = set(args) - {"analyses", "out"}
-    if unknown:
-        sys.exit(f"error: unknown option(s) {sorted(unknown)}\n\n{__doc__}")
+    args = script_args(__doc__, ("analyses",), ("out",))
     items = [d.strip() for d in str(args.analyses).split(",")]
     if not all(items):
         sys.exit(f"error: an empty directory in analyses={args.analyses}")
     dirs = [pathlib.Path(d) for d in items]
-    tables = {}
-    for name in ("anova", "anova_pseudo"):
-        paths = [d / f"{name}.csv" for d in dirs]
-        missing = [str(p) for p in paths if not p.is_file()]
-        if missing:
-            sys.exit(f"error: missing {', '.join(missing)} (analyze.py ... pseudo_replicated=true)")
-        tables[name] = pd.concat([pd.read_csv(p) for p in paths], ignore_index=True)
+    tables = read_tables(dirs, ("anova", "anova_pseudo"), "analyze.py ... pseudo_replicated=true")
     try:
         out = table1_hypotheses(tables["anova"], tables["anova_pseudo"])
     except ValueError as err:

@@ -746,3 +746,21 @@ def test_table1_hypotheses_script_reads_one_analysis_per_env(tmp_path):
         [sys.executable, script, dirs, "outt=x"], capture_output=True, text=True
     )
     assert unknown.returncode != 0 and "unknown option(s) ['outt']" in unknown.stderr
+
+
+def test_script_args_and_read_tables_check_before_any_work(tmp_path, monkeypatch):
+    from torchrl_varcur.analysis.cli import read_tables, script_args
+
+    monkeypatch.setattr(sys, "argv", ["x.py", "a=1", "out=o"])
+    assert dict(script_args("usage", ("a",), ("out",))) == {"a": 1, "out": "o"}
+    with pytest.raises(SystemExit, match="^usage$"):
+        script_args("usage", ("a", "b"))
+    with pytest.raises(SystemExit, match=r"unknown option\(s\) \['out'\]"):
+        script_args("usage", ("a",))
+    for d, v in (("one", 1), ("two", 2)):
+        (tmp_path / d).mkdir()
+        pd.DataFrame({"v": [v]}).to_csv(tmp_path / d / "t.csv", index=False)
+    tables = read_tables([tmp_path / "one", tmp_path / "two"], ("t",), "hint")
+    assert tables["t"].v.tolist() == [1, 2]
+    with pytest.raises(SystemExit, match=r"missing .*two/u\.csv.*\(what writes it\)"):
+        read_tables([tmp_path / "two"], ("t", "u"), "what writes it")

@@ -7,7 +7,12 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from torchrl_varcur.analysis.plateau import above_chance_table, chance_of_success, plateau_runs
+from torchrl_varcur.analysis.plateau import (
+    above_chance_table,
+    chance_of_success,
+    plateau_hypotheses,
+    plateau_runs,
+)
 
 
 def test_chance_closed_form_against_monte_carlo_and_the_tasks_own_resets():
@@ -119,3 +124,155 @@ def test_only_unsplit_push_runs_enter_the_plateau_tables():
     assert "o0" not in set(tables["plateau_runs"].run_dir)
     assert tables["plateau_skipped"].run_dir.tolist() == ["r2"]  # no eval_episodes
     assert _plateau(done.assign(env="PandaReachDense"), curves, reps=10) == {}
+
+
+_VARIANTS = ("original", "noise", "tvad", "evad", "tdv", "tdvad", "rnd", "original_entropy")
+
+
+def _label(v):
+    # the analysis' labels carry the coefficient (not the reference's)
+    return v if v == "original" else f"{v}[variance_coeff=0.3]"
+
+
+def _decision_tables(pairs, above):
+    # pairs: (a, b, mean(b) - mean(a), p) as games_howell writes them (group2 - group1)
+    gh = pd.DataFrame(
+        [
+            {"group1": _label(a), "group2": _label(b), "meandiff": d, "p_adj": p}
+            for a, b, d, p in pairs
+        ]
+    ).assign(env="PandaPushDense", metric="touch_rate_last")
+    # a secondary outcome's pair, rejecting, that the rule must not read
+    other = gh.assign(metric="final_eval_touch_rate", meandiff=1.0, p_adj=0.0)
+    counts = pd.DataFrame(
+        [
+            {"env": "PandaPushDense", "variant": _label(v), "above_chance": n, "fisher_p_holm": p}
+            for v, (n, p) in above.items()
+        ]
+    )
+    return pd.concat([gh, other], ignore_index=True), counts
+
+
+def test_plateau_decision_rule_on_a_hand_built_case():
+    pairs = [
+        ("original", "tvad", 0.05, 0.01),  # higher, significant: helps (P1 fails)
+        ("evad", "original", 0.05, 0.01),  # stored the other way: evad is lower, not help
+        ("original", "tdv", 0.01, 0.6),  # touch n.s.; tdv helps by its count
+        ("original", "tdvad", 0.2, float("nan")),  # undefined: rejects nothing
+        ("original", "rnd", 0.3, 0.001),
+        ("noise", "rnd", 0.25, 0.002),  # rnd helps and beats noise: P2 holds for it
+        ("original", "original_entropy", 0.02, 0.3),
+        ("original_entropy", "noise", 0.01, 0.9),  # entropy: not above noise
+    ]
+    above = {
+        "original": (0, float("nan")),
+        "noise": (1, 1.0),
+        "tvad": (0, 1.0),
+        "evad": (1, 1.0),
+        "tdv": (7, 0.02),
+        "tdvad": (9, 0.07),  # more, but not after Holm
+        "rnd": (2, 1.0),
+        "original_entropy": (8, 0.01),
+    }
+    gh, counts = _decision_tables(pairs, above)
+    names = {_label(v): v for v in _VARIANTS}
+    out = plateau_hypotheses(gh, counts, names).set_index("variant")
+    assert out.index.tolist() == ["tvad", "evad", "tdv", "tdvad", "rnd", "original_entropy"]
+    assert out.helps.to_dict() == {
+        "tvad": True,
+        "evad": False,
+        "tdv": True,
+        "tdvad": False,
+        "rnd": True,
+        "original_entropy": True,
+    }
+    assert out.loc["evad", "touch_vs_original"] == pytest.approx(-0.05)
+    assert out.loc["tdv", "above_vs_original"] == 7
+    assert out.loc["rnd", "touch_vs_noise"] == pytest.approx(0.25)
+    assert out.loc["original_entropy", "touch_vs_noise"] == pytest.approx(-0.01)
+    assert out.loc["rnd", "beats_noise"] and not out.loc["original_entropy", "beats_noise"]
+    assert out.loc[["tvad", "tdv"], "beats_noise"].isna().all()  # P1 rows: not asked
+    assert out.loc["rnd", "label"] == "rnd[variance_coeff=0.3]"
+    # P1 fails (tvad, tdv help); P2 holds for rnd only
+    assert out[out.prediction == "P1"].helps.any()
+
+
+def test_plateau_decision_rule_through_the_analysis_tables():
+    # per-run outcomes with unmistakable differences, through the real Games-Howell and
+    # Fisher tables: rnd touches far more than all (and is above chance in 9 of 10 runs),
+    # every other variant is original's plateau
+    from torchrl_varcur.analysis.stats import games_howell
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for v in _VARIANTS:
+        for seed in range(10):
+            late = 0.3 if v == "rnd" else 0.02
+            ok = v == "rnd" and seed > 0
+            rows.append(
+                {
+                    "env": "PandaPushDense",
+                    "variant": _label(v),
+                    "seed": seed,
+                    "touch_rate_last": late + rng.normal(0, 0.005),
+                    "above_chance": ok,
+                }
+            )
+    runs = pd.DataFrame(rows)
+    gh = games_howell(runs, "touch_rate_last").assign(
+        env="PandaPushDense", metric="touch_rate_last"
+    )
+    counts = above_chance_table(runs.assign(cube_moved_last=0.0))
+    out = plateau_hypotheses(gh, counts, {_label(v): v for v in _VARIANTS}).set_index("variant")
+    assert out.helps.to_dict() == {v: v == "rnd" for v in out.index}
+    assert out.loc["rnd", "beats_noise"] and out.loc["rnd", "above_vs_original"] == 9
+    assert out.loc["rnd", "touch_vs_original"] == pytest.approx(
+        runs[runs.variant == _label("rnd")].touch_rate_last.mean()
+        - runs[runs.variant == "original"].touch_rate_last.mean()
+    )
+
+
+def test_plateau_decision_rule_refuses_what_it_cannot_decide():
+    gh, counts = _decision_tables([("original", "tvad", 0.05, 0.01)], {"original": (0, 1.0)})
+    names = {_label(v): v for v in _VARIANTS}
+    with pytest.raises(ValueError, match="no runs of"):
+        plateau_hypotheses(gh, counts, {k: v for k, v in names.items() if v != "rnd"})
+    with pytest.raises(ValueError, match="one label per variant"):
+        plateau_hypotheses(gh, counts, {**names, "rnd[c_int=1.0]": "rnd"})
+    full = {v: (0, 1.0) for v in _VARIANTS}
+    with pytest.raises(ValueError, match="above-chance table has no row"):
+        plateau_hypotheses(gh, counts, names)
+    gh, counts = _decision_tables([("original", "tvad", 0.05, 0.01)], full)
+    with pytest.raises(ValueError, match="no Games-Howell pair"):
+        plateau_hypotheses(gh, counts, names)
+
+
+def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
+    import pathlib
+    import subprocess
+    import sys
+
+    pairs = [("original", v, 0.0, 0.9) for v in _VARIANTS[1:]]
+    pairs += [("noise", v, 0.0, 0.9) for v in ("rnd", "original_entropy")]
+    pairs[_VARIANTS.index("rnd") - 1] = ("original", "rnd", 0.3, 0.001)
+    pairs[-2] = ("noise", "rnd", 0.28, 0.002)
+    gh, counts = _decision_tables(pairs, {v: (0, 1.0) for v in _VARIANTS})
+    gh.to_csv(tmp_path / "plateau_games_howell.csv", index=False)
+    counts.to_csv(tmp_path / "above_chance.csv", index=False)
+    runs = pd.DataFrame({"variant": [_label(v) for v in _VARIANTS], "variant_name": _VARIANTS})
+    runs.to_csv(tmp_path / "runs.csv", index=False)
+    script = str(pathlib.Path(__file__).resolve().parents[1] / "examples/plateau_hypotheses.py")
+    out = tmp_path / "hypotheses.csv"
+    done = subprocess.run(
+        [sys.executable, script, f"analysis={tmp_path}", f"out={out}"],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "): holds\n" in done.stdout and "holds for rnd\n" in done.stdout
+    assert pd.read_csv(out).set_index("variant").helps.sum() == 1
+    (tmp_path / "runs.csv").unlink()
+    missing = subprocess.run(
+        [sys.executable, script, f"analysis={tmp_path}"], capture_output=True, text=True
+    )
+    assert missing.returncode != 0 and "runs.csv" in missing.stderr

@@ -19,6 +19,7 @@ _WHERE = {
     "iqm": "robust",
     "iqm_table": "robust",
     "performance_profile": "robust",
+    "plateau_hypotheses": "plateau",
     "probability_of_improvement": "robust",
     "games_howell": "stats",
     "levene": "stats",

@@ -10,6 +10,7 @@ import pandas as pd
 from scipy import stats as sps
 
 from torchrl_varcur.analysis.outcomes import _fisher, _holm
+from torchrl_varcur.analysis.stats import ALPHA
 from torchrl_varcur.envs.constants import DISTANCE_THRESHOLD, GOAL_RANGE, OBJECT_RANGE
 
 #: The one-sided level at which a run's evaluation successes beat chance.
@@ -117,4 +118,105 @@ def above_chance_table(plateau: pd.DataFrame, reference: str = "original") -> pd
     return pd.DataFrame(rows, columns=[*columns, "touch_rate_last", "cube_moved_last"])
 
 
-__all__ = ["CHANCE_ALPHA", "above_chance_table", "chance_of_success", "plateau_runs"]
+#: The plan's two predictions: the variants each one is about.
+P1_VARIANTS = ("tvad", "evad", "tdv", "tdvad")
+P2_VARIANTS = ("rnd", "original_entropy")
+#: The primary touch outcome (the last 100 cycles' mean touch rate).
+PRIMARY = "touch_rate_last"
+HYPOTHESIS_COLUMNS = [
+    "prediction",
+    "variant",
+    "label",
+    "touch_vs_original",
+    "touch_vs_original_p",
+    "above_vs_original",
+    "above_p_holm",
+    "helps",
+    "touch_vs_noise",
+    "touch_vs_noise_p",
+    "beats_noise",
+]
+
+
+def plateau_hypotheses(
+    games_howell: pd.DataFrame,
+    above_chance: pd.DataFrame,
+    names: dict[str, str],
+    alpha: float = ALPHA,
+    env: str = "PandaPushDense",
+) -> pd.DataFrame:
+    """The plateau plan's decision rule (``docs/results/push_study/PLAN.md``), per variant of
+    P1 (``tvad``, ``evad``, ``tdv``, ``tdvad``) and P2 (``rnd``, ``original_entropy``), from an
+    analysis' ``plateau_games_howell`` and ``above_chance`` tables: ``helps`` = a higher late
+    touch rate than ``original`` (Games-Howell ``p_adj < alpha`` with a positive difference)
+    or more runs above chance (Holm-adjusted Fisher ``p < alpha`` with a larger count);
+    for P2 also ``beats_noise`` = a higher late touch rate than ``noise`` (Games-Howell).
+    Differences are the variant's mean (count) minus the other's; an undefined test (NaN p)
+    rejects nothing. P1 holds where no P1 row ``helps``; P2 holds for each P2 row that
+    ``helps`` and ``beats_noise``.
+
+    ``names`` maps the analysis' variant labels to variant names (its ``runs`` table's
+    ``variant`` and ``variant_name``). Raises ``ValueError`` before any decision where a
+    variant the rule needs is missing or has more than one label (one coefficient per
+    variant in this study), or a table lacks ``env`` or its pair."""
+    labels: dict[str, list[str]] = {}
+    for label, name in names.items():
+        labels.setdefault(name, []).append(label)
+    needed = ("original", "noise", *P1_VARIANTS, *P2_VARIANTS)
+    missing = [v for v in needed if v not in labels]
+    if missing:
+        raise ValueError(f"the analysis has no runs of {missing}")
+    twice = {v: sorted(labels[v]) for v in needed if len(labels[v]) > 1}
+    if twice:
+        raise ValueError(f"one label per variant expected, got {twice}")
+    label = {v: labels[v][0] for v in needed}
+    pairs = games_howell[(games_howell.env == env) & (games_howell.metric == PRIMARY)]
+    counts = above_chance[above_chance.env == env].set_index("variant")
+
+    def touch(variant: str, other: str) -> tuple[float, float]:
+        a, b = label[variant], label[other]
+        row = pairs[(pairs.group1 == b) & (pairs.group2 == a)]
+        sign = 1.0
+        if not len(row):
+            row, sign = pairs[(pairs.group1 == a) & (pairs.group2 == b)], -1.0
+        if len(row) != 1:
+            raise ValueError(f"no Games-Howell pair {a} - {b} on {PRIMARY} for {env}")
+        return sign * float(row.meandiff.iloc[0]), float(row.p_adj.iloc[0])
+
+    for v in ("original", *P1_VARIANTS, *P2_VARIANTS):
+        if label[v] not in counts.index:
+            raise ValueError(f"the above-chance table has no row for {label[v]} in {env}")
+    rows = []
+    for prediction, variants in (("P1", P1_VARIANTS), ("P2", P2_VARIANTS)):
+        for v in variants:
+            diff, p = touch(v, "original")
+            above = int(counts.loc[label[v], "above_chance"])
+            above -= int(counts.loc[label["original"], "above_chance"])
+            p_holm = float(counts.loc[label[v], "fisher_p_holm"])
+            row = {
+                "prediction": prediction,
+                "variant": v,
+                "label": label[v],
+                "touch_vs_original": diff,
+                "touch_vs_original_p": p,
+                "above_vs_original": above,
+                "above_p_holm": p_holm,
+                "helps": bool((p < alpha and diff > 0) or (p_holm < alpha and above > 0)),
+            }
+            if prediction == "P2":
+                diff, p = touch(v, "noise")
+                row.update(touch_vs_noise=diff, touch_vs_noise_p=p)
+                row["beats_noise"] = bool(p < alpha and diff > 0)
+            rows.append(row)
+    return pd.DataFrame(rows, columns=HYPOTHESIS_COLUMNS)
+
+
+__all__ = [
+    "CHANCE_ALPHA",
+    "P1_VARIANTS",
+    "P2_VARIANTS",
+    "above_chance_table",
+    "chance_of_success",
+    "plateau_hypotheses",
+    "plateau_runs",
+]

@@ -73,12 +73,14 @@ def step_holding_contacts(model, data, nstep: int, address: int | None) -> None:
             mujoco.mj_step(model, data, nstep - 1)
         mujoco.mj_step1(model, data)
         return
-    most = 0.0
+    # One view of sensordata for the whole step: ``data.sensordata`` makes a new array at
+    # each access, some 7 % of Push's physics when read at every substep (packing README).
+    sensordata, step, most = data.sensordata, mujoco.mj_step, 0.0
     for _ in range(nstep - 1):
-        mujoco.mj_step(model, data)  # its forward pass sensed this substep's state
-        most = max(most, data.sensordata[address])
+        step(model, data)  # its forward pass sensed this substep's state
+        most = max(most, sensordata[address])
     mujoco.mj_step1(model, data)
-    data.sensordata[address] = max(most, data.sensordata[address])
+    sensordata[address] = max(most, sensordata[address])
 
 
 class PandaPhysics(mjcf.Physics):

@@ -131,7 +131,9 @@ _VARIANTS = ("original", "noise", "tvad", "evad", "tdv", "tdvad", "rnd", "origin
 
 def _label(v):
     # the analysis' labels carry the coefficient (not the reference's)
-    return v if v == "original" else f"{v}[variance_coeff=0.3]"
+    special = {"original": "original", "rnd": "rnd[c_int=1.0]"}
+    special["original_entropy"] = "original_entropy[entropy_coeff=0.1]"
+    return special.get(v, f"{v}[variance_coeff=0.3]")
 
 
 def _decision_tables(pairs, above):
@@ -192,9 +194,32 @@ def test_plateau_decision_rule_on_a_hand_built_case():
     assert out.loc["original_entropy", "touch_vs_noise"] == pytest.approx(-0.01)
     assert out.loc["rnd", "beats_noise"] and not out.loc["original_entropy", "beats_noise"]
     assert out.loc[["tvad", "tdv"], "beats_noise"].isna().all()  # P1 rows: not asked
-    assert out.loc["rnd", "label"] == "rnd[variance_coeff=0.3]"
+    assert out.loc["rnd", "label"] == "rnd[c_int=1.0]"
     # P1 fails (tvad, tdv help); P2 holds for rnd only
     assert out[out.prediction == "P1"].helps.any()
+
+
+def test_plateau_decision_rule_reads_directions_and_the_strict_level():
+    # significant differences the wrong way help nothing; p = alpha does not reject
+    pairs = [(a, b, 0.0, 0.9) for a, b in (("original", "tvad"), ("original", "evad"))]
+    pairs += [
+        ("original", "tdv", 0.1, 0.05),  # higher, p exactly at the level: not significant
+        ("original", "tdvad", 0.0, 0.9),
+        ("original", "rnd", 0.0, 0.9),
+        ("noise", "rnd", 0.0, 0.9),
+        ("original", "original_entropy", 0.1, 0.01),  # helps by its touch rate ...
+        ("noise", "original_entropy", -0.1, 0.01),  # ... but touches less than noise
+    ]
+    above = {v: (8, 1.0) for v in _VARIANTS}
+    above["tdvad"] = (0, 0.01)  # fewer runs above chance than original's 8, significantly
+    above["original"] = (8, float("nan"))
+    gh, counts = _decision_tables(pairs, above)
+    out = plateau_hypotheses(gh, counts, {_label(v): v for v in _VARIANTS}).set_index("variant")
+    assert out.loc["tdvad", "above_vs_original"] == -8 and not out.loc["tdvad", "helps"]
+    assert not out.loc["tdv", "helps"]
+    assert out.loc["original_entropy", "helps"]
+    assert not out.loc["original_entropy", "beats_noise"]
+    assert not out.helps.drop("original_entropy").any()
 
 
 def test_plateau_decision_rule_through_the_analysis_tables():
@@ -238,7 +263,7 @@ def test_plateau_decision_rule_refuses_what_it_cannot_decide():
     with pytest.raises(ValueError, match="no runs of"):
         plateau_hypotheses(gh, counts, {k: v for k, v in names.items() if v != "rnd"})
     with pytest.raises(ValueError, match="one label per variant"):
-        plateau_hypotheses(gh, counts, {**names, "rnd[c_int=1.0]": "rnd"})
+        plateau_hypotheses(gh, counts, {**names, "rnd[c_int=0.3]": "rnd"})
     full = {v: (0, 1.0) for v in _VARIANTS}
     with pytest.raises(ValueError, match="above-chance table has no row"):
         plateau_hypotheses(gh, counts, names)
@@ -260,6 +285,10 @@ def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     gh.to_csv(tmp_path / "plateau_games_howell.csv", index=False)
     counts.to_csv(tmp_path / "above_chance.csv", index=False)
     runs = pd.DataFrame({"variant": [_label(v) for v in _VARIANTS], "variant_name": _VARIANTS})
+    runs = runs.assign(status="complete", env="PandaPushDense")
+    # a job that never started is labelled by its bare override: not a second label of rnd
+    missing_job = {"variant": "rnd", "variant_name": "rnd", "status": "missing"}
+    runs = pd.concat([runs, pd.DataFrame([{**missing_job, "env": "PandaPushDense"}])])
     runs.to_csv(tmp_path / "runs.csv", index=False)
     script = str(pathlib.Path(__file__).resolve().parents[1] / "examples/plateau_hypotheses.py")
     out = tmp_path / "hypotheses.csv"

@@ -73,8 +73,9 @@ def step_holding_contacts(model, data, nstep: int, address: int | None) -> None:
             mujoco.mj_step(model, data, nstep - 1)
         mujoco.mj_step1(model, data)
         return
-    # One view of sensordata for the whole step: ``data.sensordata`` makes a new array at
-    # each access, some 7 % of Push's physics when read at every substep (packing README).
+    # One view of sensordata for the whole step: ``data.sensordata`` makes a new ndarray view
+    # (of the same buffer) at each access; at every substep that is about 6-7 % of Push's
+    # physics by the medians, a difference not resolved on our VM (packing README).
     sensordata, step, most = data.sensordata, mujoco.mj_step, 0.0
     for _ in range(nstep - 1):
         step(model, data)  # its forward pass sensed this substep's state

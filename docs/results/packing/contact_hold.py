@@ -6,10 +6,10 @@ Push's control step (:func:`~torchrl_varcur.envs.tasks.step_holding_contacts`) t
 inner substeps one ``mj_step`` call at a time from Python, to hold the contact sensor's
 largest value; Reach's takes them in one call. On the same Push copies, after the same
 actions (IK included, outside the timing), this times per copy and control step: the hold
-as it was before 2026-12-21 (``data.sensordata``, a new array, read at every substep), the
-hold as it is (one view per step), the 19 substeps through ``mujoco.rollout`` (one C call
-returning every substep's sensordata), and the physics without the hold (the floor), under
-random actions; interleaved rounds, medians. First, over 300 steps of the scripted pusher
+as it was before 2026-12-21 (``data.sensordata``, a new ndarray view each time, read at
+every substep), the hold as it is (one view per step), the 19 substeps through
+``mujoco.rollout`` (one C call returning every substep's sensordata), and the physics
+without the hold (the floor), under random actions; interleaved rounds, medians. First, over 300 steps of the scripted pusher
 (which touches the cube), the old hold and rollout's must leave every copy bitwise where the
 hold does.
 """
@@ -65,7 +65,7 @@ class RolloutHold:
 
 def hold_as_it_was(model, data, address) -> None:
     """The hold before 2026-12-21: the same calls and the same maximum, reading the contact
-    sensor through ``data.sensordata`` (a new array each time) at every substep."""
+    sensor through ``data.sensordata`` (a new ndarray view each time) at every substep."""
     mujoco.mj_step2(model, data)
     most = 0.0
     for _ in range(N_SUB_STEPS - 1):

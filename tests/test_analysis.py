@@ -14,6 +14,7 @@ from tests.test_trainer import same_summary
 from torchrl_varcur.analysis import (
     analyze,
     collect_runs,
+    figures,
     games_howell,
     iqm,
     one_way_anova,
@@ -130,6 +131,29 @@ def test_signal_table_hand_computed():
     assert np.isnan(table.loc["original", "raw_abs_mean"])
 
 
+@pytest.mark.parametrize(
+    "largest, threshold", [(0.5, 1e-5), (1.0, 1e-4), (3e-2, 1e-6), (999.0, 1e-2), (0.0, 1.0)]
+)
+def test_symlog_threshold_is_a_power_of_ten_four_decades_down(largest, threshold):
+    assert figures.symlog_threshold(largest) == pytest.approx(threshold, rel=1e-12)
+
+
+def test_symlog_ticks_nearest_zero_sit_a_decade_from_it():
+    """The ticks at +-threshold are at least as far from 0 as threshold is from 10 x threshold,
+    so their labels cannot overlap 0's (a threshold of 5e-5 put 1e-5 a fifth of a decade off)."""
+    fig, ax = figures.plt.subplots()
+    ax.plot([0, 1, 2], [-0.5, 0.0, 0.5])
+    ax.set_yscale("symlog", linthresh=figures.symlog_threshold(0.5))
+    fig.canvas.draw()
+    ticks = sorted(t for t in ax.get_yticks() if -0.5 <= t <= 0.5)
+    nearest = ticks.index(0.0)  # the ticks beside 0, and the next one up
+    np.testing.assert_allclose(ticks[nearest - 1 : nearest + 3], [-1e-5, 0.0, 1e-5, 1e-4])
+    y = ax.transData.transform([(0, v) for v in ticks[nearest - 1 : nearest + 3]])[:, 1]
+    decade = y[3] - y[2]  # matplotlib gives each linear half a decade's height / (1 - 1/10)
+    assert y[1] - y[0] == pytest.approx(y[2] - y[1]) == pytest.approx(decade / 0.9)
+    figures.plt.close(fig)
+
+
 def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch):
     from torchrl_varcur.analysis import figures
     from torchrl_varcur.analysis.signals import magnitude_curves
@@ -195,7 +219,8 @@ def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch)
     panels = ["before bonus_norm", "after bonus_norm", "without bonus_norm", "the term"]
     assert [ax.get_title() for ax in fig.axes] == panels
     assert [ax.get_yscale() for ax in fig.axes] == ["log", "log", "log", "symlog"]
-    assert fig.axes[3].yaxis.get_transform().linthresh == pytest.approx(0.5e-4)  # |-0.5| x 1e-4
+    # |-0.5| x 1e-4 = 5e-5, rounded down to a power of ten
+    assert fig.axes[3].yaxis.get_transform().linthresh == pytest.approx(1e-5)
     for ax, panel in zip(fig.axes, panels, strict=True):
         lines = ax.get_lines()
         assert sorted(line.get_label().split(" ")[0] for line in lines) == sorted(

@@ -169,13 +169,22 @@ MAGNITUDE_LABELS = {
 }
 
 
+def symlog_threshold(largest: float, decades: int = 4) -> float:
+    """The symmetric-log threshold ``10 ** floor(log10(largest) - decades)``: at least
+    ``decades`` decades below ``largest`` and a power of ten, so that the ticks at +-it sit a
+    full decade from 0 (a threshold between powers of ten puts the nearest ticks inside the
+    linear range, where their labels overlap 0's); 1 where ``largest`` is 0."""
+    return 10.0 ** np.floor(np.log10(largest) - decades) if largest > 0 else 1.0
+
+
 def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> list[str]:
     """Per env: the signal over training, one panel per quantity of
     :func:`~torchrl_varcur.analysis.signals.magnitude_curves` (before ``bonus_norm``, after
     it, without it, the term), the mean over runs per variant against frames with the runs'
     interquartile band (``signal_magnitude_<env>.png``); a log axis, so that a signal near
     zero stays visible (where a panel has values <= 0, symmetric log: 4 decades below its
-    largest magnitude, linear nearer 0). ``variants`` (env -> variant names) gives each
+    largest magnitude rounded down to a power of ten,
+    linear nearer 0: :func:`symlog_threshold`). ``variants`` (env -> variant names) gives each
     variant the style it has in :func:`learning_curves`, where the variants without a signal
     take theirs; default: the variants drawn. Nothing where no run has a signal."""
     out_dir = pathlib.Path(out_dir)
@@ -203,7 +212,7 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
                 ax.set_yscale("log")
             else:  # signed: logarithmic over 4 decades below the largest magnitude, then linear
                 largest = np.abs(d[["mean", "q25", "q75"]].to_numpy()).max()
-                ax.set_yscale("symlog", linthresh=largest * 1e-4 if largest > 0 else 1.0)
+                ax.set_yscale("symlog", linthresh=symlog_threshold(largest))
             ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
             ax.set(xlabel="frames", ylabel=MAGNITUDE_LABELS[panel], title=panel)
         legend = dict(sorted(legend.items()))

@@ -155,7 +155,6 @@ def test_symlog_ticks_nearest_zero_sit_a_decade_from_it():
 
 
 def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch):
-    from torchrl_varcur.analysis import figures
     from torchrl_varcur.analysis.signals import magnitude_curves
 
     done = pd.DataFrame({"run_dir": ["a", "b", "e", "c", "t", "d"], "env": "E"})

@@ -182,11 +182,11 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
     :func:`~torchrl_varcur.analysis.signals.magnitude_curves` (before ``bonus_norm``, after
     it, without it, the term), the mean over runs per variant against frames with the runs'
     interquartile band (``signal_magnitude_<env>.png``); a log axis, so that a signal near
-    zero stays visible (where a panel has values <= 0, symmetric log: 4 decades below its
-    largest magnitude rounded down to a power of ten,
-    linear nearer 0: :func:`symlog_threshold`). ``variants`` (env -> variant names) gives each
-    variant the style it has in :func:`learning_curves`, where the variants without a signal
-    take theirs; default: the variants drawn. Nothing where no run has a signal."""
+    zero stays visible (where a panel has values <= 0, symmetric log down to a power of ten
+    at least 4 decades below its largest magnitude, linear nearer 0: :func:`symlog_threshold`).
+    ``variants`` (env -> variant names) gives each variant the style it has in
+    :func:`learning_curves`, where the variants without a signal take theirs; default: the
+    variants drawn. Nothing where no run has a signal."""
     out_dir = pathlib.Path(out_dir)
     names = []
     for env, e in magnitudes.groupby("env", sort=True):
@@ -210,7 +210,7 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
                 )
             if (d[["mean", "q25", "q75"]] > 0).all(axis=None):
                 ax.set_yscale("log")
-            else:  # signed: logarithmic over 4 decades below the largest magnitude, then linear
+            else:  # signed: logarithmic down to symlog_threshold (4-5 decades), then linear
                 largest = np.abs(d[["mean", "q25", "q75"]].to_numpy()).max()
                 ax.set_yscale("symlog", linthresh=symlog_threshold(largest))
             ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))

@@ -788,3 +788,40 @@ def test_script_args_and_read_tables_check_before_any_work(tmp_path, monkeypatch
     assert tables["t"].v.tolist() == [1, 2]
     with pytest.raises(SystemExit, match=r"missing .*two/u\.csv.*\(what writes it\)"):
         read_tables([tmp_path / "two"], ("t", "u"), "what writes it")
+
+
+@pytest.mark.parametrize(
+    ("value", "low", "high"),
+    [("touch_rate", 0.0, 1.0), ("cube_moved", 0.0, None), ("cycle_reward", None, None)],
+)
+def test_learning_curve_band_is_the_t_interval_clipped_to_the_values_range(
+    tmp_path, monkeypatch, value, low, high
+):
+    # Two seeds at 1.0 and 0.8, then 0.1 and 0.0: means 0.9 and 0.05, standard errors 0.1 and
+    # 0.05, t(0.975, 1 df) = 12.706: the intervals 0.9 +- 1.2706 and 0.05 +- 0.6353, which a
+    # rate's band may not leave [0, 1] for, nor a distance's go below 0.
+    curves = pd.DataFrame(
+        {
+            "env": "E",
+            "variant": "v",
+            "run_dir": ["a", "b", "a", "b"],
+            "frames": [100, 100, 200, 200],
+            value: [1.0, 0.8, 0.1, 0.0],
+        }
+    )
+    drawn = []
+    monkeypatch.setattr(figures, "save_figure", lambda fig, d, name: drawn.append(fig) or name)
+    figures.learning_curves(curves, tmp_path, value)
+    ax = drawn[0].axes[0]
+    (band,) = ax.collections
+    vertices = band.get_paths()[0].vertices
+    half = 12.706204736174698 * np.array([0.1, 0.05])
+    mean = np.array([0.9, 0.05])
+    lower, upper = np.clip(mean - half, low, high), np.clip(mean + half, low, high)
+    for frames, lo, hi in zip((100, 200), lower, upper, strict=True):
+        ys = vertices[np.isclose(vertices[:, 0], frames), 1]
+        assert ys.min() == pytest.approx(lo) and ys.max() == pytest.approx(hi)
+    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), mean)
+    clipped = {"touch_rate": ", clipped to [0, 1]", "cube_moved": ", clipped at 0"}.get(value, "")
+    assert ax.get_ylabel() == f"{value} (mean, 95% CI over seeds{clipped})"
+    figures.plt.close(drawn[0])

@@ -51,9 +51,21 @@ def save_figure(fig, out_dir: pathlib.Path, name: str) -> str:
     return f"{name}.png"
 
 
+#: The range a per-cycle outcome can take: its interval band is clipped to it (a rate's t
+#: interval near 0 or 1 would otherwise reach below 0 or above 1).
+VALUE_RANGES = {
+    "cycle_success": (0.0, 1.0),
+    "cycle_trapped": (0.0, 1.0),
+    "touch_rate": (0.0, 1.0),
+    "cube_moved": (0.0, None),
+}
+
+
 def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") -> list[str]:
     """Per env: mean of ``value`` over seeds against frames, per variant, with its 95% t interval
-    (``curves_<env>.png`` for the cycle reward, ``curves_<env>_<value>.png`` otherwise)."""
+    (``curves_<env>.png`` for the cycle reward, ``curves_<env>_<value>.png`` otherwise), the
+    band clipped to the value's range (:data:`VALUE_RANGES`)."""
+    low, high = VALUE_RANGES.get(value, (None, None))
     out_dir = pathlib.Path(out_dir)
     names = []
     if value not in curves:
@@ -66,15 +78,25 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
             half = sps.t.ppf(0.975, (n - 1).clip(lower=1)) * sem.fillna(0)
             label = f"{variant} ({int(n.max())})"
             line = ax.plot(mean.index, mean, label=label, lw=1.4, **series_style(i))[0]
-            ax.fill_between(
-                mean.index, mean - half, mean + half, color=line.get_color(), alpha=0.15, lw=0
-            )
+            band = ((mean - half).clip(low, high), (mean + half).clip(low, high))
+            ax.fill_between(mean.index, *band, color=line.get_color(), alpha=0.15, lw=0)
+        clipped = {(0.0, 1.0): ", clipped to [0, 1]", (0.0, None): ", clipped at 0"}.get(
+            (low, high), ""
+        )
         ax.set(
             xlabel="frames",
-            ylabel=f"{value} (mean, 95% CI over seeds)",
+            ylabel=f"{value} (mean, 95% CI over seeds{clipped})",
             title=f"{env}: learning curves",
         )
-        ax.legend(fontsize=7, ncol=2, title="variant (runs)", title_fontsize=7)
+        # Beside the axes, so that it hides no curve (the saved figure's box takes it in).
+        ax.legend(
+            fontsize=7,
+            title="variant (runs)",
+            title_fontsize=7,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0.0,
+        )
         suffix = "" if value == "cycle_reward" else f"_{value}"
         names.append(save_figure(fig, out_dir, f"curves_{env}{suffix}"))
     return names

@@ -817,11 +817,18 @@ def test_learning_curve_band_is_the_t_interval_clipped_to_the_values_range(
     vertices = band.get_paths()[0].vertices
     half = 12.706204736174698 * np.array([0.1, 0.05])
     mean = np.array([0.9, 0.05])
-    lower, upper = np.clip(mean - half, low, high), np.clip(mean + half, low, high)
+    bounds = (-np.inf if low is None else low, np.inf if high is None else high)
+    lower, upper = np.clip(mean - half, *bounds), np.clip(mean + half, *bounds)
     for frames, lo, hi in zip((100, 200), lower, upper, strict=True):
         ys = vertices[np.isclose(vertices[:, 0], frames), 1]
         assert ys.min() == pytest.approx(lo) and ys.max() == pytest.approx(hi)
     np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), mean)
-    clipped = {"touch_rate": ", clipped to [0, 1]", "cube_moved": ", clipped at 0"}.get(value, "")
-    assert ax.get_ylabel() == f"{value} (mean, 95% CI over seeds{clipped})"
+    clipped = {"touch_rate": ", clipped to [0, 1]", "cube_moved": ", clipped below at 0"}
+    assert ax.get_ylabel() == f"{value} (mean, 95% CI over seeds{clipped.get(value, '')})"
     figures.plt.close(drawn[0])
+
+
+def test_every_outcome_curve_has_its_range():
+    from torchrl_varcur.analysis.report import OUTCOME_CURVES
+
+    assert set(figures.VALUE_RANGES) == set(OUTCOME_CURVES)

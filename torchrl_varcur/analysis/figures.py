@@ -52,7 +52,8 @@ def save_figure(fig, out_dir: pathlib.Path, name: str) -> str:
 
 
 #: The range a per-cycle outcome can take: its interval band is clipped to it (a rate's t
-#: interval near 0 or 1 would otherwise reach below 0 or above 1).
+#: interval near 0 or 1 would otherwise reach below 0 or above 1; ``cube_moved`` is a
+#: distance in metres, never below 0). ``None``: unbounded on that side.
 VALUE_RANGES = {
     "cycle_success": (0.0, 1.0),
     "cycle_trapped": (0.0, 1.0),
@@ -66,6 +67,13 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
     (``curves_<env>.png`` for the cycle reward, ``curves_<env>_<value>.png`` otherwise), the
     band clipped to the value's range (:data:`VALUE_RANGES`)."""
     low, high = VALUE_RANGES.get(value, (None, None))
+    clipped = ""  # the y label says where the band is clipped
+    if low is not None and high is not None:
+        clipped = f", clipped to [{low:g}, {high:g}]"
+    elif low is not None:
+        clipped = f", clipped below at {low:g}"
+    elif high is not None:
+        clipped = f", clipped above at {high:g}"
     out_dir = pathlib.Path(out_dir)
     names = []
     if value not in curves:
@@ -78,11 +86,8 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
             half = sps.t.ppf(0.975, (n - 1).clip(lower=1)) * sem.fillna(0)
             label = f"{variant} ({int(n.max())})"
             line = ax.plot(mean.index, mean, label=label, lw=1.4, **series_style(i))[0]
-            band = ((mean - half).clip(low, high), (mean + half).clip(low, high))
-            ax.fill_between(mean.index, *band, color=line.get_color(), alpha=0.15, lw=0)
-        clipped = {(0.0, 1.0): ", clipped to [0, 1]", (0.0, None): ", clipped at 0"}.get(
-            (low, high), ""
-        )
+            lower, upper = (mean - half).clip(low, high), (mean + half).clip(low, high)
+            ax.fill_between(mean.index, lower, upper, color=line.get_color(), alpha=0.15, lw=0)
         ax.set(
             xlabel="frames",
             ylabel=f"{value} (mean, 95% CI over seeds{clipped})",

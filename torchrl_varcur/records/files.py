@@ -7,54 +7,18 @@ Checkpoints are torch's files: torch is imported only to write or read one.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import pathlib
-import signal
 import tempfile
-import threading
 
 from torchrl_varcur.errors import CheckpointError, RunDirError
+from torchrl_varcur.records.signals import deferred_signals
 
 # mkstemp creates files readable by their owner only; a run's files get the usual mode.
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 _FILE_MODE = 0o666 & ~_UMASK
-
-
-#: The signals a scheduler warns or stops a job with (Slurm's --signal, submitit's USR2,
-#: preemption's TERM): their handlers wait until a file being written is complete.
-DEFERRED_SIGNALS = tuple(
-    getattr(signal, name) for name in ("SIGUSR1", "SIGUSR2", "SIGTERM") if hasattr(signal, name)
-)
-
-
-@contextlib.contextmanager
-def deferred_signals(signals=DEFERRED_SIGNALS):
-    """Hold the Python handlers of ``signals`` while the block runs: a signal that arrives is
-    recorded and raised again, once, when the block ends. A handler that checkpoints and
-    requeues (submitit's) or exits would otherwise run inside ``torch.save``'s Python
-    callbacks and break the file being written. Outside the main thread (where handlers
-    cannot be replaced) the block runs as it is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    arrived = []
-    # A handler installed outside Python (getsignal: None) cannot be put back: left alone.
-    previous = {s: signal.getsignal(s) for s in signals}
-    installed = {}
-    try:
-        for s, handler in previous.items():
-            if handler is not None:
-                signal.signal(s, lambda signum, frame: arrived.append(signum))
-                installed[s] = handler
-        yield
-    finally:
-        for s, handler in installed.items():
-            signal.signal(s, handler)
-        for s in dict.fromkeys(arrived):  # a handler that exits ends the others' turn too
-            signal.raise_signal(s)
 
 
 def _atomic_write(path: pathlib.Path, write) -> None:

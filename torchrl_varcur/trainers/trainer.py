@@ -45,6 +45,7 @@ from torchrl_varcur.records.run_dir import (
     read_summary,
     write_error,
 )
+from torchrl_varcur.records.signals import release_job_start
 from torchrl_varcur.trainers.components import (
     deterministic_rollout,
     fmt_rate,
@@ -262,7 +263,11 @@ class VarianceTrainer:
     # ---- the loop -----------------------------------------------------------------------
     def fit(self):
         """Train every seed ``cfg.cycles`` cycles (from the checkpoint when resuming); returns
-        the summary (one seed) or the finished seeds' summaries (a pack)."""
+        the summary (one seed) or the finished seeds' summaries (a pack).
+
+        Training begins: a scheduler's signal held since a Slurm job's start is handled first
+        (:func:`~torchrl_varcur.records.signals.release_job_start`)."""
+        release_job_start()
         if self.engine is None:
             return self._fit_parts()
         if self.status == "complete":

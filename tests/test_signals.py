@@ -1,12 +1,13 @@
-"""A scheduler's signals held over a Slurm job's start (``torchrl_varcur.records.signals``
-and ``hydra/launcher=slurm``): Slurm's warning that lands while Hydra composes the job's
-config or the trainer is built is handled as training begins, not inside OmegaConf.
+"""A scheduler's signals held through a Slurm job (``torchrl_varcur.records.signals`` and
+``hydra/launcher=slurm``): Slurm's warning is handled at the trainer's safe points (each
+cycle's start), never inside OmegaConf.
 
 The failure it prevents: submitit's handler leaves through ``SystemExit``, and OmegaConf's
 ``try/finally`` blocks can turn that into another error (in CI an ``UnboundLocalError`` in
-``_set_value``; in a probe here an ``AttributeError`` in ``flag_override``): a failed job. It
-is rare (1 of 450 warnings timed at random through a start, 2026-12-23), too rare for a
-random test to catch: the tests below put the signal at a chosen point instead.
+``_set_value``; in a probe here, a ``SystemExit`` timed at random through compose and the
+trainer's build, an ``AttributeError`` in ``flag_override`` once in 150 tries): a failed
+job. Too rare for a random test to catch, so the tests below send the signal at chosen
+points, with a handler that records without exiting wherever a check must run after it.
 """
 
 import os
@@ -14,99 +15,214 @@ import signal
 
 import pytest
 from hydra import compose, initialize_config_dir
+from hydra.core.plugins import Plugins
+from hydra.plugins.launcher import Launcher
 from hydra.utils import get_class
 from omegaconf import OmegaConf
 
-from torchrl_varcur.records.signals import DeferredSignals, held_job_start, release_job_start
+from torchrl_varcur.records.signals import (
+    DeferredSignals,
+    held_job,
+    honour_job_signals,
+    release_job_signals,
+)
 from torchrl_varcur.trainers import VarianceTrainer
 
 from .test_trainer import ROOT, make_cfg
 
+USR2 = signal.SIGUSR2
+
+
+def warn():
+    os.kill(os.getpid(), USR2)
+
 
 @pytest.fixture
-def requeue_handler():
-    """A stand-in for submitit's USR2 handler (checkpoint, requeue, ``sys.exit(-1)``): it
-    records what it saw and exits."""
+def recorder():
+    """A USR2 handler that records each call and returns: what a check after it can see."""
+    seen = []
+
+    def handler(signum, frame):
+        seen.append(signum)
+
+    previous = signal.signal(USR2, handler)
+    yield handler, seen
+    signal.signal(USR2, previous)
+
+
+@pytest.fixture
+def requeuer():
+    """A stand-in for submitit's USR2 handler (checkpoint, requeue, ``sys.exit(-1)``)."""
     seen = []
 
     def handler(signum, frame):
         seen.append(signum)
         raise SystemExit(-1)
 
-    previous = signal.signal(signal.SIGUSR2, handler)
+    previous = signal.signal(USR2, handler)
     yield handler, seen
-    signal.signal(signal.SIGUSR2, previous)
+    signal.signal(USR2, previous)
 
 
-def test_a_signal_held_through_the_start_is_handled_once_at_release(requeue_handler):
-    handler, seen = requeue_handler
-    done = []
-    with pytest.raises(SystemExit), held_job_start():
-        os.kill(os.getpid(), signal.SIGUSR2)
-        os.kill(os.getpid(), signal.SIGUSR2)  # twice: handled once
-        # OmegaConf work after the signal: it runs whole, as the job's composition would
+def test_a_held_job_handles_its_signals_once_at_each_safe_point(recorder):
+    handler, seen = recorder
+    steps = []
+    with held_job():
+        warn()
+        warn()  # twice before the safe point: handled once
         cfg = OmegaConf.merge(OmegaConf.create({"variant": {"name": "tv"}}), {"seed": 1})
-        done.append(cfg.variant.name)
+        steps.append((cfg.variant.name, list(seen)))
+        honour_job_signals()
+        steps.append(list(seen))
+        warn()  # the hold goes on after a handler that returns
+        steps.append(list(seen))
+        honour_job_signals()
+        steps.append(list(seen))
+        honour_job_signals()  # nothing arrived since: nothing handled
+        steps.append(list(seen))
+        warn()  # after the last safe point: the job returns, so it is done
+    assert steps == [("tv", []), [USR2], [USR2], [USR2, USR2], [USR2, USR2]]
+    assert seen == [USR2, USR2] and signal.getsignal(USR2) is handler
+
+
+def test_a_held_warning_exits_at_the_safe_point_and_the_handler_is_back(requeuer):
+    handler, seen = requeuer
+    steps = []
+    with pytest.raises(SystemExit), held_job():
+        warn()
+        steps.append(list(seen))
+        honour_job_signals()
+        steps.append("after the safe point")  # not reached: the handler exits there
+    assert steps == [[]] and seen == [USR2]
+    assert signal.getsignal(USR2) is handler
+
+
+def test_a_job_that_raises_has_its_held_warning_handled(recorder):
+    handler, seen = recorder
+    with pytest.raises(KeyError), held_job():
+        warn()
         assert seen == []
-        release_job_start()
-        done.append("after release")  # not reached: the handler exits from release
-    assert done == ["tv"] and seen == [signal.SIGUSR2]
-    assert signal.getsignal(signal.SIGUSR2) is handler
+        raise KeyError("the job failed")
+    assert seen == [USR2]  # handled as the failure leaves: a warning then requeues it
 
 
-def test_a_signal_held_through_a_start_that_never_trains_is_handled_at_its_end(
-    requeue_handler,
-):
-    handler, seen = requeue_handler
-    with pytest.raises(SystemExit), held_job_start():  # e.g. a complete run, skipped
-        os.kill(os.getpid(), signal.SIGUSR2)
-        assert seen == []
-    assert seen == [signal.SIGUSR2] and signal.getsignal(signal.SIGUSR2) is handler
+def test_release_ends_the_hold(recorder):
+    handler, seen = recorder
+    steps = []
+    with held_job():
+        warn()
+        steps.append(list(seen))
+        release_job_signals()  # handled now
+        steps.append(list(seen))
+        warn()  # no longer held: at once
+        steps.append(list(seen))
+    assert steps == [[], [USR2], [USR2, USR2]] and signal.getsignal(USR2) is handler
 
 
-def test_without_a_held_start_release_does_nothing_and_signals_act_at_once(requeue_handler):
-    handler, seen = requeue_handler
-    release_job_start()  # outside held_job_start: nothing held, nothing raised
+def test_without_a_held_job_the_safe_points_do_nothing(recorder):
+    handler, seen = recorder
+    honour_job_signals()
+    release_job_signals()
     assert seen == []
-    with pytest.raises(SystemExit):
-        os.kill(os.getpid(), signal.SIGUSR2)
-    assert seen == [signal.SIGUSR2]
+    warn()
+    assert seen == [USR2]
 
 
-def test_a_write_held_inside_the_start_hands_its_signal_to_the_start(requeue_handler):
-    # an atomic checkpoint written during the start defers on its own; its release hands the
-    # signal to the start's hold, which keeps it until training begins
-    handler, seen = requeue_handler
-    with pytest.raises(SystemExit), held_job_start() as start:
+def test_a_write_held_inside_the_job_hands_its_signal_to_the_job(recorder):
+    # an atomic checkpoint defers on its own; its end hands the signal to the job's hold,
+    # which keeps it until the next safe point
+    handler, seen = recorder
+    with held_job() as job:
         with DeferredSignals():
-            os.kill(os.getpid(), signal.SIGUSR2)
-        assert seen == [] and start.arrived == [signal.SIGUSR2]
-        release_job_start()
-    assert seen == [signal.SIGUSR2]
+            warn()
+        steps = [list(seen), list(job.arrived)]
+        honour_job_signals()
+        steps.append(list(seen))
+    assert steps == [[], [USR2], [USR2]]
 
 
-def test_training_begins_by_handling_the_held_signal(requeue_handler, tmp_path):
-    handler, seen = requeue_handler
-    cfg = make_cfg("variant=tv")
-    with pytest.raises(SystemExit), held_job_start():
-        trainer = VarianceTrainer(cfg, tmp_path / "run")
-        os.kill(os.getpid(), signal.SIGUSR2)  # the warning lands while the trainer is built
-        assert seen == []
-        trainer.fit()
-    assert seen == [signal.SIGUSR2]
-    assert trainer.cycle == 0  # handled before the first cycle: nothing half-done
+def test_a_hold_released_before_an_inner_one_ends_leaves_no_stale_handler(recorder):
+    handler, seen = recorder
+    with held_job():
+        with DeferredSignals():  # its end puts back the job's recorder, released by then
+            release_job_signals()
+        warn()  # reaches the handler at once, not a released hold's record
+        steps = [list(seen)]
+    warn()
+    assert steps == [[USR2]] and seen == [USR2, USR2]
+    assert signal.getsignal(USR2) is handler
 
 
-def test_the_slurm_launcher_holds_the_scheduler_signals_through_each_job(
-    requeue_handler, monkeypatch
+def test_a_hold_cannot_be_entered_twice():
+    held = DeferredSignals()
+    with held, pytest.raises(RuntimeError, match="already holds"), held:
+        pass
+
+
+def test_the_trainer_handles_a_warning_at_the_start_of_the_next_cycle(
+    recorder, tmp_path, monkeypatch
 ):
+    # one warning while the trainer is built, one in the middle of cycle 0's update: each is
+    # handled at the start of a cycle, with the cycles before it complete
+    handler, seen = recorder
+    when = []
+    trainer = None
+
+    def handled(signum, frame):
+        when.append(("handled", trainer.cycle))
+
+    signal.signal(USR2, handled)
+    with held_job():
+        trainer = VarianceTrainer(make_cfg("variant=tv", "cycles=3"), tmp_path / "run")
+        warn()
+        optimise = trainer.optimise
+
+        def optimise_and_warn(rollout):
+            if trainer.cycle == 0:
+                warn()
+                when.append(("warned in the update of cycle", trainer.cycle))
+            return optimise(rollout)
+
+        monkeypatch.setattr(trainer, "optimise", optimise_and_warn)
+        trainer.fit()
+    assert when == [("handled", 0), ("warned in the update of cycle", 0), ("handled", 1)]
+    assert trainer.cycle == 3
+
+
+def test_a_split_packs_parent_stops_holding_before_it_waits(recorder, tmp_path, monkeypatch):
+    from torchrl_varcur.trainers import trainer as trainer_module
+
+    handler, seen = recorder
+    waiting = []
+
+    def run_parts(function, args):  # the parent's wait, without starting the parts
+        waiting.append(signal.getsignal(USR2) is handler)
+        warn()
+        waiting.append(list(seen))
+        return [([], {}), ([{"seed": 2}], {})]
+
+    monkeypatch.setattr(trainer_module, "run_parts", run_parts)
+    cfg = make_cfg("variant=tv", "seeds=4", "processes=2")
+    with held_job():
+        trainer = VarianceTrainer(cfg, tmp_path / "pack")
+        assert trainer.engine is None  # the parent builds nothing: its parts train
+        warn()
+        assert seen == []
+        assert trainer.fit() == [{"seed": 2}]
+    assert waiting == [True, [USR2, USR2]]
+
+
+def test_the_slurm_launcher_holds_the_signals_through_each_job(recorder, monkeypatch):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    handler, seen = requeue_handler
+    handler, seen = recorder
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
-    cls = get_class(cfg.hydra.launcher._target_)
+    target = cfg.hydra.launcher._target_
+    Plugins.instance().discover(Launcher)
+    assert target in Plugins.instance().class_name_to_class  # Hydra's own lookup finds it
+    cls = get_class(target)
     # submitit's launcher by name: Hydra's plugin scan re-executes its module, so the class
-    # object our launcher subclassed need not be the module's attribute now
+    # our launcher subclassed need not be the module's attribute now
     (base,) = [
         c
         for c in cls.__mro__[1:]
@@ -116,13 +232,12 @@ def test_the_slurm_launcher_holds_the_scheduler_signals_through_each_job(
     during = []
 
     def job(self, *args, **kwargs):  # the base launcher's job: compose, then run the task
-        during.append(signal.getsignal(signal.SIGUSR2) is handler)
-        os.kill(os.getpid(), signal.SIGUSR2)
+        warn()
+        during.append(list(seen))
+        honour_job_signals()  # the trainer's safe point
         during.append(list(seen))
         return "job return"
 
     monkeypatch.setattr(base, "__call__", job)
-    with pytest.raises(SystemExit):
-        cls()(["seed=0"], "hydra.sweep.dir", 0, "job_id_for_0", {})
-    assert during == [False, []]  # held while the job ran, handled as it returned
-    assert seen == [signal.SIGUSR2] and signal.getsignal(signal.SIGUSR2) is handler
+    assert cls()(["seed=0"], "hydra.sweep.dir", 0, "job_id_for_0", {}) == "job return"
+    assert during == [[], [USR2]] and signal.getsignal(USR2) is handler

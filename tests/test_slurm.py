@@ -11,9 +11,9 @@ submitit has installed its handler; the job then died instead of being requeued,
 no accounting database (no ``sacct``) submitit's launcher waited for it indefinitely. With
 15 s the warning comes 15-45 s into an attempt.
 
-A warning that lands while the job starts (Hydra composing its config, the trainer being
-built) is held by our launcher until training begins (``tests/test_signals.py``): unheld,
-OmegaConf turned submitit's exit into an ``UnboundLocalError`` and this test failed in CI.
+Our launcher holds the warning and the trainer handles it at the start of the next cycle
+(``tests/test_signals.py``): unheld, one that landed inside OmegaConf was turned from
+submitit's exit into an ``UnboundLocalError`` and this test failed in CI.
 """
 
 import getpass

@@ -1,20 +1,21 @@
 """``hydra/launcher=slurm``: Hydra's submitit Slurm launcher, whose jobs hold the scheduler's
-signals from their start until training begins.
+signals and handle them at the trainer's safe points.
 
-Without the hold, Slurm's ``--signal`` warning could land while Hydra composed the job's
-config or the trainer validated it, inside OmegaConf, which turned submitit's requeue exit
-into an ``UnboundLocalError``: a failed job, not a requeued one, and the sweep stopped. Held,
-it is handled by submitit as training begins
-(:func:`torchrl_varcur.records.signals.release_job_start`, called by ``VarianceTrainer.fit``),
-or when a job that does not train (a complete run, skipped) returns. Slurm's signal delay
-must cover the start (``signal_delay_s``, 120 s by default; the start takes seconds).
+Unheld, Slurm's ``--signal`` warning could land inside OmegaConf (Hydra composing the job's
+config, the trainer validating it or writing it into a checkpoint), which turned submitit's
+requeue exit into an ``UnboundLocalError``: a failed job, not a requeued one, and the sweep
+stopped. Held (:func:`torchrl_varcur.records.signals.held_job`), submitit's handler runs at
+the start of the next training cycle, or at once in a split pack's parent, which only waits
+on its parts. A warning that comes after the last cycle's start is dropped once the job
+returns: it is done. Slurm's signal delay (``signal_delay_s``, 120 s by default) must
+therefore exceed the start of a job plus one cycle and an evaluation.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from torchrl_varcur.records.signals import held_job_start
+from torchrl_varcur.records.signals import held_job
 
 try:  # the sweep extra: pip install -e ".[sweep]"
     from hydra_plugins.hydra_submitit_launcher import submitit_launcher as _submitit
@@ -24,8 +25,8 @@ except ImportError:  # Hydra scans every plugin module; without submitit this on
 if _submitit is not None:
 
     class SlurmLauncher(_submitit.SlurmLauncher):
-        """submitit's Slurm launcher; each job runs inside :func:`held_job_start`."""
+        """submitit's Slurm launcher; each job runs inside :func:`held_job`."""
 
         def __call__(self, *args: Any, **kwargs: Any) -> Any:
-            with held_job_start():
+            with held_job():
                 return super().__call__(*args, **kwargs)

@@ -45,7 +45,7 @@ from torchrl_varcur.records.run_dir import (
     read_summary,
     write_error,
 )
-from torchrl_varcur.records.signals import release_job_start
+from torchrl_varcur.records.signals import honour_job_signals, release_job_signals
 from torchrl_varcur.trainers.components import (
     deterministic_rollout,
     fmt_rate,
@@ -265,9 +265,9 @@ class VarianceTrainer:
         """Train every seed ``cfg.cycles`` cycles (from the checkpoint when resuming); returns
         the summary (one seed) or the finished seeds' summaries (a pack).
 
-        Training begins: a scheduler's signal held since a Slurm job's start is handled first
-        (:func:`~torchrl_varcur.records.signals.release_job_start`)."""
-        release_job_start()
+        In a Slurm job (``hydra/launcher=slurm``) the scheduler's signals are held and handled
+        at the start of each cycle (:func:`~torchrl_varcur.records.signals.honour_job_signals`);
+        a split pack's parent stops holding them as it starts waiting on its parts."""
         if self.engine is None:
             return self._fit_parts()
         if self.status == "complete":
@@ -301,6 +301,7 @@ class VarianceTrainer:
         batches = iter(collector)
         try:
             while self.cycle < cfg.cycles:
+                honour_job_signals()  # a Slurm job's warning, handled between cycles
                 try:
                     rollout, losses, timings = train_cycle(self, batches)
                 except NonFiniteError as err:  # a seed alone stops by failing the run
@@ -369,6 +370,7 @@ class VarianceTrainer:
             len(self.parts),
             ", ".join(f"{p[0]}-{p[-1]}" if len(p) > 1 else str(p[0]) for p in self.parts),
         )
+        release_job_signals()  # from here this process only waits: a warning acts at once
         outcomes = run_parts(_fit_part, args)
         summaries = []
         for part_summaries, stopped in outcomes:

@@ -20,11 +20,12 @@ from hydra.plugins.launcher import Launcher
 from hydra.utils import get_class
 from omegaconf import OmegaConf
 
+from torchrl_varcur.records import signals
 from torchrl_varcur.records.signals import (
     DeferredSignals,
     held_job,
     honour_job_signals,
-    release_job_signals,
+    job_signals_unheld,
 )
 from torchrl_varcur.trainers import VarianceTrainer
 
@@ -83,6 +84,7 @@ def test_a_held_job_handles_its_signals_once_at_each_safe_point(recorder):
         warn()  # after the last safe point: the job returns, so it is done
     assert steps == [("tv", []), [USR2], [USR2], [USR2, USR2], [USR2, USR2]]
     assert seen == [USR2, USR2] and signal.getsignal(USR2) is handler
+    assert signals._job is None  # no hold is left for a later safe point to find
 
 
 def test_a_held_warning_exits_at_the_safe_point_and_the_handler_is_back(requeuer):
@@ -98,6 +100,7 @@ def test_a_held_warning_exits_at_the_safe_point_and_the_handler_is_back(requeuer
 
 
 def test_a_job_that_raises_has_its_held_warning_handled(recorder):
+    # (Hydra's task runner catches a task's exceptions: this is a failure of its set-up)
     handler, seen = recorder
     with pytest.raises(KeyError), held_job():
         warn()
@@ -106,24 +109,44 @@ def test_a_job_that_raises_has_its_held_warning_handled(recorder):
     assert seen == [USR2]  # handled as the failure leaves: a warning then requeues it
 
 
-def test_release_ends_the_hold(recorder):
+def test_a_job_unheld_for_a_while_lets_signals_act_then_holds_again(recorder):
     handler, seen = recorder
     steps = []
     with held_job():
         warn()
         steps.append(list(seen))
-        release_job_signals()  # handled now
+        with job_signals_unheld():
+            steps.append(list(seen))  # what was held is handled as the pause starts
+            warn()  # unheld: at once
+            steps.append(list(seen))
+        warn()  # held again
         steps.append(list(seen))
-        warn()  # no longer held: at once
+    assert steps == [[], [USR2], [USR2, USR2], [USR2, USR2]]
+    assert seen == [USR2, USR2] and signal.getsignal(USR2) is handler
+
+
+def test_a_signal_held_past_max_hold_s_is_handled_where_the_code_is(recorder):
+    import time
+
+    handler, seen = recorder
+    steps = []
+    with held_job(max_hold_s=0.2):
+        warn()
+        steps.append(list(seen))
+        time.sleep(0.6)  # no safe point comes: the timer ends the hold
+        steps.append(list(seen))
+        warn()  # the hold is over: at once
         steps.append(list(seen))
     assert steps == [[], [USR2], [USR2, USR2]] and signal.getsignal(USR2) is handler
+    with pytest.raises(ValueError, match="max_hold_s must be positive"):
+        DeferredSignals(max_hold_s=0)
 
 
 def test_without_a_held_job_the_safe_points_do_nothing(recorder):
     handler, seen = recorder
     honour_job_signals()
-    release_job_signals()
-    assert seen == []
+    with job_signals_unheld():
+        assert seen == []
     warn()
     assert seen == [USR2]
 
@@ -143,9 +166,9 @@ def test_a_write_held_inside_the_job_hands_its_signal_to_the_job(recorder):
 
 def test_a_hold_released_before_an_inner_one_ends_leaves_no_stale_handler(recorder):
     handler, seen = recorder
-    with held_job():
+    with held_job() as job:
         with DeferredSignals():  # its end puts back the job's recorder, released by then
-            release_job_signals()
+            job.release()
         warn()  # reaches the handler at once, not a released hold's record
         steps = [list(seen)]
     warn()
@@ -189,7 +212,7 @@ def test_the_trainer_handles_a_warning_at_the_start_of_the_next_cycle(
     assert trainer.cycle == 3
 
 
-def test_a_split_packs_parent_stops_holding_before_it_waits(recorder, tmp_path, monkeypatch):
+def test_a_split_packs_parent_lets_signals_act_while_it_waits(recorder, tmp_path, monkeypatch):
     from torchrl_varcur.trainers import trainer as trainer_module
 
     handler, seen = recorder
@@ -209,6 +232,8 @@ def test_a_split_packs_parent_stops_holding_before_it_waits(recorder, tmp_path, 
         warn()
         assert seen == []
         assert trainer.fit() == [{"seed": 2}]
+        warn()  # after the wait: held again
+        assert seen == [USR2, USR2]
     assert waiting == [True, [USR2, USR2]]
 
 
@@ -240,4 +265,6 @@ def test_the_slurm_launcher_holds_the_signals_through_each_job(recorder, monkeyp
 
     monkeypatch.setattr(base, "__call__", job)
     assert cls()(["seed=0"], "hydra.sweep.dir", 0, "job_id_for_0", {}) == "job return"
-    assert during == [[], [USR2]] and signal.getsignal(USR2) is handler
+    assert during == [[], [USR2]]
+    # returned: a warning while submitit writes the result is ignored (the job is done)
+    assert signal.getsignal(USR2) is signal.SIG_IGN

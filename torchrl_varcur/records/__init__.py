@@ -8,7 +8,7 @@ checkpoints, are what a study keeps).
 * :mod:`~torchrl_varcur.records.files`: atomic writes (torch only to save or load a
   checkpoint);
 * :mod:`~torchrl_varcur.records.signals`: a scheduler's signals held over a write or a
-  Slurm job's start;
+  Slurm job, handled at the trainer's safe points;
 * :mod:`~torchrl_varcur.records.labels`: the env label a run is filed under.
 
 The sweep analysis (:mod:`torchrl_varcur.analysis`) reads records through these alone.

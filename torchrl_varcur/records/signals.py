@@ -10,16 +10,19 @@ job instead of a requeued one.
 
 * :class:`DeferredSignals` holds them over a stretch of code (an atomic write);
 * :func:`held_job` holds them through a whole Slurm job (our launcher,
-  ``hydra/launcher=slurm``); the trainer handles them at its safe points
-  (:func:`honour_job_signals`, at each cycle's start) or ends the hold where it only waits
-  (:func:`release_job_signals`, a split pack's parent waiting on its parts).
+  ``hydra/launcher=slurm``), for at most ``max_hold_s`` after one arrives; the trainer
+  handles them at its safe points (:func:`honour_job_signals`, at each cycle's start) and
+  lets them act at once where it only waits (:func:`job_signals_unheld`, a split pack's
+  parent waiting on its parts).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
+import time
 
 #: The signals a scheduler warns or stops a job with (Slurm's --signal, submitit's USR2,
 #: preemption's TERM): their handlers wait until a file being written is complete, and in
@@ -41,17 +44,31 @@ class DeferredSignals:
     ``torch.save``'s Python callbacks or OmegaConf's ``try/finally`` blocks. Outside the main
     thread (where handlers cannot be replaced) nothing is held. Holds nest: an inner one's
     release reaches the outer one's record, and an outer one released first hands what the
-    inner one releases on to the handler it held."""
+    inner one releases on to the handler it held.
 
-    def __init__(self, signals=DEFERRED_SIGNALS):
+    ``max_hold_s``: a signal is held at most that long. Then the hold ends wherever the code
+    is (the signal sent again by a timer thread, handled by its handler): a scheduler's
+    warning acted on late is a job killed at its time limit, not requeued."""
+
+    def __init__(self, signals=DEFERRED_SIGNALS, max_hold_s: float | None = None):
+        if max_hold_s is not None and not max_hold_s > 0:
+            raise ValueError(f"max_hold_s must be positive, got {max_hold_s}")
         self.signals = tuple(signals)
+        self.max_hold_s = max_hold_s
         self.arrived: list[int] = []
         self._saved: dict = {}  # the handlers held, put back by release
         self._holding = False
+        self._deadline: float | None = None
+        self._timer: threading.Timer | None = None
 
     def _record(self, signum, frame) -> None:
-        if self._holding:
+        if self._holding and not self._expired():
             self.arrived.append(signum)
+            self._arm(signum)
+            return
+        if self._holding:  # held too long: handled here and now, and the hold is over
+            self.arrived.append(signum)
+            self.release()
             return
         # Released, yet still installed (an inner hold that ended later put it back): the
         # signal goes to the handler this hold had saved, now and from now on.
@@ -77,8 +94,25 @@ class DeferredSignals:
         for s in self._saved:
             signal.signal(s, self._record)
 
+    def _expired(self) -> bool:
+        return self._deadline is not None and time.monotonic() >= self._deadline
+
+    def _arm(self, signum: int) -> None:
+        # The first signal held starts the clock; a timer thread sends it again at the
+        # deadline, so that it is handled even if no safe point comes.
+        if self.max_hold_s is None or self._deadline is not None:
+            return
+        self._deadline = time.monotonic() + self.max_hold_s
+        self._timer = threading.Timer(self.max_hold_s, os.kill, (os.getpid(), signum))
+        self._timer.daemon = True
+        self._timer.start()
+
     def _restore(self) -> list[int]:
         self._holding = False
+        self._deadline = None
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
         for s, handler in self._saved.items():
             signal.signal(s, handler)
         arrived, self.arrived = list(dict.fromkeys(self.arrived)), []
@@ -102,6 +136,18 @@ class DeferredSignals:
         self._holding = True
         self._install()
 
+    @contextlib.contextmanager
+    def paused(self):
+        """The block runs unheld: the signals that arrived are handled as it starts, and
+        those that arrive during it act at once; after it the hold goes on."""
+        if not (self._holding and _main_thread()):
+            yield
+            return
+        self.release()
+        yield
+        self._holding = True
+        self._install()
+
     def discard(self) -> None:
         """The handlers back in place; the signals that arrived are dropped."""
         if self._holding and _main_thread():
@@ -120,13 +166,15 @@ _job: DeferredSignals | None = None
 
 
 @contextlib.contextmanager
-def held_job(signals=DEFERRED_SIGNALS):
-    """A job run with ``signals`` held: handled at :func:`honour_job_signals` (the trainer's
-    safe points) or from :func:`release_job_signals` on. A job that returns is done: a
-    signal still held is dropped. One that raises gets it handled (a warning then requeues
-    it, as it would have unheld)."""
+def held_job(signals=DEFERRED_SIGNALS, max_hold_s: float | None = None):
+    """A job run with ``signals`` held (each at most ``max_hold_s``): handled at
+    :func:`honour_job_signals` (the trainer's safe points), at once inside
+    :func:`job_signals_unheld`. A job that returns is done: a signal still held is dropped.
+    An exception that leaves the block gets it handled (a warning then requeues the job);
+    Hydra's task runner catches a task's own exceptions, so that is an error of Hydra's or
+    submitit's set-up, or a ``BaseException``."""
     global _job
-    held = DeferredSignals(signals)
+    held = DeferredSignals(signals, max_hold_s)
     previous, _job = _job, held
     try:
         with held:
@@ -144,8 +192,13 @@ def honour_job_signals() -> None:
         _job.honour()
 
 
-def release_job_signals() -> None:
-    """The held job's signals handled now and no longer held (a split pack's parent, which
-    only waits on its parts from here). Outside :func:`held_job` nothing happens."""
-    if _job is not None:
-        _job.release()
+@contextlib.contextmanager
+def job_signals_unheld():
+    """The block runs with the held job's signals acting at once (a split pack's parent,
+    which only waits on its parts); the hold goes on after it. Outside :func:`held_job` the
+    block runs as it is."""
+    if _job is None:
+        yield
+        return
+    with _job.paused():
+        yield

@@ -45,7 +45,7 @@ from torchrl_varcur.records.run_dir import (
     read_summary,
     write_error,
 )
-from torchrl_varcur.records.signals import honour_job_signals, release_job_signals
+from torchrl_varcur.records.signals import honour_job_signals, job_signals_unheld
 from torchrl_varcur.trainers.components import (
     deterministic_rollout,
     fmt_rate,
@@ -267,7 +267,7 @@ class VarianceTrainer:
 
         In a Slurm job (``hydra/launcher=slurm``) the scheduler's signals are held and handled
         at the start of each cycle (:func:`~torchrl_varcur.records.signals.honour_job_signals`);
-        a split pack's parent stops holding them as it starts waiting on its parts."""
+        a split pack's parent lets them act at once while it waits on its parts."""
         if self.engine is None:
             return self._fit_parts()
         if self.status == "complete":
@@ -370,8 +370,8 @@ class VarianceTrainer:
             len(self.parts),
             ", ".join(f"{p[0]}-{p[-1]}" if len(p) > 1 else str(p[0]) for p in self.parts),
         )
-        release_job_signals()  # from here this process only waits: a warning acts at once
-        outcomes = run_parts(_fit_part, args)
+        with job_signals_unheld():  # this process only waits here: a warning acts at once
+            outcomes = run_parts(_fit_part, args)
         summaries = []
         for part_summaries, stopped in outcomes:
             summaries.extend(part_summaries)

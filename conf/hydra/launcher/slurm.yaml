@@ -5,7 +5,7 @@
 defaults:
   - submitit_slurm
 
-# submitit's launcher, its jobs' start shielded from Slurm's warning (see the class).
+# submitit's launcher; its jobs hold Slurm's warning until the trainer's next cycle (see the class).
 _target_: hydra_plugins.torchrl_varcur_launcher.slurm_launcher.SlurmLauncher
 timeout_min: 120            # ppo=fast runs take minutes; ppo=angorapy ~20-30 min on one core
 cpus_per_task: 2

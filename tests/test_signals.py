@@ -133,11 +133,17 @@ def test_a_signal_held_past_max_hold_s_is_handled_where_the_code_is(recorder):
     with held_job(max_hold_s=0.2):
         warn()
         steps.append(list(seen))
-        time.sleep(0.6)  # no safe point comes: the timer ends the hold
+        for _ in range(100):  # busy, with no safe point: the timer's interrupt handles it
+            time.sleep(0.01)
         steps.append(list(seen))
-        warn()  # the hold is over: at once
+        warn()  # handled as at a safe point: the hold goes on
         steps.append(list(seen))
-    assert steps == [[], [USR2], [USR2, USR2]] and signal.getsignal(USR2) is handler
+        honour_job_signals()  # before its own deadline: handled here, its timer cancelled
+        steps.append(list(seen))
+        time.sleep(0.4)  # past that deadline: nothing more
+        steps.append(list(seen))
+    assert steps == [[], [USR2], [USR2], [USR2, USR2], [USR2, USR2]]
+    assert signal.getsignal(USR2) is handler
     with pytest.raises(ValueError, match="max_hold_s must be positive"):
         DeferredSignals(max_hold_s=0)
 

@@ -6,9 +6,9 @@ config, the trainer validating it or writing it into a checkpoint), which turned
 requeue exit into an ``UnboundLocalError``: a failed job, not a requeued one, and the sweep
 stopped. Held (:func:`torchrl_varcur.records.signals.held_job`), submitit's handler runs at
 the start of the next training cycle, or at once in a split pack's parent while it waits on
-its parts. A warning is held at most half of ``signal_delay_s``, then handled wherever the
-job is: a warning handled late is a job killed at its time limit. One that comes after the
-job has returned is ignored: the job is done.
+its parts. A warning is held about half of ``signal_delay_s`` at most, then handled wherever
+the job is: a warning handled late is a job killed at its time limit. Once the job has
+returned the warning is ignored: the job is done.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ if _submitit is not None:
 
             warning = JobEnvironment._usr_sig()
             delay = float(self.params.get("signal_delay_s") or 120)
-            with held_job(tuple(dict.fromkeys((*DEFERRED_SIGNALS, warning))), delay / 2):
-                result = super().__call__(*args, **kwargs)
-            # Done: a warning while submitit writes the result must not requeue the job.
-            signal.signal(warning, signal.SIG_IGN)
-            return result
+            held = tuple(dict.fromkeys((*DEFERRED_SIGNALS, warning)))
+            # Once the job returns it is done: a warning while submitit writes its result
+            # must not requeue it, so the warning is ignored from then on.
+            with held_job(held, delay / 2, after={warning: signal.SIG_IGN}):
+                return super().__call__(*args, **kwargs)

@@ -18,8 +18,8 @@ job instead of a requeued one.
 
 from __future__ import annotations
 
+import _thread
 import contextlib
-import os
 import signal
 import threading
 import time
@@ -46,9 +46,10 @@ class DeferredSignals:
     release reaches the outer one's record, and an outer one released first hands what the
     inner one releases on to the handler it held.
 
-    ``max_hold_s``: a signal is held at most that long. Then the hold ends wherever the code
-    is (the signal sent again by a timer thread, handled by its handler): a scheduler's
-    warning acted on late is a job killed at its time limit, not requeued."""
+    ``max_hold_s``: a signal is held about that long at most, counted from the first one
+    held. Then it is handled wherever the code is, as at a safe point (a timer thread
+    interrupts the main thread): a scheduler's warning acted on late is a job killed at its
+    time limit, not requeued."""
 
     def __init__(self, signals=DEFERRED_SIGNALS, max_hold_s: float | None = None):
         if max_hold_s is not None and not max_hold_s > 0:
@@ -66,9 +67,9 @@ class DeferredSignals:
             self.arrived.append(signum)
             self._arm(signum)
             return
-        if self._holding:  # held too long: handled here and now, and the hold is over
+        if self._holding:  # held too long: handled here and now, as at a safe point
             self.arrived.append(signum)
-            self.release()
+            self.honour()
             return
         # Released, yet still installed (an inner hold that ended later put it back): the
         # signal goes to the handler this hold had saved, now and from now on.
@@ -98,14 +99,22 @@ class DeferredSignals:
         return self._deadline is not None and time.monotonic() >= self._deadline
 
     def _arm(self, signum: int) -> None:
-        # The first signal held starts the clock; a timer thread sends it again at the
-        # deadline, so that it is handled even if no safe point comes.
+        # The first signal held starts the clock; at the deadline a timer thread simulates
+        # it in the main thread (interrupt_main: no signal reaches the process, and none at
+        # all once Python's handler is SIG_DFL or SIG_IGN), so that it is handled even if no
+        # safe point comes. A timer that fires after the hold has ended finds it gone.
         if self.max_hold_s is None or self._deadline is not None:
             return
         self._deadline = time.monotonic() + self.max_hold_s
-        self._timer = threading.Timer(self.max_hold_s, os.kill, (os.getpid(), signum))
-        self._timer.daemon = True
-        self._timer.start()
+        if self._timer is not None:  # a signal nested in this call armed one already
+            self._timer.cancel()
+        self._timer = timer = threading.Timer(self.max_hold_s, self._interrupt, (signum,))
+        timer.daemon = True
+        timer.start()
+
+    def _interrupt(self, signum: int) -> None:
+        if self._holding and self._timer is threading.current_thread():
+            _thread.interrupt_main(signum)
 
     def _restore(self) -> list[int]:
         self._holding = False
@@ -144,13 +153,17 @@ class DeferredSignals:
             yield
             return
         self.release()
-        yield
-        self._holding = True
-        self._install()
+        try:
+            yield
+        finally:
+            self._holding = True
+            self._install()
 
-    def discard(self) -> None:
-        """The handlers back in place; the signals that arrived are dropped."""
+    def discard(self, replace: dict | None = None) -> None:
+        """The handlers back in place (for the signals in ``replace``, its handlers instead,
+        with no moment between); the signals that arrived are dropped."""
         if self._holding and _main_thread():
+            self._saved.update(replace or {})
             self._restore()
 
     def __exit__(self, *exc) -> None:
@@ -166,20 +179,21 @@ _job: DeferredSignals | None = None
 
 
 @contextlib.contextmanager
-def held_job(signals=DEFERRED_SIGNALS, max_hold_s: float | None = None):
-    """A job run with ``signals`` held (each at most ``max_hold_s``): handled at
+def held_job(signals=DEFERRED_SIGNALS, max_hold_s: float | None = None, after: dict | None = None):
+    """A job run with ``signals`` held (each about ``max_hold_s`` at most): handled at
     :func:`honour_job_signals` (the trainer's safe points), at once inside
-    :func:`job_signals_unheld`. A job that returns is done: a signal still held is dropped.
-    An exception that leaves the block gets it handled (a warning then requeues the job);
-    Hydra's task runner catches a task's own exceptions, so that is an error of Hydra's or
-    submitit's set-up, or a ``BaseException``."""
+    :func:`job_signals_unheld`. A job that returns is done: a signal still held is dropped,
+    and ``after`` names handlers to install then instead of the held ones (a finished job's
+    warning ignored). An exception that leaves the block gets a held signal handled (a
+    warning then requeues the job); Hydra's task runner catches a task's own exceptions, so
+    that is an error of Hydra's or submitit's set-up, or a ``BaseException``."""
     global _job
     held = DeferredSignals(signals, max_hold_s)
     previous, _job = _job, held
     try:
         with held:
             yield held
-            held.discard()
+            held.discard(after)
     finally:
         _job = previous
 

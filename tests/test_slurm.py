@@ -95,11 +95,14 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                     # Slurm sends the warning at its first 30 s check once the time left is
                     # within delay + 30 s: with 15 s, between 15 and 45 s into an attempt,
                     # never before submitit's handler exists. ~100 s of training is then cut
-                    # at least twice and, on an idle machine, at most about ten times; beside
-                    # two training jobs it was cut more than 15 (submitit gave up): the cap is
-                    # 40, and the 900 s wait below bounds the test.
+                    # at least twice and, on an idle machine, at most about ten times. On a
+                    # loaded one each ~30 s attempt spends ~17 s starting (imports, compose,
+                    # envs) and trains ~13 s: beside a study's two processes, 2026-12-23, the
+                    # run had 795 of its 800 cycles when its 41st cut exhausted a cap of 40.
+                    # The cap is 100 (only a slow machine reaches it), and the 1800 s wait
+                    # below bounds the test.
                     "hydra.launcher.signal_delay_s=15",
-                    "hydra.launcher.max_num_timeout=40",
+                    "hydra.launcher.max_num_timeout=100",
                     *RUN,
                     f"hydra.sweep.dir={sweep}",
                 ],
@@ -112,9 +115,9 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                     cfg = compose("config", overrides=RUN)
                 reference = VarianceTrainer(cfg, tmp_path / "reference")
                 reference.fit()
-                returncode = sweep_run.wait(timeout=900)
+                returncode = sweep_run.wait(timeout=1800)
             except subprocess.TimeoutExpired:
-                pytest.fail("the Slurm sweep did not finish in 900 s:\n" + log.read_text()[-4000:])
+                pytest.fail("the Slurm sweep did not finish in 1800 s:\n" + log.read_text()[-4000:])
             finally:
                 if sweep_run.poll() is None:  # the reference failed or the sweep hung:
                     sweep_run.kill()  # stop the launcher and the job it submitted

@@ -63,13 +63,12 @@ class DeferredSignals:
         self._timer: threading.Timer | None = None
 
     def _record(self, signum, frame) -> None:
-        if self._holding and not self._expired():
+        if self._holding:
             self.arrived.append(signum)
-            self._arm(signum)
-            return
-        if self._holding:  # held too long: handled here and now, as at a safe point
-            self.arrived.append(signum)
-            self.honour()
+            if self._expired():  # held too long: handled here and now, as at a safe point
+                self.honour()
+            else:
+                self._arm(signum)
             return
         # Released, yet still installed (an inner hold that ended later put it back): the
         # signal goes to the handler this hold had saved, now and from now on.

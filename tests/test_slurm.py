@@ -1,15 +1,18 @@
-"""The README's Slurm sweep against a real scheduler: a run cut by Slurm's time limit is
-requeued by submitit and resumes to the numbers of an uninterrupted run.
+"""The README's Slurm sweep against a real scheduler: a run cut twice by Slurm's warning
+signal is requeued by submitit each time and resumes to the numbers of an uninterrupted run.
 
 Needs a running Slurm cluster: ``.ci/slurm-up`` starts a single-node one, and ``.ci/run``
 runs it before the tests. Without one the test says why and skips.
 
-Timing: Slurm's controller sends the ``--signal`` warning at its first periodic check (every
-30 s) once the time left is within the signal delay plus that period. With
-``timeout_min=1`` a delay of 40 s could therefore signal a job in its first second, before
-submitit has installed its handler; the job then died instead of being requeued, and with
-no accounting database (no ``sacct``) submitit's launcher waited for it indefinitely. With
-15 s the warning comes 15-45 s into an attempt.
+The cuts: Slurm sends a job its warning (``#SBATCH --signal=USR2@<signal_delay_s>``, which
+the test checks in the job's script) at its time limit; here Slurm sends the same signal to
+the same job steps when the run has trained 30 % and then 65 % of its cycles
+(``scancel --signal=USR2``, as submitit's own ``SlurmJob._interrupt(timeout=True)`` simulates a
+time-out for testing). A cut by the time limit itself comes 15-45 s into an attempt
+(the controller checks every 30 s), so a run long enough to be cut twice on a fast machine
+was cut up to 45 times on this loaded 2-core VM (each attempt spending ~17 s starting):
+about 23 minutes. Cut where the run is, the test takes about two minutes and cannot miss
+its two cuts.
 
 Our launcher holds the warning and the trainer handles it at the start of the next cycle
 (``tests/test_signals.py``): unheld, one that landed inside OmegaConf was turned from
@@ -30,10 +33,11 @@ from torchrl_varcur.trainers import VarianceTrainer
 
 from .test_trainer import ROOT, comparable, same_numbers
 
+CYCLES = 200
 RUN = [
     "variant=tv",
     "seed=0",
-    "cycles=800",
+    f"cycles={CYCLES}",
     "num_envs=4",
     "ppo.frames_per_cycle=256",
     "ppo.minibatch_size=64",
@@ -69,6 +73,32 @@ def _release_requeued(stop: threading.Event) -> None:
                 subprocess.run(["scontrol", "update", f"jobid={job}", "StartTime=now"])
 
 
+def _rows(path) -> int:
+    try:
+        return max(path.read_text().count("\n") - 1, 0)  # less the header
+    except FileNotFoundError:
+        return 0
+
+
+def _cut_at(sweep, fractions, cut, stop: threading.Event) -> None:
+    # Send Slurm's warning to the running job once its run has this many metrics rows: the
+    # trainer is then running (submitit's handler and our hold are in place), and a resumed
+    # attempt starts below the next mark (it keeps the rows of its last checkpoint only).
+    marks = [round(f * CYCLES) for f in fractions]
+    while marks and not stop.wait(0.2):
+        found = list(sweep.glob("*/metrics.csv"))
+        if found and _rows(found[0]) >= marks[0]:
+            out = subprocess.run(
+                ["squeue", "-h", "-t", "R", f"--user={getpass.getuser()}", "-o", "%i"],
+                capture_output=True,
+                text=True,
+            )
+            jobs = out.stdout.split()
+            if len(jobs) == 1:
+                subprocess.run(["scancel", "--signal=USR2", jobs[0]], check=True)
+                cut.append(marks.pop(0))
+
+
 def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     why = _slurm_up()
     if why is not None:
@@ -77,6 +107,9 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     stop = threading.Event()
     releaser = threading.Thread(target=_release_requeued, args=(stop,), daemon=True)
     releaser.start()
+    cuts: list[int] = []
+    cutter = threading.Thread(target=_cut_at, args=(sweep, (0.3, 0.65), cuts, stop), daemon=True)
+    cutter.start()
     log = tmp_path / "sweep.log"
     try:
         with open(log, "w") as out:
@@ -91,18 +124,10 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                     "hydra.launcher.partition=debug",
                     "hydra.launcher.cpus_per_task=1",
                     "hydra.launcher.mem_gb=2",
-                    "hydra.launcher.timeout_min=1",
-                    # Slurm sends the warning at its first 30 s check once the time left is
-                    # within delay + 30 s: with 15 s, between 15 and 45 s into an attempt,
-                    # never before submitit's handler exists. ~100 s of training is then cut
-                    # at least twice and, on an idle machine, at most about ten times. On a
-                    # loaded one each ~30 s attempt spends ~17 s starting (imports, compose,
-                    # envs) and trains ~13 s: beside a study's two processes, 2026-12-23, the
-                    # run had 795 of its 800 cycles when its 41st cut exhausted a cap of 40.
-                    # The cap is 100 (only a slow machine reaches it), and the 1800 s wait
-                    # below bounds the test.
+                    # No time limit reached in the test: the cuts are the test's (above).
+                    "hydra.launcher.timeout_min=10",
                     "hydra.launcher.signal_delay_s=15",
-                    "hydra.launcher.max_num_timeout=100",
+                    "hydra.launcher.max_num_timeout=5",
                     *RUN,
                     f"hydra.sweep.dir={sweep}",
                 ],
@@ -115,9 +140,9 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                     cfg = compose("config", overrides=RUN)
                 reference = VarianceTrainer(cfg, tmp_path / "reference")
                 reference.fit()
-                returncode = sweep_run.wait(timeout=1800)
+                returncode = sweep_run.wait(timeout=900)
             except subprocess.TimeoutExpired:
-                pytest.fail("the Slurm sweep did not finish in 1800 s:\n" + log.read_text()[-4000:])
+                pytest.fail("the Slurm sweep did not finish in 900 s:\n" + log.read_text()[-4000:])
             finally:
                 if sweep_run.poll() is None:  # the reference failed or the sweep hung:
                     sweep_run.kill()  # stop the launcher and the job it submitted
@@ -126,12 +151,16 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     finally:
         stop.set()
         releaser.join()
+        cutter.join()
     assert returncode == 0, log.read_text()[-4000:]
+    assert cuts == [60, 130], cuts
+    (script,) = sweep.glob(".submitit/*/*_submission.sh")
+    assert "#SBATCH --signal=USR2@15" in script.read_text()  # the time limit's warning
     (run_dir,) = [p.parent for p in sweep.glob("*/summary.json")]
     job_log = (run_dir / "train.log").read_text()  # submitit's own messages, through Hydra
-    assert job_log.count("Requeued job") >= 2, job_log[-3000:]
+    assert job_log.count("Requeued job") == 2, job_log[-3000:]
+    assert job_log.count("resumed") >= 2, job_log[-3000:]
     rows = read_metrics(run_dir / "metrics.csv")
-    assert len(rows) == 800
+    assert len(rows) == CYCLES
     for a, b in zip(comparable(rows), comparable(reference.metrics.rows), strict=True):
         same_numbers(a, b)
-    assert job_log.count("resumed") >= 2

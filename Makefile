@@ -31,10 +31,12 @@ train: install
 	$(BIN)/python examples/train.py variant=evad
 
 
+# Two pytest workers (pytest-xdist), one test file each at a time: the serial suite kept one of
+# CI's two cores idle through every subprocess start and single-threaded step.
 test: install rliable-env
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadfile
 
 bench: install
 	$(BIN)/python examples/benchmark_env.py

@@ -130,17 +130,18 @@ def test_a_signal_held_past_max_hold_s_is_handled_where_the_code_is(recorder):
 
     handler, seen = recorder
     steps = []
-    with held_job(max_hold_s=0.2):
+    # 1 s windows: under two pytest workers on two cores a step may pause a few hundred ms.
+    with held_job(max_hold_s=1.0):
         warn()
         steps.append(list(seen))
-        for _ in range(100):  # busy, with no safe point: the timer's interrupt handles it
+        for _ in range(300):  # busy, with no safe point: the timer's interrupt handles it
             time.sleep(0.01)
         steps.append(list(seen))
         warn()  # handled as at a safe point: the hold goes on
         steps.append(list(seen))
         honour_job_signals()  # before its own deadline: handled here, its timer cancelled
         steps.append(list(seen))
-        time.sleep(0.4)  # past that deadline: nothing more
+        time.sleep(1.5)  # past that deadline: nothing more
         steps.append(list(seen))
     assert steps == [[], [USR2], [USR2], [USR2, USR2], [USR2, USR2]]
     assert signal.getsignal(USR2) is handler

@@ -11,8 +11,9 @@ the same job steps when the run has trained 30 % and then 65 % of its cycles
 time-out for testing). A cut by the time limit itself comes 15-45 s into an attempt
 (the controller checks every 30 s), so a run long enough to be cut twice on a fast machine
 was cut up to 45 times on this loaded 2-core VM (each attempt spending ~17 s starting):
-about 23 minutes. Cut where the run is, the test takes about two minutes and cannot miss
-its two cuts.
+about 23 minutes. Cut where the run is, the test took about three minutes beside a study
+on this VM. What it no longer shows is Slurm's controller sending the warning at the time
+limit: the script's ``--signal`` line is checked instead.
 
 Our launcher holds the warning and the trainer handles it at the start of the next cycle
 (``tests/test_signals.py``): unheld, one that landed inside OmegaConf was turned from
@@ -81,22 +82,25 @@ def _rows(path) -> int:
 
 
 def _cut_at(sweep, fractions, cut, stop: threading.Event) -> None:
-    # Send Slurm's warning to the running job once its run has this many metrics rows: the
+    # Send Slurm's warning to the sweep's job once its run has this many metrics rows: the
     # trainer is then running (submitit's handler and our hold are in place), and a resumed
-    # attempt starts below the next mark (it keeps the rows of its last checkpoint only).
+    # attempt starts below the next mark (it keeps the rows of its last checkpoint only). The
+    # job is the one submitit names (.submitit/<job id>), signalled only while running; a
+    # failed scancel (a busy controller) is tried again.
     marks = [round(f * CYCLES) for f in fractions]
     while marks and not stop.wait(0.2):
         found = list(sweep.glob("*/metrics.csv"))
-        if found and _rows(found[0]) >= marks[0]:
-            out = subprocess.run(
-                ["squeue", "-h", "-t", "R", f"--user={getpass.getuser()}", "-o", "%i"],
-                capture_output=True,
-                text=True,
-            )
-            jobs = out.stdout.split()
-            if len(jobs) == 1:
-                subprocess.run(["scancel", "--signal=USR2", jobs[0]], check=True)
-                cut.append(marks.pop(0))
+        jobs = [p.name for p in sweep.glob(".submitit/*") if p.name.isdigit()]
+        if not found or len(jobs) != 1 or _rows(found[0]) < marks[0]:
+            continue
+        state = subprocess.run(
+            ["squeue", "-h", "-j", jobs[0], "-o", "%t"], capture_output=True, text=True
+        )
+        if state.stdout.strip() != "R":
+            continue
+        sent = subprocess.run(["scancel", "--signal=USR2", jobs[0]], capture_output=True)
+        if sent.returncode == 0:
+            cut.append(marks.pop(0))
 
 
 def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
@@ -113,8 +117,8 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     log = tmp_path / "sweep.log"
     try:
         with open(log, "w") as out:
-            # The sweep runs in Slurm's job on one core while the reference trains here on the
-            # other (the uninterrupted run its numbers must equal): no core waits.
+            # The sweep runs in Slurm's job while the reference trains here (the uninterrupted
+            # run its numbers must equal).
             sweep_run = subprocess.Popen(
                 [
                     sys.executable,
@@ -124,7 +128,10 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
                     "hydra.launcher.partition=debug",
                     "hydra.launcher.cpus_per_task=1",
                     "hydra.launcher.mem_gb=2",
-                    # No time limit reached in the test: the cuts are the test's (above).
+                    # The cuts are the test's (above); no time limit is reached. With 10 min,
+                    # submitit's "guaranteed" walltime, min(0.8 x 600 s, 600 s - 600 s), is 0,
+                    # so it takes each warning for a time-out, as at a real time limit (with
+                    # 11-49 min it would take these early ones for preemptions): asserted below.
                     "hydra.launcher.timeout_min=10",
                     "hydra.launcher.signal_delay_s=15",
                     "hydra.launcher.max_num_timeout=5",
@@ -159,6 +166,7 @@ def test_a_run_cut_twice_by_slurm_resumes_to_the_same_numbers(tmp_path):
     (run_dir,) = [p.parent for p in sweep.glob("*/summary.json")]
     job_log = (run_dir / "train.log").read_text()  # submitit's own messages, through Hydra
     assert job_log.count("Requeued job") == 2, job_log[-3000:]
+    assert job_log.count("this job is timed-out") == 2, job_log[-3000:]
     assert job_log.count("resumed") >= 2, job_log[-3000:]
     rows = read_metrics(run_dir / "metrics.csv")
     assert len(rows) == CYCLES

@@ -149,6 +149,29 @@ def test_a_signal_held_past_max_hold_s_is_handled_where_the_code_is(recorder):
         DeferredSignals(max_hold_s=0)
 
 
+def test_a_deadline_honoured_inside_a_signals_record_leaves_no_timer(recorder):
+    """The deadline's interrupt can run between a signal's record and its timer's arming:
+    that signal is then handled by the interrupt, and no timer may be left to handle it a
+    second time one ``max_hold_s`` later."""
+    import time
+
+    handler, seen = recorder
+
+    class InterruptedOnce(list):  # the timer's interrupt, just after the record
+        def append(self, signum):
+            super().append(signum)
+            if len(seen) == 0:
+                held.honour()
+
+    with held_job(max_hold_s=0.3) as held:
+        held.arrived = InterruptedOnce()
+        warn()
+        assert seen == [USR2] and held._timer is None
+        for _ in range(100):  # past the deadline a stray timer would have
+            time.sleep(0.01)
+    assert seen == [USR2]
+
+
 def test_without_a_held_job_the_safe_points_do_nothing(recorder):
     handler, seen = recorder
     honour_job_signals()

@@ -101,8 +101,10 @@ class DeferredSignals:
         # The first signal held starts the clock; at the deadline a timer thread simulates
         # it in the main thread (interrupt_main: no signal reaches the process, and none at
         # all once Python's handler is SIG_DFL or SIG_IGN), so that it is handled even if no
-        # safe point comes. A timer that fires after the hold has ended finds it gone.
-        if self.max_hold_s is None or self._deadline is not None:
+        # safe point comes. A timer that fires after the hold has ended finds it gone. With
+        # nothing held (the deadline's interrupt honoured it between its record and here)
+        # there is nothing to time.
+        if self.max_hold_s is None or self._deadline is not None or not self.arrived:
             return
         self._deadline = time.monotonic() + self.max_hold_s
         if self._timer is not None:  # a signal nested in this call armed one already

@@ -16,6 +16,7 @@ from torchrl_varcur.trainers import ConfigError, NonFiniteError, VarianceTrainer
 from torchrl_varcur.trainers.cli import quote_path_overrides, unwritable_output
 from torchrl_varcur.trainers.engines import seed_run_dir
 
+from . import scripts
 from .test_integrity import _train
 from .test_trainer import ROOT, make_cfg
 
@@ -104,7 +105,6 @@ def test_7_run_directories_named_key_value_can_be_resumed(tmp_path):
 
 
 def test_8_evaluate_checks_its_outputs_before_the_rollout(tmp_path):
-    import subprocess
     import sys
 
     blocker = tmp_path / "a_file"
@@ -118,7 +118,7 @@ def test_8_evaluate_checks_its_outputs_before_the_rollout(tmp_path):
     for key in ("out", "video"):
         target = blocker / ("ep.gif" if key == "video" else "r.json")
         # A checkpoint that does not exist: the output is checked before it is even read.
-        out = subprocess.run(
+        out = scripts.run(
             [sys.executable, script, "checkpoint=/nonexistent/last.pt", f"{key}={target}"],
             capture_output=True,
             text=True,

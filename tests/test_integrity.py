@@ -14,6 +14,7 @@ from torchrl_varcur.records.files import RunDirError
 from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.trainers import ConfigError, VarianceTrainer
 
+from . import scripts
 from .test_trainer import ATTEMPT_KEYS, ROOT, SMALL, comparable, make_cfg, same_numbers
 
 
@@ -153,7 +154,7 @@ def test_a_corrupt_checkpoint_is_named_before_any_env(finished, tmp_path, damage
 
 
 def _train(*args, cwd):
-    return subprocess.run(
+    return scripts.run(
         [sys.executable, str(ROOT / "examples" / "train.py"), *SMALL, *args],
         capture_output=True,
         text=True,
@@ -273,13 +274,13 @@ def test_clipping_per_network_keeps_the_as_run_form_inert(tmp_path):
 def test_evaluate_refuses_unknown_options_and_records_what_it_evaluated(finished, tmp_path):
     ckpt = finished / "checkpoints" / "last.pt"
     script = str(ROOT / "examples" / "evaluate.py")
-    out = subprocess.run(
+    out = scripts.run(
         [sys.executable, script, f"checkpoint={ckpt}", "env=panda_push"],
         capture_output=True,
         text=True,
     )
     assert out.returncode != 0 and "unknown option(s) ['env']" in out.stderr
-    out = subprocess.run(
+    out = scripts.run(
         [sys.executable, script, "checkpoint=/nonexistent/last.pt", "video=ep.avi"],
         capture_output=True,
         text=True,
@@ -298,7 +299,7 @@ def test_evaluate_refuses_unknown_options_and_records_what_it_evaluated(finished
 
 def test_analyze_refuses_a_missing_sweep_dir_without_creating_it(tmp_path):
     missing = tmp_path / "nope"
-    out = subprocess.run(
+    out = scripts.run(
         [sys.executable, str(ROOT / "examples" / "analyze.py"), f"sweep_dir={missing}"],
         capture_output=True,
         text=True,

@@ -16,7 +16,6 @@ import dataclasses
 import json
 import math
 import shutil
-import subprocess
 import sys
 
 import numpy as np
@@ -51,6 +50,8 @@ from torchrl_varcur.trainers.components import env_options
 from torchrl_varcur.trainers.engines import seed_run_dir
 from torchrl_varcur.trainers.env_factory import make_transformed_env
 from torchrl_varcur.trainers.provenance import cpu_model
+
+from . import scripts
 
 RESULTS = ROOT / "docs" / "results" / "panda_reach_fast" / "study_reach"
 
@@ -508,7 +509,7 @@ def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
         "seeds=2",
         f"hydra.sweep.dir={sweep}",
     ]
-    subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)
+    scripts.run(cmd, check=True, capture_output=True, cwd=tmp_path)
     runs, curves = collect_runs(sweep)
     assert sorted(runs["seed"].astype(int)) == [0, 1, 2, 3]
     assert set(runs["status"]) == {"complete"}
@@ -521,7 +522,7 @@ def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
     assert len(curves) == 4 * 2
     metrics = next(sweep.glob("*seed=0,seeds=2,variant=original/seed=1/metrics.csv"))
     before = metrics.read_text()
-    subprocess.run(cmd, check=True, capture_output=True, cwd=tmp_path)  # complete: skipped
+    scripts.run(cmd, check=True, capture_output=True, cwd=tmp_path)  # complete: skipped
     assert metrics.read_text() == before
     # The committed records (no checkpoints) of a finished sweep: a re-run skips them too, so
     # a study split across machines continues from them.
@@ -530,7 +531,7 @@ def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
     exported = tmp_path / "exported"
     export_records(sweep, exported)
     assert not list(exported.rglob("*.pt"))
-    again = subprocess.run(
+    again = scripts.run(
         [*cmd[:-1], f"hydra.sweep.dir={exported}"], capture_output=True, text=True, cwd=tmp_path
     )
     assert again.returncode == 0, again.stderr[-2000:]

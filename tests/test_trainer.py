@@ -20,6 +20,8 @@ from torchrl_varcur.records.files import load_checkpoint
 from torchrl_varcur.records.metrics import TIMING_COLUMNS, MetricsTable, read_metrics
 from torchrl_varcur.trainers import ConfigError, NonFiniteError, VarianceTrainer
 
+from . import scripts
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SMALL = [
     "cycles=2",
@@ -273,7 +275,7 @@ def test_bad_configs_fail_before_any_env_is_built(override, message, tmp_path, m
 
 def test_unknown_group_choice_lists_the_options(tmp_path):
 
-    out = subprocess.run(
+    out = scripts.run(
         [
             sys.executable,
             str(ROOT / "examples" / "train.py"),

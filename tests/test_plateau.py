@@ -14,8 +14,6 @@ from torchrl_varcur.analysis.plateau import (
     plateau_runs,
 )
 
-from . import scripts
-
 
 def test_chance_closed_form_against_monte_carlo_and_the_tasks_own_resets():
     from torchrl_varcur.envs import load
@@ -276,6 +274,7 @@ def test_plateau_decision_rule_refuses_what_it_cannot_decide():
 
 def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     import pathlib
+    import subprocess
     import sys
 
     pairs = [("original", v, 0.0, 0.9) for v in _VARIANTS[1:]]
@@ -293,7 +292,7 @@ def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     runs.to_csv(tmp_path / "runs.csv", index=False)
     script = str(pathlib.Path(__file__).resolve().parents[1] / "examples/plateau_hypotheses.py")
     out = tmp_path / "hypotheses.csv"
-    done = scripts.run(
+    done = subprocess.run(
         [sys.executable, script, f"analysis={tmp_path}", f"out={out}"],
         capture_output=True,
         text=True,
@@ -302,7 +301,7 @@ def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     assert "): holds\n" in done.stdout and "holds for rnd\n" in done.stdout
     assert pd.read_csv(out).set_index("variant").helps.sum() == 1
     (tmp_path / "runs.csv").unlink()
-    missing = scripts.run(
+    missing = subprocess.run(
         [sys.executable, script, f"analysis={tmp_path}"], capture_output=True, text=True
     )
     assert missing.returncode != 0 and "runs.csv" in missing.stderr

@@ -6,8 +6,6 @@ import types
 
 from torchrl_varcur.trainers.profiling import StageTimer
 
-from . import scripts
-
 
 class Worker:
     def work(self, seconds):
@@ -35,10 +33,11 @@ def test_stage_timer_accumulates_and_restores():
 
 def test_benchmark_train_prices_variants():
     # A smoke run of the benchmark's variant mode (its numbers are not checked: timing).
+    import subprocess
     import sys
 
     root = pathlib.Path(__file__).resolve().parents[1]
-    out = scripts.run(
+    out = subprocess.run(
         [
             sys.executable,
             str(root / "examples" / "benchmark_train.py"),

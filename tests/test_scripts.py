@@ -10,10 +10,11 @@ from . import scripts
 from .test_trainer import ROOT
 
 PROBE = """
-import atexit, os, sys
+import atexit, os, random, subprocess, sys
+import numpy as np
 print("argv", sys.argv[1:], "path0", os.path.basename(sys.path[0]), "cwd", os.getcwd())
 print("env", os.environ.get("ZYGOTE_PROBE"), "stdin", repr(sys.stdin.read()))
-print("to stderr", file=sys.stderr)
+print("draws", random.random(), np.random.rand(), file=sys.stderr)
 atexit.register(lambda: print("atexit ran"))
 how = sys.argv[1]
 if how == "raise":
@@ -25,35 +26,64 @@ if how == "message":
 if how == "kill":
     sys.stdout.flush()
     os.kill(os.getpid(), 9)
+if how == "leave":  # a process that outlives the script, holding its stdout
+    subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2); print('late')"])
 """
 
 
-@pytest.mark.parametrize("how", ["return", "raise", "exit", "message", "kill"])
-def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path, monkeypatch):
+def _probe(tmp_path):
     script = tmp_path / "sub" / "probe.py"
-    script.parent.mkdir()
+    script.parent.mkdir(exist_ok=True)
     script.write_text(PROBE)
-    cmd = [sys.executable, str(script), how, "x=1"]
+    return script
+
+
+def _forked(cmd, **kw):
+    before = scripts.forked
+    out = scripts.run(cmd, capture_output=True, text=True, **kw)
+    assert scripts.forked == before + 1, "not forked"
+    return out
+
+
+@pytest.mark.parametrize("how", ["return", "raise", "exit", "message", "kill", "leave"])
+def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
+    cmd = [sys.executable, str(_probe(tmp_path)), how, "x=1"]
     fresh = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
-    forked = scripts.run(cmd, capture_output=True, text=True, cwd=tmp_path)
-    assert scripts._zygote is not None and scripts._zygote.poll() is None  # it was forked
+    forked = _forked(cmd, cwd=tmp_path)
     assert (forked.returncode, forked.stdout) == (fresh.returncode, fresh.stdout)
-    assert forked.stderr.replace(str(scripts.ZYGOTE.parent), "") == fresh.stderr
+    fresh_err, forked_err = fresh.stderr.splitlines(), forked.stderr.splitlines()
+    assert forked_err[1:] == fresh_err[1:]  # the same traceback or message
+    assert forked_err[0].startswith("draws") and forked_err[0] != fresh_err[0]
+    assert _forked(cmd, cwd=tmp_path).stderr.splitlines()[0] != forked_err[0]  # not shared
     if how == "raise":
         assert "ValueError: raised here" in forked.stderr
-    monkeypatch.setenv("ZYGOTE_PROBE", "set")  # an environment the zygote lacks: not forked
-    pid = scripts._zygote.pid
-    again = scripts.run(cmd, capture_output=True, text=True, cwd=tmp_path)
-    assert "env set" in again.stdout and scripts._zygote.pid == pid
+    if how == "leave":
+        assert forked.stdout.endswith("late\n")
 
 
-def test_a_script_past_its_timeout_is_killed(tmp_path):
-    script = tmp_path / "slow.py"
-    script.write_text("import time\ntime.sleep(60)\n")
+def test_what_a_fork_cannot_give_runs_fresh(tmp_path, monkeypatch):
+    script = _probe(tmp_path)
+    _forked([sys.executable, str(script), "return"], cwd=tmp_path)  # the zygote is up
+    before = scripts.forked
+    relative = scripts.run(
+        [sys.executable, "sub/probe.py", "return"], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert relative.returncode == 0 and "path0 sub" in relative.stdout
+    missing = scripts.run([sys.executable, str(tmp_path / "nope.py")], capture_output=True)
+    assert missing.returncode == 2
+    monkeypatch.setenv("ZYGOTE_PROBE", "set")  # an environment the zygote lacks
+    changed = scripts.run([sys.executable, str(script), "return"], capture_output=True, text=True)
+    assert "env set" in changed.stdout
+    assert scripts.forked == before
+
+
+def test_a_script_past_its_timeout_is_killed_and_the_next_one_runs(tmp_path):
+    slow = tmp_path / "slow.py"
+    slow.write_text("import time\ntime.sleep(60)\n")
     with pytest.raises(subprocess.TimeoutExpired):
-        scripts.run([sys.executable, str(script)], capture_output=True, timeout=1)
-    done = scripts.run([sys.executable, "-c", "pass"], capture_output=True, check=True)
-    assert done.returncode == 0
+        scripts.run([sys.executable, str(slow)], capture_output=True, timeout=1)
+    done = _forked([sys.executable, str(_probe(tmp_path)), "exit"], cwd=tmp_path)
+    assert done.returncode == 3 and "atexit ran" in done.stdout
 
 
 def test_a_forked_training_run_equals_a_fresh_one_bitwise(tmp_path):
@@ -61,9 +91,12 @@ def test_a_forked_training_run_equals_a_fresh_one_bitwise(tmp_path):
     small += ["ppo.epochs=1", "eval_every=2", "eval_episodes=4", "progress=false", "logger=none"]
     script = str(ROOT / "examples" / "train.py")
     metrics = []
-    for runner, name in ((subprocess.run, "fresh"), (scripts.run, "forked")):
+    for name in ("fresh", "forked"):
         cmd = [sys.executable, script, *small, f"hydra.run.dir={tmp_path / name}"]
-        out = runner(cmd, capture_output=True, text=True, cwd=tmp_path)
+        if name == "fresh":
+            out = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+        else:
+            out = _forked(cmd, cwd=tmp_path)
         assert out.returncode == 0, out.stderr[-2000:]
         metrics.append((tmp_path / name / "metrics.csv").read_text())
     fresh, forked = (m.splitlines() for m in metrics)

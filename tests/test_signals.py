@@ -172,6 +172,22 @@ def test_a_deadline_honoured_inside_a_signals_record_leaves_no_timer(recorder):
     assert seen == [USR2]
 
 
+def test_a_deadline_cleared_while_it_is_read_is_no_error(monkeypatch):
+    """The deadline's interrupt can honour (and clear the deadline) while a later signal's
+    record reads it: the check reads it once, instead of raising inside a handler."""
+    import types
+
+    held = DeferredSignals(max_hold_s=10.0)
+    held._deadline = 5.0
+
+    def clock():  # the interrupt, run as the clock returns
+        held._deadline = None
+        return 6.0
+
+    monkeypatch.setattr(signals, "time", types.SimpleNamespace(monotonic=clock))
+    assert held._expired()
+
+
 def test_without_a_held_job_the_safe_points_do_nothing(recorder):
     handler, seen = recorder
     honour_job_signals()

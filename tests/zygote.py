@@ -3,36 +3,49 @@ forks a child for each script the tests run (``tests/scripts.py`` is its client)
 runs ``python <script> <args>`` from ``runpy``, as the interpreter would, without the 6-10 s
 of imports each fresh interpreter pays.
 
-The protocol is one JSON line per request on stdin (``argv``, ``cwd``, ``env``, ``stdout``,
-``stderr``: the files the child writes to) and two JSON lines per request on stdout: the
-child's ``pid`` when it has started, its ``returncode`` (as :mod:`subprocess` gives it: the
-negative signal number if a signal ended it) when it has ended. It forks only while it is
-the one thread that runs Python and no intra-op pool has started (nothing runs a parallel
-op before the fork), so that the child holds no lock another thread took.
+The protocol runs over a ``SOCK_SEQPACKET`` Unix socket (its file descriptor is the one
+argument): a request is one JSON packet (``argv``, ``cwd``, ``env``) carrying the write ends
+of two pipes, which become the child's stdout and stderr (the client reads them to their
+end, as :func:`subprocess.run` does); the replies are two packets, the child's ``pid`` when
+it has started and its ``returncode`` (as :mod:`subprocess` gives it: the negative signal
+number if a signal ended it) when it has ended. An empty packet (the client gone) ends it.
+It forks only while it is the one thread that runs Python and no intra-op pool has started
+(nothing runs a parallel op before the fork), so that the child holds no lock another
+thread took.
 """
 
 import json
 import os
 import runpy
+import socket
 import sys
+import threading
 
 
-def _child(request: dict) -> None:
+def _child(request: dict, stdout: int, stderr: int) -> None:
     os.chdir(request["cwd"])
     os.environ.clear()
     os.environ.update(request["env"])
     null = os.open(os.devnull, os.O_RDONLY)
-    out = os.open(request["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    err = os.open(request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    for fd, target in ((null, 0), (out, 1), (err, 2)):
+    for fd, target in ((null, 0), (stdout, 1), (stderr, 2)):
         os.dup2(fd, target)
         os.close(fd)
+    # What a fresh interpreter would not share with its siblings: the global generators'
+    # states (torch's default generator is untouched here, as at start) and the start dir.
+    import multiprocessing.process
+    import random
+
+    import numpy as np
+
+    random.seed()
+    np.random.seed()  # noqa: NPY002 (the legacy global state, reseeded as at start)
+    multiprocessing.process.ORIGINAL_DIR = os.getcwd()
     script, *args = request["argv"][1:]
     sys.argv = [script, *args]
-    sys.path[0] = os.path.dirname(os.path.abspath(script))  # as `python <script>` sets it
+    sys.path[0] = os.path.dirname(script)  # as `python <script>` sets it (script is absolute)
     # SystemExit leaves from here: the interpreter exits with its code, running the atexit
     # handlers, as at the end of `python <script>`; an exception is reported from the
-    # script's frame on, as there.
+    # script's frame on, as there (a KeyboardInterrupt with the frames above it too).
     try:
         runpy.run_path(script, run_name="__main__")
     except Exception as err:
@@ -44,32 +57,35 @@ def _child(request: dict) -> None:
         sys.exit(1)
 
 
-def serve() -> int | None:
-    """Answer requests until stdin closes; in a child, return to exit as its script did."""
+def serve(sock: socket.socket) -> int | None:
+    """Answer requests until the client goes; in a child, return to exit as its script did."""
     import hydra  # noqa: F401
     import tensordict  # noqa: F401
     import torch  # noqa: F401
     import torchrl  # noqa: F401
 
-    import torchrl_varcur.analysis.report  # noqa: F401
     import torchrl_varcur.trainers  # noqa: F401
     import torchrl_varcur.trainers.evaluation  # noqa: F401
 
-    reply = sys.stdout
-    sys.stdout = sys.stderr  # nothing else reaches the protocol's pipe
-    for line in sys.stdin:
-        request = json.loads(line)
+    while True:
+        message, fds, _, _ = socket.recv_fds(sock, 1 << 20, 2)
+        if not message:
+            return 0
+        if threading.active_count() != 1:
+            raise RuntimeError(f"{threading.active_count()} threads: a fork could deadlock")
+        sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
-        if pid == 0:  # fd 1 becomes the child's stdout file: the pipe is not held here
-            sys.stdout = reply
-            _child(request)
+        if pid == 0:
+            sock.close()
+            _child(json.loads(message), *fds)
             return None
-        print(json.dumps({"pid": pid}), file=reply, flush=True)
+        for fd in fds:
+            os.close(fd)
+        sock.send(json.dumps({"pid": pid}).encode())
         _, status = os.waitpid(pid, 0)
-        print(json.dumps({"returncode": os.waitstatus_to_exitcode(status)}), file=reply, flush=True)
-    return 0
+        sock.send(json.dumps({"returncode": os.waitstatus_to_exitcode(status)}).encode())
 
 
 if __name__ == "__main__":
-    sys.exit(serve())
+    sys.exit(serve(socket.socket(fileno=int(sys.argv[1]))))

@@ -95,7 +95,9 @@ class DeferredSignals:
             signal.signal(s, self._record)
 
     def _expired(self) -> bool:
-        return self._deadline is not None and time.monotonic() >= self._deadline
+        # Read once: the deadline's interrupt can honour (and clear it) between two reads.
+        deadline = self._deadline
+        return deadline is not None and time.monotonic() >= deadline
 
     def _arm(self, signum: int) -> None:
         # The first signal held starts the clock; at the deadline a timer thread simulates
@@ -114,6 +116,10 @@ class DeferredSignals:
         timer.start()
 
     def _interrupt(self, signum: int) -> None:
+        # Known window: a release in the main thread between this check and the interrupt
+        # leaves the interrupt to the handler put back, which then runs a second time. It
+        # needs a thread switch at that instruction; nothing here can close it, as the
+        # interrupt is handled at whichever instruction the main thread reaches next.
         if self._holding and self._timer is threading.current_thread():
             _thread.interrupt_main(signum)
 

@@ -11,19 +11,19 @@ already imported (so an import-time failure or warning of the script's own impor
 seen: a script whose imports the tests must see runs fresh), and the string hash seed is
 the zygote's for every child (two forked runs cannot show a set-order dependence). Where
 the environment differs from the zygote's in anything but pytest's own variables (an import
-may read it), for a relative or missing script path, and for any other command or option,
-it is :func:`subprocess.run` itself.
+may read it), for a relative or missing script path or a missing ``cwd``, and for any other
+command or option, it is :func:`subprocess.run` itself. A timeout or an interrupt kills the
+script, as :func:`subprocess.run` kills its child.
 """
 
 from __future__ import annotations
 
 import atexit
-import contextlib
 import json
 import os
 import pathlib
+import select
 import selectors
-import signal
 import socket
 import subprocess
 import sys
@@ -75,20 +75,71 @@ def _discard() -> None:
         _zygote = None
 
 
-def _forkable(cmd, capture_output, kw) -> bool:
+def _forkable(cmd, capture_output, cwd, kw) -> bool:
     if kw or not capture_output or len(cmd) < 2 or cmd[0] != sys.executable:
         return False
     script = pathlib.Path(cmd[1])
     if not (script.is_absolute() and script.suffix == ".py" and script.is_file()):
         return False
+    if cwd is not None and not pathlib.Path(cwd).is_dir():
+        return False  # subprocess.run's own error, in the caller
     return _zygote is None or _comparable(_zygote[2]) == _comparable(os.environ)
+
+
+def _collect(sock: socket.socket, output: dict, timeout: float | None) -> int:
+    """Read the child's stdout and stderr to their end and its returncode from the zygote;
+    ``TimeoutError`` past ``timeout`` seconds."""
+    returncode = None
+    deadline = None if timeout is None else time.monotonic() + timeout
+    with selectors.DefaultSelector() as waiting:
+        for fd in (*output, sock):
+            waiting.register(fd, selectors.EVENT_READ)
+        while waiting.get_map():
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                raise TimeoutError
+            for key, _ in waiting.select(left):
+                if key.fileobj is sock:
+                    reply = _reply(sock)
+                    if "returncode" in reply:
+                        returncode = reply["returncode"]
+                        waiting.unregister(sock)
+                elif data := os.read(key.fd, 1 << 16):
+                    output[key.fd].append(data)
+                else:
+                    waiting.unregister(key.fd)
+    return returncode
+
+
+def _reply(sock: socket.socket) -> dict:
+    reply = sock.recv(1 << 16)
+    if not reply:
+        raise RuntimeError("the tests' zygote ended mid-request")
+    return json.loads(reply)
+
+
+def _kill(sock: socket.socket) -> None:
+    """Have the zygote kill the child of a request left unanswered (as subprocess.run kills
+    its child) and take its last reply; a zygote that does not give it is discarded."""
+    try:
+        sock.send(json.dumps({"kill": True}).encode())
+        deadline = time.monotonic() + 30  # a zygote still importing forks, then kills
+        reply = {}
+        while "returncode" not in reply:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([sock], [], [], left)[0]:
+                raise TimeoutError
+            reply = _reply(sock)
+    except BaseException:
+        _discard()
+        raise
 
 
 def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=False, **kw):
     """:func:`subprocess.run` (``capture_output``, ``text``, ``cwd``, ``timeout``, ``check``),
     the script forked from the zygote where that gives what a fresh interpreter would."""
     global forked
-    if not _forkable(cmd, capture_output, kw):
+    if not _forkable(cmd, capture_output, cwd, kw):
         return subprocess.run(
             cmd,
             capture_output=capture_output,
@@ -104,43 +155,24 @@ def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=
     with _lock:
         _, sock, _ = _start()
         (out_r, out_w), (err_r, err_w) = os.pipe(), os.pipe()
+        output = {out_r: [], err_r: []}
         try:
-            socket.send_fds(sock, [json.dumps(request).encode()], [out_w, err_w])
-        finally:
-            os.close(out_w)
-            os.close(err_w)
-        output, pid, returncode = {out_r: [], err_r: []}, None, None
-        deadline = None if timeout is None else time.monotonic() + timeout
-        try:
-            with selectors.DefaultSelector() as waiting:
-                for fd in (out_r, err_r, sock):
-                    waiting.register(fd, selectors.EVENT_READ)
-                while waiting.get_map():
-                    left = None if deadline is None else deadline - time.monotonic()
-                    if left is not None and left <= 0:
-                        raise TimeoutError
-                    for key, _ in waiting.select(left):
-                        if key.fileobj is sock:
-                            reply = sock.recv(1 << 16)
-                            if not reply:
-                                raise RuntimeError("the tests' zygote ended mid-request")
-                            reply = json.loads(reply)
-                            pid = reply.get("pid", pid)
-                            if "returncode" in reply:
-                                returncode = reply["returncode"]
-                                waiting.unregister(sock)
-                        elif data := os.read(key.fd, 1 << 16):
-                            output[key.fd].append(data)
-                        else:
-                            waiting.unregister(key.fd)
-        except BaseException as err:
-            if pid is not None and returncode is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, signal.SIGKILL)  # as subprocess.run kills its child
-            _discard()
-            if isinstance(err, TimeoutError):
-                raise subprocess.TimeoutExpired(cmd, timeout) from None
-            raise
+            try:
+                socket.send_fds(sock, [json.dumps(request).encode()], [out_w, err_w])
+            except BaseException:
+                _discard()  # what it received, if anything, is not known
+                raise
+            finally:
+                os.close(out_w)
+                os.close(err_w)
+            try:
+                returncode = _collect(sock, output, timeout)
+            except BaseException as err:
+                _kill(sock)
+                if isinstance(err, TimeoutError):
+                    stdout, stderr = (b"".join(output[fd]) for fd in (out_r, err_r))
+                    raise subprocess.TimeoutExpired(cmd, timeout, stdout, stderr) from None
+                raise
         finally:
             os.close(out_r)
             os.close(err_r)

@@ -1,6 +1,7 @@
 """The tests' script runner (``tests/scripts.py``): a script forked from the zygote gives what
 ``python <script>`` gives, checked against :func:`subprocess.run` itself."""
 
+import os
 import subprocess
 import sys
 
@@ -14,7 +15,8 @@ import atexit, os, random, subprocess, sys
 import numpy as np
 print("argv", sys.argv[1:], "path0", os.path.basename(sys.path[0]), "cwd", os.getcwd())
 print("env", os.environ.get("ZYGOTE_PROBE"), "stdin", repr(sys.stdin.read()))
-print("draws", random.random(), np.random.rand(), file=sys.stderr)
+import torch
+print("draws", random.random(), np.random.rand(), torch.rand(1).item(), file=sys.stderr)
 atexit.register(lambda: print("atexit ran"))
 how = sys.argv[1]
 if how == "raise":
@@ -53,8 +55,11 @@ def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
     assert (forked.returncode, forked.stdout) == (fresh.returncode, fresh.stdout)
     fresh_err, forked_err = fresh.stderr.splitlines(), forked.stderr.splitlines()
     assert forked_err[1:] == fresh_err[1:]  # the same traceback or message
-    assert forked_err[0].startswith("draws") and forked_err[0] != fresh_err[0]
-    assert _forked(cmd, cwd=tmp_path).stderr.splitlines()[0] != forked_err[0]  # not shared
+    # Each global generator seeded anew, as in a fresh interpreter: not the zygote's.
+    again = _forked(cmd, cwd=tmp_path).stderr.splitlines()[0].split()
+    draws = forked_err[0].split()
+    assert draws[0] == again[0] == "draws" and len(draws) == 4
+    assert all(a != b for a, b in zip(draws[1:], again[1:], strict=True)), (draws, again)
     if how == "raise":
         assert "ValueError: raised here" in forked.stderr
     if how == "leave":
@@ -77,13 +82,21 @@ def test_what_a_fork_cannot_give_runs_fresh(tmp_path, monkeypatch):
     assert scripts.forked == before
 
 
-def test_a_script_past_its_timeout_is_killed_and_the_next_one_runs(tmp_path):
-    slow = tmp_path / "slow.py"
-    slow.write_text("import time\ntime.sleep(60)\n")
-    with pytest.raises(subprocess.TimeoutExpired):
-        scripts.run([sys.executable, str(slow)], capture_output=True, timeout=1)
-    done = _forked([sys.executable, str(_probe(tmp_path)), "exit"], cwd=tmp_path)
+def test_a_script_past_its_timeout_is_killed_and_the_zygote_goes_on(tmp_path):
+    probe = [sys.executable, str(_probe(tmp_path)), "exit"]
+    _forked(probe, cwd=tmp_path)  # the zygote is up: the timeout is the script's
+    zygote = scripts._zygote[0].pid
+    slow, pid = tmp_path / "slow.py", tmp_path / "pid"
+    slow.write_text(f"import os, time\nopen({str(pid)!r}, 'w').write(str(os.getpid()))\n")
+    slow.write_text(slow.read_text() + "print('started', flush=True)\ntime.sleep(60)\n")
+    with pytest.raises(subprocess.TimeoutExpired) as timed_out:
+        scripts.run([sys.executable, str(slow)], capture_output=True, timeout=5)
+    assert timed_out.value.stdout == b"started\n"
+    with pytest.raises(ProcessLookupError):  # killed, and reaped by the zygote
+        os.kill(int(pid.read_text()), 0)
+    done = _forked(probe, cwd=tmp_path)
     assert done.returncode == 3 and "atexit ran" in done.stdout
+    assert scripts._zygote[0].pid == zygote
 
 
 def test_a_forked_training_run_equals_a_fresh_one_bitwise(tmp_path):

@@ -8,15 +8,18 @@ argument): a request is one JSON packet (``argv``, ``cwd``, ``env``) carrying th
 of two pipes, which become the child's stdout and stderr (the client reads them to their
 end, as :func:`subprocess.run` does); the replies are two packets, the child's ``pid`` when
 it has started and its ``returncode`` (as :mod:`subprocess` gives it: the negative signal
-number if a signal ended it) when it has ended. An empty packet (the client gone) ends it.
-It forks only while it is the one thread that runs Python and no intra-op pool has started
-(nothing runs a parallel op before the fork), so that the child holds no lock another
-thread took.
+number if a signal ended it) when it has ended. A ``kill`` packet while a child runs kills
+it (the zygote, which reaps it, can do that without hitting a reused pid); one between
+requests is dropped. An empty packet (the client gone) ends it. It forks only while it is
+the one thread that runs Python and no intra-op pool has started (nothing runs a parallel
+op before the fork), so that the child holds no lock another thread took.
 """
 
 import json
 import os
 import runpy
+import select
+import signal
 import socket
 import sys
 import threading
@@ -30,19 +33,23 @@ def _child(request: dict, stdout: int, stderr: int) -> None:
     for fd, target in ((null, 0), (stdout, 1), (stderr, 2)):
         os.dup2(fd, target)
         os.close(fd)
-    # What a fresh interpreter would not share with its siblings: the global generators'
-    # states (torch's default generator is untouched here, as at start) and the start dir.
+    # stdout is line-buffered only on a terminal, as a fresh interpreter's (the zygote's own
+    # may be one: pytest -s).
+    sys.stdout.reconfigure(line_buffering=os.isatty(1))
+    # What a fresh interpreter would not share with its siblings: the global generators,
+    # seeded from entropy at start (Python's random reseeds itself in a fork), and the start
+    # directory.
     import multiprocessing.process
-    import random
 
     import numpy as np
+    import torch
 
-    random.seed()
     np.random.seed()  # noqa: NPY002 (the legacy global state, reseeded as at start)
+    torch.seed()
     multiprocessing.process.ORIGINAL_DIR = os.getcwd()
     script, *args = request["argv"][1:]
     sys.argv = [script, *args]
-    sys.path[0] = os.path.dirname(script)  # as `python <script>` sets it (script is absolute)
+    sys.path[0] = os.path.dirname(os.path.realpath(script))  # as `python <script>` sets it
     # SystemExit leaves from here: the interpreter exits with its code, running the atexit
     # handlers, as at the end of `python <script>`; an exception is reported from the
     # script's frame on, as there (a KeyboardInterrupt with the frames above it too).
@@ -71,6 +78,9 @@ def serve(sock: socket.socket) -> int | None:
         message, fds, _, _ = socket.recv_fds(sock, 1 << 20, 2)
         if not message:
             return 0
+        request = json.loads(message)
+        if "argv" not in request:  # a kill that came after its child had ended
+            continue
         if threading.active_count() != 1:
             raise RuntimeError(f"{threading.active_count()} threads: a fork could deadlock")
         sys.stdout.flush()
@@ -78,12 +88,19 @@ def serve(sock: socket.socket) -> int | None:
         pid = os.fork()
         if pid == 0:
             sock.close()
-            _child(json.loads(message), *fds)
+            _child(request, *fds)
             return None
         for fd in fds:
             os.close(fd)
         sock.send(json.dumps({"pid": pid}).encode())
+        ended, gone = os.pidfd_open(pid), False
+        while not gone and ended not in select.select([sock, ended], [], [])[0]:
+            gone = not sock.recv(1 << 16)  # a kill, or the client gone (its child too)
+            os.kill(pid, signal.SIGKILL)  # not reaped yet: the pid is still the child's
+        os.close(ended)
         _, status = os.waitpid(pid, 0)
+        if gone:
+            return 0
         sock.send(json.dumps({"returncode": os.waitstatus_to_exitcode(status)}).encode())
 
 

@@ -15,8 +15,12 @@ import atexit, os, random, subprocess, sys
 import numpy as np
 print("argv", sys.argv[1:], "path0", os.path.basename(sys.path[0]), "cwd", os.getcwd())
 print("env", os.environ.get("ZYGOTE_PROBE"), "stdin", repr(sys.stdin.read()))
-import torch
-print("draws", random.random(), np.random.rand(), torch.rand(1).item(), file=sys.stderr)
+draws = [random.random(), np.random.rand()]
+if sys.argv[1] == "return":  # torch's generator too (its import takes seconds: once)
+    import torch
+
+    draws.append(torch.rand(1).item())
+print("draws", *draws, file=sys.stderr)
 atexit.register(lambda: print("atexit ran"))
 how = sys.argv[1]
 if how == "raise":
@@ -29,7 +33,7 @@ if how == "kill":
     sys.stdout.flush()
     os.kill(os.getpid(), 9)
 if how == "leave":  # a process that outlives the script, holding its stdout
-    subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2); print('late')"])
+    subprocess.Popen([sys.executable, "-c", "import time; time.sleep(1); print('late')"])
 """
 
 
@@ -58,7 +62,7 @@ def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
     # Each global generator seeded anew, as in a fresh interpreter: not the zygote's.
     again = _forked(cmd, cwd=tmp_path).stderr.splitlines()[0].split()
     draws = forked_err[0].split()
-    assert draws[0] == again[0] == "draws" and len(draws) == 4
+    assert draws[0] == again[0] == "draws" and len(draws) == (4 if how == "return" else 3)
     assert all(a != b for a, b in zip(draws[1:], again[1:], strict=True)), (draws, again)
     if how == "raise":
         assert "ValueError: raised here" in forked.stderr
@@ -68,16 +72,16 @@ def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
 
 def test_what_a_fork_cannot_give_runs_fresh(tmp_path, monkeypatch):
     script = _probe(tmp_path)
-    _forked([sys.executable, str(script), "return"], cwd=tmp_path)  # the zygote is up
+    _forked([sys.executable, str(script), "plain"], cwd=tmp_path)  # the zygote is up
     before = scripts.forked
     relative = scripts.run(
-        [sys.executable, "sub/probe.py", "return"], capture_output=True, text=True, cwd=tmp_path
+        [sys.executable, "sub/probe.py", "plain"], capture_output=True, text=True, cwd=tmp_path
     )
     assert relative.returncode == 0 and "path0 sub" in relative.stdout
     missing = scripts.run([sys.executable, str(tmp_path / "nope.py")], capture_output=True)
     assert missing.returncode == 2
     monkeypatch.setenv("ZYGOTE_PROBE", "set")  # an environment the zygote lacks
-    changed = scripts.run([sys.executable, str(script), "return"], capture_output=True, text=True)
+    changed = scripts.run([sys.executable, str(script), "plain"], capture_output=True, text=True)
     assert "env set" in changed.stdout
     assert scripts.forked == before
 
@@ -90,7 +94,7 @@ def test_a_script_past_its_timeout_is_killed_and_the_zygote_goes_on(tmp_path):
     slow.write_text(f"import os, time\nopen({str(pid)!r}, 'w').write(str(os.getpid()))\n")
     slow.write_text(slow.read_text() + "print('started', flush=True)\ntime.sleep(60)\n")
     with pytest.raises(subprocess.TimeoutExpired) as timed_out:
-        scripts.run([sys.executable, str(slow)], capture_output=True, timeout=5)
+        scripts.run([sys.executable, str(slow)], capture_output=True, timeout=3)
     assert timed_out.value.stdout == b"started\n"
     with pytest.raises(ProcessLookupError):  # killed, and reaped by the zygote
         os.kill(int(pid.read_text()), 0)

@@ -43,7 +43,10 @@ def _comparable(env) -> dict:
 
 def _start() -> tuple[subprocess.Popen, socket.socket, dict]:
     global _zygote
-    if _zygote is None or _zygote[0].poll() is not None:
+    if _zygote is not None and _zygote[0].poll() is not None:
+        _zygote[1].close()  # a zygote that died: its socket
+        _zygote = None
+    if _zygote is None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         zygote = subprocess.Popen(
             [sys.executable, str(ZYGOTE), str(theirs.fileno())],
@@ -70,8 +73,7 @@ def _discard() -> None:
     global _zygote
     if _zygote is not None:
         zygote, sock, _ = _zygote
-        zygote.kill()
-        _stop(zygote, sock)
+        _stop(zygote, sock)  # at the socket's end it kills and reaps a child still running
         _zygote = None
 
 
@@ -86,10 +88,9 @@ def _forkable(cmd, capture_output, cwd, kw) -> bool:
     return _zygote is None or _comparable(_zygote[2]) == _comparable(os.environ)
 
 
-def _collect(sock: socket.socket, output: dict, timeout: float | None) -> int:
-    """Read the child's stdout and stderr to their end and its returncode from the zygote;
-    ``TimeoutError`` past ``timeout`` seconds."""
-    returncode = None
+def _collect(sock: socket.socket, output: dict, ended: dict, timeout: float | None) -> None:
+    """Read the child's stdout and stderr to their end and its ``returncode`` from the zygote
+    (into ``ended``); ``TimeoutError`` past ``timeout`` seconds."""
     deadline = None if timeout is None else time.monotonic() + timeout
     with selectors.DefaultSelector() as waiting:
         for fd in (*output, sock):
@@ -102,13 +103,12 @@ def _collect(sock: socket.socket, output: dict, timeout: float | None) -> int:
                 if key.fileobj is sock:
                     reply = _reply(sock)
                     if "returncode" in reply:
-                        returncode = reply["returncode"]
+                        ended["returncode"] = reply["returncode"]
                         waiting.unregister(sock)
                 elif data := os.read(key.fd, 1 << 16):
                     output[key.fd].append(data)
                 else:
                     waiting.unregister(key.fd)
-    return returncode
 
 
 def _reply(sock: socket.socket) -> dict:
@@ -165,10 +165,12 @@ def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=
             finally:
                 os.close(out_w)
                 os.close(err_w)
+            ended = {}
             try:
-                returncode = _collect(sock, output, timeout)
+                _collect(sock, output, ended, timeout)
             except BaseException as err:
-                _kill(sock)
+                if "returncode" not in ended:  # else only what it left holds the pipes
+                    _kill(sock)
                 if isinstance(err, TimeoutError):
                     stdout, stderr = (b"".join(output[fd]) for fd in (out_r, err_r))
                     raise subprocess.TimeoutExpired(cmd, timeout, stdout, stderr) from None
@@ -182,7 +184,7 @@ def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=
         stdout, stderr = (
             b.decode().replace("\r\n", "\n").replace("\r", "\n") for b in (stdout, stderr)
         )
-    done = subprocess.CompletedProcess(cmd, returncode, stdout, stderr)
+    done = subprocess.CompletedProcess(cmd, ended["returncode"], stdout, stderr)
     if check:
         done.check_returncode()
     return done

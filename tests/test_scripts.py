@@ -103,6 +103,22 @@ def test_a_script_past_its_timeout_is_killed_and_the_zygote_goes_on(tmp_path):
     assert scripts._zygote[0].pid == zygote
 
 
+def test_a_timeout_after_the_script_ended_is_a_timeout_at_once(tmp_path):
+    """The script has ended, but a process it left holds its stdout past the timeout."""
+    import time
+
+    probe = [sys.executable, str(_probe(tmp_path)), "exit"]
+    _forked(probe, cwd=tmp_path)
+    zygote = scripts._zygote[0].pid
+    leaves = tmp_path / "leaves.py"
+    leaves.write_text("import subprocess\nsubprocess.Popen(['sleep', '10'])\nprint('left')\n")
+    start = time.monotonic()
+    with pytest.raises(subprocess.TimeoutExpired) as timed_out:
+        scripts.run([sys.executable, str(leaves)], capture_output=True, timeout=3)
+    assert time.monotonic() - start < 8 and timed_out.value.stdout == b"left\n"
+    assert scripts._zygote[0].pid == zygote
+
+
 def test_a_forked_training_run_equals_a_fresh_one_bitwise(tmp_path):
     small = ["cycles=2", "num_envs=4", "ppo.frames_per_cycle=256", "ppo.minibatch_size=128"]
     small += ["ppo.epochs=1", "eval_every=2", "eval_episodes=4", "progress=false", "logger=none"]

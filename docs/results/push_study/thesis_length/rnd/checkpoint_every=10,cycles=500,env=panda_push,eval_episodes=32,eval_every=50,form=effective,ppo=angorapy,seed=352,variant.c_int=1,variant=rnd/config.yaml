@@ -1,0 +1,96 @@
+variant:
+  name: rnd
+  entropy_coeff: 0.0
+  variance_coeff: 0.0
+  signal: rnd
+  division: none
+  c_int: 1.0
+form:
+  name: effective
+  placement: advantage
+  tv_trace_decay: none
+  division_override: null
+  ev_targets: remaining
+  network_loss_scale: none
+  network_loss: mse
+  truncation_as_termination: false
+  objective_sign: -1.0
+  bonus_norm: none
+env:
+  name: PandaPushDense
+  num_threads: 1
+  delta: null
+  delta_sparse: null
+  decoy_distance: null
+  goal_distance: null
+  min_angle: null
+ppo:
+  name: angorapy
+  frames_per_cycle: 6144
+  epochs: 3
+  minibatch_size: 64
+  lr: 0.001
+  adam_eps: 1.0e-05
+  gamma: 0.99
+  lmbda: 0.95
+  kappa: 0.99
+  clip_epsilon: 0.2
+  critic_coeff: 0.5
+  clip_value: 0.2
+  max_grad_norm: null
+  normalize_advantage: true
+  advantage_norm_scope: worker
+  reset_per_cycle: true
+  obs_norm: true
+  obs_norm_every_step: true
+  obs_norm_raw_reset: true
+  reward_scaling: true
+  policy: beta
+  policy_out_gain: 1.0
+  num_cells:
+  - 64
+  - 64
+  eval_action: mode
+logger:
+  backend: csv
+  project: torchrl_varcur
+  offline: true
+seed: 352
+seeds: 1
+processes: 1
+cycles: 500
+num_envs: 12
+eval_every: 50
+eval_episodes: 32
+checkpoint_every: 10
+resume: true
+torch_threads: 1
+progress: false
+realised:
+  variant: rnd[c_int=1.0]
+  form: effective
+  signal: rnd
+  division: none
+  entropy_coeff: 0.0
+  variance_coeff: 1.0
+  placement: reward
+  tv_trace: false
+  ev_targets: remaining
+  network_loss_scale: none
+  network_loss: mse
+  truncation_as_termination: false
+  objective_sign: -1.0
+  bonus_norm: none
+overrides:
+- env=panda_push
+- ppo=angorapy
+- form=effective
+- eval_every=50
+- eval_episodes=32
+- checkpoint_every=10
+- progress=False
+- cycles=500
+- variant=rnd
+- variant.c_int=1
+- seed=352
+- env.num_threads=1

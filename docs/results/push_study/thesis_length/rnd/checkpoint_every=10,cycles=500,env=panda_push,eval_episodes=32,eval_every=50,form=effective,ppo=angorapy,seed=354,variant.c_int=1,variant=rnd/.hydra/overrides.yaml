@@ -1,0 +1,12 @@
+- env=panda_push
+- ppo=angorapy
+- form=effective
+- eval_every=50
+- eval_episodes=32
+- checkpoint_every=10
+- progress=False
+- cycles=500
+- variant=rnd
+- variant.c_int=1
+- seed=354
+- env.num_threads=1

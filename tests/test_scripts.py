@@ -4,6 +4,7 @@
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -105,8 +106,6 @@ def test_a_script_past_its_timeout_is_killed_and_the_zygote_goes_on(tmp_path):
 
 def test_a_timeout_after_the_script_ended_is_a_timeout_at_once(tmp_path):
     """The script has ended, but a process it left holds its stdout past the timeout."""
-    import time
-
     probe = [sys.executable, str(_probe(tmp_path)), "exit"]
     _forked(probe, cwd=tmp_path)
     zygote = scripts._zygote[0].pid

@@ -37,17 +37,19 @@ from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.envs.batched import PandaBatchEnv
 from torchrl_varcur.envs.transforms import RunningMoments
 from torchrl_varcur.modules.stacked import (
+    ParameterStack,
     seed_batched_copy,
     stack_parameters,
     vmap_over_seeds,
 )
 from torchrl_varcur.objectives import VARIANTS
+from torchrl_varcur.objectives.packed import PackedVarianceLoss, packed_loss_unsupported
 from torchrl_varcur.records.files import CheckpointError, load_checkpoint
 from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.records.run_dir import DERIVED_KEYS, read_record_config
 from torchrl_varcur.trainers import ConfigError, PackedPPOTrainer, PPOTrainer, VarianceTrainer
 from torchrl_varcur.trainers.components import env_options
-from torchrl_varcur.trainers.engines import seed_run_dir
+from torchrl_varcur.trainers.engines import SeedPack, seed_run_dir
 from torchrl_varcur.trainers.env_factory import make_transformed_env
 from torchrl_varcur.trainers.provenance import cpu_model
 
@@ -109,9 +111,24 @@ def test_grouped_moments_are_one_set_of_moments_per_group(shape):
 
 
 # ---- stacked modules ----------------------------------------------------------------------
-def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
+#: Losses for the batched update against each seed's own: the variance network and a
+#: signed division (evad), the entropy bonus (original_entropy), value clipping (angorapy),
+#: the objective placement with the batch-mean division and the c3-scaled network loss
+#: (thesis_as_run), the reward placement, and a signal without a network (tvad_abs).
+LOSS_CASES = [
+    ("variant=evad",),
+    ("variant=original_entropy",),
+    ("variant=tvad_abs", "ppo=angorapy", "num_envs=2", "ppo.frames_per_cycle=1024"),
+    ("variant=evad", "form=thesis_as_run"),
+    ("variant=ev", "form.placement=reward"),
+]
+
+
+def _seed_losses_and_references(tmp_path, *overrides):
+    """Two seeds' losses, a minibatch of each one's own rollout, and each loss's terms and
+    gradients on its own minibatch (TorchRL's loss, reduction="mean")."""
     trainers = [
-        VarianceTrainer(make_cfg("variant=evad", f"seed={s}"), tmp_path / str(s)) for s in (1, 2)
+        VarianceTrainer(make_cfg(*overrides, f"seed={s}"), tmp_path / str(s)) for s in (1, 2)
     ]
     batches = []
     for t in trainers:
@@ -127,6 +144,24 @@ def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
     losses = [t.loss for t in trainers]
     for loss in losses:
         loss.zero_grad(set_to_none=True)
+    return losses, torch.stack(batches), reference
+
+
+def _assert_each_seed_is_its_own_loss(terms, losses, reference):
+    total = sum(terms.get(k) for k in terms.keys() if k.startswith("loss_"))
+    total.sum().backward()  # into each module's own tensors
+    for k, (out, grads) in enumerate(reference):
+        assert list(terms.keys()) == list(out.keys())  # the same terms, in the same order
+        for key in out.keys():
+            torch.testing.assert_close(
+                terms.get(key)[k].reshape(()), out.get(key).reshape(()), rtol=1e-5, atol=1e-7
+            )
+        for name, p in losses[k].named_parameters():
+            torch.testing.assert_close(p.grad, grads[name], rtol=1e-5, atol=1e-7)
+
+
+def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
+    losses, batch, reference = _seed_losses_and_references(tmp_path, "variant=evad")
     names = [n for n, _ in losses[0].named_parameters()]
     params = stack_parameters(losses, names)
     losses[0].reduction = "none"
@@ -135,16 +170,30 @@ def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
         out = losses[0](batch)
         return out.named_apply(lambda n, v: v.mean() if n.startswith("loss_") else v)
 
-    terms = vmap_over_seeds(losses[0], one_seed)(params, torch.stack(batches))
-    total = sum(terms.get(k) for k in terms.keys() if k.startswith("loss_"))
-    total.sum().backward()  # into each module's own tensors
-    for k, (out, grads) in enumerate(reference):
-        for key in out.keys():
-            torch.testing.assert_close(
-                terms.get(key)[k].reshape(()), out.get(key).reshape(()), rtol=1e-5, atol=1e-7
-            )
-        for name, p in losses[k].named_parameters():
-            torch.testing.assert_close(p.grad, grads[name], rtol=1e-5, atol=1e-7)
+    terms = vmap_over_seeds(losses[0], one_seed)(params, batch)
+    _assert_each_seed_is_its_own_loss(terms, losses, reference)
+
+
+@pytest.mark.parametrize("overrides", LOSS_CASES, ids=lambda o: ",".join(o))
+def test_batched_loss_gives_each_seed_the_terms_and_gradient_of_its_own_loss(overrides, tmp_path):
+    # Each seed's minibatch is its own rollout's: a reduction that pooled the seeds (a
+    # mean, a clip fraction, the ESS's logsumexp, the explained variance, the batch-mean
+    # division) would give both seeds one number and fail.
+    losses, batch, reference = _seed_losses_and_references(tmp_path, *overrides)
+    packed = PackedVarianceLoss(losses)
+    terms = packed(ParameterStack(losses, packed.names)(), batch)
+    assert terms.batch_size == torch.Size([2])
+    _assert_each_seed_is_its_own_loss(terms, losses, reference)
+
+
+def test_batched_loss_refuses_what_it_does_not_mirror(tmp_path):
+    losses, _, _ = _seed_losses_and_references(tmp_path, "variant=original")
+    assert packed_loss_unsupported(losses[0]) is None
+    losses[0].normalize_advantage = True
+    reason = packed_loss_unsupported(losses[0])
+    assert "normalize_advantage" in reason
+    with pytest.raises(ValueError, match="normalize_advantage"):
+        PackedVarianceLoss(losses)
 
 
 @pytest.mark.parametrize("policy", ["beta", "tanh_normal"])
@@ -220,8 +269,27 @@ CASES = [(v, "effective", ()) for v in sorted(VARIANTS) if v != "rnd"] + [
 
 @pytest.mark.parametrize(("variant", "form", "extra"), CASES)
 def test_pack_update_equals_each_single_run_given_the_same_rollout(variant, form, extra, tmp_path):
+    _check_pack_update_equals_singles(tmp_path, "batched", variant, form, extra)
+
+
+VMAP_CASES = [
+    ("original_entropy", "effective", ()),
+    ("tvad", "effective", ("ppo=angorapy", "num_envs=2", "ppo.frames_per_cycle=1024")),
+    ("evad", "thesis_as_run", ()),
+]
+
+
+@pytest.mark.parametrize(("variant", "form", "extra"), VMAP_CASES)
+def test_vmapped_pack_update_equals_each_single_run(variant, form, extra, tmp_path, monkeypatch):
+    # The vmapped update (for losses the batched one does not cover) stays exact too.
+    monkeypatch.setattr(SeedPack, "batched_update", False)
+    _check_pack_update_equals_singles(tmp_path, "vmap", variant, form, extra)
+
+
+def _check_pack_update_equals_singles(tmp_path, path, variant, form, extra):
     overrides = [f"variant={variant}", f"form={form}", "ppo.epochs=2", *extra]
     pack, singles = _pack_and_singles(tmp_path, *overrides)
+    assert pack.engine.update_path == path
     rollouts = []
     for i, single in enumerate(singles):
         torch.manual_seed(i)

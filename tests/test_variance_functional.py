@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from torchrl_varcur.variance.functional import (
+    DIVISIONS,
     discounted_segment_sum,
     pooled_variance,
     remaining_count,
@@ -222,6 +223,24 @@ def test_division_factors():
     assert clamped.item() == 0.0
     with pytest.raises(ValueError, match="division"):
         variance_term(bonus, adv, "log")
+
+
+@pytest.mark.parametrize("division", DIVISIONS)
+def test_division_per_seed_is_each_rows_own(division):
+    # A pack's [K, B, 1] batch: each row's term and fraction are those of the row alone.
+    gen = torch.Generator().manual_seed(0)
+    bonus = torch.rand(3, 16, 1, generator=gen)
+    adv = torch.randn(3, 16, 1, generator=gen) * torch.tensor([0.05, 1.0, 10.0])[:, None, None]
+    adv[0, :9] = 0.01  # a row mostly clamped, another mean near zero
+    adv[1] -= adv[1].mean()
+    term, clamped = variance_term(bonus, adv, division, eps=0.1, seed_dims=1)
+    assert term.shape == adv.shape and clamped.shape == (3,)
+    for k in range(3):
+        row_term, row_clamped = variance_term(bonus[k], adv[k], division, eps=0.1)
+        torch.testing.assert_close(term[k], row_term)
+        torch.testing.assert_close(clamped[k], row_clamped)
+    with pytest.raises(ValueError, match="seed_dims"):
+        variance_term(bonus, adv, division, seed_dims=2)
 
 
 @pytest.mark.parametrize("division", ["signed", "abs", "signed_batch_mean"])

@@ -8,16 +8,19 @@ batched:
 
 * :func:`stack_parameters` stacks K modules' parameters into one ``[K, ...]`` TensorDict,
   differentiably (a gradient of the stack reaches each module's own tensors);
+  :class:`ParameterStack` does it for every minibatch of an update;
 * :func:`vmap_over_seeds` runs a function of one seed's parameters and data on all K rows at
-  once (the loss). Nothing mixes rows, so row ``k``'s outputs and gradients are those of
-  module ``k`` alone (tested against the modules run one by one);
+  once (TorchRL's loss). Nothing mixes rows, so row ``k``'s outputs and gradients are those
+  of module ``k`` alone (tested against the modules run one by one);
 * :func:`seed_batched_copy` runs a module's ``nn.Linear`` layers as batched matrix products
-  on stacked weights, and :class:`PackPolicy` builds the pack's policy on it, each seed
-  sampling from its own :class:`SeedStream` (``examples/benchmark_train.py`` times it).
+  on stacked weights (:func:`bind_stacked` points them at another stack), and
+  :class:`PackPolicy` builds the pack's policy on it, each seed sampling from its own
+  :class:`SeedStream` (``examples/benchmark_train.py`` times it).
 
-``torch.vmap`` for the loss rather than a batched-linear MLP: it runs TorchRL's own loss
-unchanged, so every diagnostic (clip fraction, ESS, KL, explained variance) comes out per
-seed; a batched MLP under one loss on ``[K, B]`` data would pool those over the seeds.
+The update uses the batched copy too, for a whole loss whose reductions are then taken per
+seed (:class:`~torchrl_varcur.objectives.packed.PackedVarianceLoss`): vmap's per-operation
+cost was most of a minibatch's time. vmap over TorchRL's loss stays for losses that the
+batched one does not cover, and as its reference in the tests.
 """
 
 from __future__ import annotations
@@ -36,12 +39,30 @@ def stack_parameters(modules: Sequence[nn.Module], names: Sequence[str]) -> Tens
     """The modules' parameters ``names`` stacked (``torch.stack``, differentiable: a gradient
     reaches each module's own tensors), as a ``TensorDict`` with ``batch_size=[K]`` keyed as
     the modules' (``params.to_module(modules[0])`` puts a row in place)."""
-    tensors = [dict(m.named_parameters()) for m in modules]
-    for t in tensors[1:]:
-        if list(t) != list(tensors[0]):
-            raise ValueError("the modules to stack must have the same parameters, in order")
-    stacked = {name: torch.stack([t[name] for t in tensors]) for name in names}
-    return TensorDict(stacked, batch_size=[len(modules)]).unflatten_keys(".")
+    return ParameterStack(modules, names)()
+
+
+class ParameterStack:
+    """:func:`stack_parameters` for repeated calls: the modules' tensors are looked up once
+    (walking a loss's modules for its parameters costs more than stacking them), and each
+    call stacks their current values.
+
+    Args:
+        modules: K modules with the same parameters, in order.
+        names: the parameters to stack (e.g. all of ``modules[0].named_parameters()``).
+    """
+
+    def __init__(self, modules: Sequence[nn.Module], names: Sequence[str]):
+        tensors = [dict(m.named_parameters()) for m in modules]
+        for t in tensors[1:]:
+            if list(t) != list(tensors[0]):
+                raise ValueError("the modules to stack must have the same parameters, in order")
+        self._rows = {name: [t[name] for t in tensors] for name in names}
+        self._num = len(modules)
+
+    def __call__(self) -> TensorDict:
+        stacked = {name: torch.stack(rows) for name, rows in self._rows.items()}
+        return TensorDict(stacked, batch_size=[self._num]).unflatten_keys(".")
 
 
 def vmap_over_seeds(
@@ -66,6 +87,10 @@ class RowLinear(nn.Module):
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor | None):
         super().__init__()
+        self.__dict__["weight"], self.__dict__["bias"] = weight, bias
+
+    def bind(self, weight: torch.Tensor, bias: torch.Tensor | None) -> None:
+        """Hold other stacked weights (e.g. a differentiable stack for an update)."""
         self.__dict__["weight"], self.__dict__["bias"] = weight, bias
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -102,6 +127,23 @@ def seed_batched_copy(module: nn.Module, params: TensorDictBase) -> nn.Module:
     if left:
         raise ValueError(f"seed_batched_copy handles nn.Linear parameters only, not {left}")
     return batched
+
+
+def row_linears(batched: nn.Module) -> list[tuple[tuple[str, ...], RowLinear]]:
+    """The :class:`RowLinear` layers of a :func:`seed_batched_copy`, with their paths."""
+    return [
+        (tuple(name.split(".")), layer)
+        for name, layer in batched.named_modules()
+        if isinstance(layer, RowLinear)
+    ]
+
+
+def bind_stacked(layers: Sequence[tuple[tuple[str, ...], RowLinear]], params) -> None:
+    """Point the layers (:func:`row_linears`) at the stacked tensors of ``params`` (keyed as
+    the module's own, as :func:`stack_parameters` gives them)."""
+    for path, layer in layers:
+        bias = params.get((*path, "bias")) if layer.bias is not None else None
+        layer.bind(params.get((*path, "weight")), bias)
 
 
 class SeedStream:
@@ -202,8 +244,11 @@ class PackPolicy(TensorDictModuleBase):
 
 __all__ = [
     "PackPolicy",
+    "ParameterStack",
     "RowLinear",
     "SeedStream",
+    "bind_stacked",
+    "row_linears",
     "seed_batched_copy",
     "stack_parameters",
     "vmap_over_seeds",

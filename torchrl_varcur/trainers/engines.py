@@ -10,8 +10,10 @@ each seed's record are the trainer's (:class:`~torchrl_varcur.trainers.trainer.V
   policy, torch's global stream for actions and shuffles, one fused Adam.
 * :class:`SeedPack` (spec section 12): one ``[K, N]`` env seeded row by row as each single
   run, each seed's modules built as its single run builds them and kept as its own tensors,
-  the policy as batched matrix products on the stacked weights, the update as TorchRL's loss
-  under ``torch.vmap``, a random stream per seed (:class:`~torchrl_varcur.modules.stacked.SeedStream`).
+  the policy and the update as batched matrix products on the stacked weights (the update's
+  reductions per seed: :class:`~torchrl_varcur.objectives.packed.PackedVarianceLoss`, tested
+  against TorchRL's loss; or that loss under ``torch.vmap`` where the batched one does not
+  cover the loss), a random stream per seed (:class:`~torchrl_varcur.modules.stacked.SeedStream`).
   No number of one seed depends on another's data or on its place in the pack; a packed seed
   follows its single run up to the batched arithmetic's rounding.
 """
@@ -28,10 +30,11 @@ from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.errors import NonFiniteError
 from torchrl_varcur.modules.stacked import (
     PackPolicy,
+    ParameterStack,
     SeedStream,
-    stack_parameters,
     vmap_over_seeds,
 )
+from torchrl_varcur.objectives.packed import PackedVarianceLoss, packed_loss_unsupported
 from torchrl_varcur.objectives.variants import Signal
 from torchrl_varcur.records.files import atomic_torch_save
 from torchrl_varcur.records.run_dir import PACK_SEED_DIR, RunDirState, pack_checkpoint
@@ -227,6 +230,10 @@ class SeedPack:
     """``K >= 2`` seeds in one process (module docstring)."""
 
     packed = True
+    #: The update as :class:`~torchrl_varcur.objectives.packed.PackedVarianceLoss` (batched
+    #: matrix products, every reduction per seed) where the loss allows it; ``False``, or a
+    #: loss it does not cover, runs TorchRL's loss under ``torch.vmap`` (``update_path``).
+    batched_update = True
 
     def __init__(self, cfg, spec, job_dir, seeds, states, overrides, job_seeds=None):
         ppo = cfg.ppo
@@ -275,6 +282,7 @@ class SeedPack:
         losses = [r.loss for r in self.runs]
         _check_shared_buffers(losses)
         self.names = [name for name, _ in losses[0].named_parameters()]
+        self._stack = ParameterStack(losses, self.names)  # stacked anew for each minibatch
         # The policy of every seed at once on the [K, N] env, each sampling from its stream.
         self.policy = PackPolicy([r.actor for r in self.runs], [r.stream for r in self.runs])
         self.frames_per_cycle = len(self.seeds) * ppo.frames_per_cycle
@@ -286,14 +294,23 @@ class SeedPack:
             eps=ppo.adam_eps,
             fused=True,
         )
-        # The loss of every seed at once: TorchRL's loss on one seed's minibatch, its terms
-        # reduced to that seed's mean (reduction="none" + mean: the single run's "mean").
+        # The loss of every seed at once, ``step(stacked parameters, [K, B] minibatch)``.
         self._losses = losses
-        loss0 = losses[0]
-        loss0.reduction = "none"
-        loss0.analytic_entropy_unchecked = True  # no data-dependent branch under vmap
-        # randomness="error": the update draws nothing (the streams are the seeds' own).
-        self._loss_step = vmap_over_seeds(loss0, self._one_seed_loss, randomness="error")
+        reason = packed_loss_unsupported(losses[0]) if self.batched_update else "switched off"
+        if reason is None:
+            # Batched matrix products on the stacked weights, every reduction per seed.
+            self.update_path = "batched"
+            self._loss_step = PackedVarianceLoss(losses)
+        else:
+            # TorchRL's loss on one seed's minibatch under vmap, its terms reduced to that
+            # seed's mean (reduction="none" + mean: the single run's "mean").
+            log.info("the pack's update runs the loss under torch.vmap: %s", reason)
+            self.update_path = "vmap"
+            loss0 = losses[0]
+            loss0.reduction = "none"
+            loss0.analytic_entropy_unchecked = True  # no data-dependent branch under vmap
+            # randomness="error": the update draws nothing (the streams are the seeds' own).
+            self._loss_step = vmap_over_seeds(loss0, self._one_seed_loss, randomness="error")
         self._cycle_start = None  # the parameters at the update's start, during it
 
     @property
@@ -359,7 +376,7 @@ class SeedPack:
             )
             shuffled = data[rows, order]
             for batch in shuffled.split(ppo.minibatch_size, dim=1):
-                params = stack_parameters(self._losses, self.names)
+                params = self._stack()
                 terms = self._loss_step(params, batch)
                 loss_keys = [k for k in terms.keys() if k.startswith("loss_")]
                 total = sum(terms.get(k) for k in loss_keys)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 
 __all__ = [
+    "batch_mean",
     "DIVISIONS",
     "at_segment_end",
     "away_from_zero",
@@ -252,7 +253,12 @@ def away_from_zero(x: torch.Tensor, eps: float) -> torch.Tensor:
 
 
 def variance_term(
-    bonus: torch.Tensor, advantage: torch.Tensor, division: str = "none", eps: float = 0.1
+    bonus: torch.Tensor,
+    advantage: torch.Tensor,
+    division: str = "none",
+    eps: float = 0.1,
+    *,
+    seed_dims: int = 0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``sigma_hat * factor`` of eq. 12 and the fraction of guarded divisions (spec section 4).
 
@@ -260,7 +266,8 @@ def variance_term(
     ``sigma / max(|A|, eps)``; ``signed_batch_mean``: the scalar
     ``mean(sigma) / (sign(mean A) max(|mean A|, eps))`` broadcast to ``A``'s shape.
     ``bonus`` and ``advantage`` must have the same shape: a ``[N]`` bonus against a
-    ``[N, 1]`` advantage would broadcast to ``[N, N]``.
+    ``[N, 1]`` advantage would broadcast to ``[N, N]``. ``seed_dims=1`` (a pack's ``[K, ...]``
+    batch): the batch means and the fraction are taken per leading row, the fraction ``[K]``.
     """
     if division not in DIVISIONS:
         raise ValueError(f"division must be one of {DIVISIONS}, got {division!r}")
@@ -269,19 +276,30 @@ def variance_term(
             f"variance_bonus has shape {tuple(bonus.shape)} where the advantage has "
             f"{tuple(advantage.shape)}: they must match (no broadcasting)"
         )
+    if seed_dims not in (0, 1):
+        raise ValueError(f"seed_dims must be 0 or 1, got {seed_dims!r}")
     bonus = bonus.detach()
     advantage = advantage.detach()
     if division == "none":
-        return bonus, torch.zeros((), dtype=bonus.dtype, device=bonus.device)
+        zeros = advantage.shape[:seed_dims]
+        return bonus, torch.zeros(zeros, dtype=bonus.dtype, device=bonus.device)
     if division == "signed_batch_mean":
-        mean_a = advantage.mean()
-        term = (bonus.mean() / away_from_zero(mean_a, eps)).expand_as(advantage)
-        return term, (mean_a.abs() < eps).to(bonus.dtype)
-    clamped = (advantage.abs() < eps).to(bonus.dtype).mean()
+        mean_a = batch_mean(advantage, seed_dims)
+        term = (batch_mean(bonus, seed_dims) / away_from_zero(mean_a, eps)).expand_as(advantage)
+        return term, (mean_a.abs() < eps).to(bonus.dtype).reshape(advantage.shape[:seed_dims])
+    clamped = batch_mean((advantage.abs() < eps).to(bonus.dtype), seed_dims)
     denom = (
         away_from_zero(advantage, eps) if division == "signed" else advantage.abs().clamp_min(eps)
     )
-    return bonus / denom, clamped
+    return bonus / denom, clamped.reshape(advantage.shape[:seed_dims])
+
+
+def batch_mean(x: torch.Tensor, seed_dims: int = 0) -> torch.Tensor:
+    """``x.mean()`` (``seed_dims=0``), or per leading row, keeping ``x``'s number of dims
+    (``seed_dims=1``: ``[K, ...] -> [K, 1, ...]``)."""
+    if seed_dims == 0:
+        return x.mean()
+    return x.mean(dim=tuple(range(seed_dims, x.ndim)), keepdim=True)
 
 
 def standardize(

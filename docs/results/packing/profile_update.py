@@ -1,11 +1,14 @@
 """Where a pack's update goes, operator by operator (issue 21): one part of a split pack
-(``seeds=K``, one torch thread), its vmapped ``ClipPPOVarianceLoss`` forward and backward
-with the parameter stack, and Adam, on one real rollout; against one seed's loss without vmap,
-on one minibatch and on as many samples as the K seeds' minibatches (the kernels' share).
+(``seeds=K``, one torch thread), its loss forward and backward with the parameter stack,
+batched (``PackedVarianceLoss``, the pack's default) and vmapped (TorchRL's
+``ClipPPOVarianceLoss`` under ``torch.vmap``), and Adam, on one real rollout; against one
+seed's loss without vmap, on one minibatch and on as many samples as the K seeds'
+minibatches (the kernels' share); then whole updates (``epochs`` passes) on both paths.
 
 Usage: ``python docs/results/packing/profile_update.py <variant> <ppo> <K>``. Prints the ms
-per minibatch of each piece (medians of 100 calls) and torch.profiler's operators by self
-CPU time over 50 minibatches.
+per minibatch of each piece (medians of 100 calls, the two paths' calls interleaved),
+torch.profiler's operators by self CPU time over 50 batched minibatches, and the seconds of
+whole updates on both paths, alternating.
 """
 
 from __future__ import annotations
@@ -20,20 +23,24 @@ import torch
 from hydra import compose, initialize_config_dir
 from torch.profiler import profile
 
-from torchrl_varcur.modules.stacked import stack_parameters
+from torchrl_varcur.modules.stacked import stack_parameters, vmap_over_seeds
 from torchrl_varcur.trainers import VarianceTrainer, register_configs
 
 CONF = pathlib.Path(__file__).resolve().parents[3] / "conf"
 
 
-def ms(call, n=100) -> float:
-    call()
-    times = []
-    for _ in range(n):
-        start = time.perf_counter()
+def interleaved(calls, n=100) -> list[float]:
+    """Each call's median ms over ``n`` rounds, the calls taking turns within a round (so
+    that the machine's drift falls on all of them alike)."""
+    for call in calls:
         call()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    times = [[] for _ in calls]
+    for _ in range(n):
+        for call, own in zip(calls, times, strict=True):
+            start = time.perf_counter()
+            call()
+            own.append(time.perf_counter() - start)
+    return [1e3 * statistics.median(own) for own in times]
 
 
 def main(variant: str, ppo: str, k: int) -> None:
@@ -59,38 +66,52 @@ def main(variant: str, ppo: str, k: int) -> None:
         data = captured["rollout"].reshape(k, -1).select(*loss0.in_keys, strict=False)
         batch = data[:, : cfg.ppo.minibatch_size]
 
-        def vmapped():
-            params = stack_parameters(engine._losses, engine.names)
-            terms = engine._loss_step(params, batch)
+        batched_step = engine._loss_step
+        loss0.reduction = "none"  # the vmapped loss's form (the batched one reads no reduction)
+        loss0.analytic_entropy_unchecked = True
+        vmapped_step = vmap_over_seeds(loss0, engine._one_seed_loss, randomness="error")
+
+        def backward(terms):
             sum(terms.get(n) for n in terms.keys() if n.startswith("loss_")).sum().backward()
 
+        def batched():
+            backward(batched_step(engine._stack(), batch))
+
+        def vmapped():
+            backward(vmapped_step(stack_parameters(engine._losses, engine.names), batch))
+
         def single():
-            terms = engine._one_seed_loss(batch[0])
-            sum(terms.get(n) for n in terms.keys() if n.startswith("loss_")).backward()
+            backward(engine._one_seed_loss(batch[0]))
 
         wide = data[0, : k * cfg.ppo.minibatch_size]  # one seed, as many samples as K seeds
 
         def single_wide():
-            terms = engine._one_seed_loss(wide)
-            sum(terms.get(n) for n in terms.keys() if n.startswith("loss_")).backward()
+            backward(engine._one_seed_loss(wide))
 
         pieces = {
             f"one seed's loss, forward + backward (no vmap, B={cfg.ppo.minibatch_size})": single,
             f"one seed's loss on {k} x {cfg.ppo.minibatch_size} samples (no vmap)": single_wide,
+            f"{k} seeds: parameter stack + batched loss, forward + backward": batched,
             f"{k} seeds: parameter stack + vmapped loss, forward + backward": vmapped,
-            f"{k} seeds: parameter stack alone": lambda: stack_parameters(
-                engine._losses, engine.names
-            ),
+            f"{k} seeds: parameter stack alone": engine._stack,
             f"{k} seeds: Adam step (fused, {k} x {len(engine.names)} tensors)": engine.optim.step,
         }
         print(f"variant={variant} ppo={ppo} seeds={k}: ms per minibatch (median of 100)")
-        for name, call in pieces.items():
-            print(f"  {ms(call):7.2f}  {name}")
+        for name, value in zip(pieces, interleaved(list(pieces.values())), strict=True):
+            print(f"  {value:7.2f}  {name}")
         with profile() as prof:
             for _ in range(50):
-                vmapped()
+                batched()
                 engine.optim.step()
         print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=20))
+        rollout = captured["rollout"]
+        print(f"whole updates ({cfg.ppo.epochs} epochs of {data.shape[1]} samples per seed), s:")
+        for _ in range(3):
+            for path, step in (("batched", batched_step), ("vmapped", vmapped_step)):
+                engine._loss_step = step
+                start = time.perf_counter()
+                engine.optimise(rollout.clone())
+                print(f"  {path:8s} {time.perf_counter() - start:6.2f}")
 
 
 if __name__ == "__main__":

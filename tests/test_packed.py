@@ -2,19 +2,22 @@
 
 References: the single run of each seed (its env, initial weights, value estimator, loss,
 clipping and Adam step, its random stream), the committed record of a run made before
-packing existed, each module run alone (for the vmapped loss), an uninterrupted pack (for
-kill and resume), and packs whose other seeds differ or whose rollout was perturbed.
+packing existed, each seed's own TorchRL loss run alone (for the batched and the vmapped
+loss), an uninterrupted pack (for kill and resume), and packs whose other seeds differ or
+whose rollout was perturbed.
 
-Tolerances: a packed seed's update runs TorchRL's loss under ``torch.vmap``, whose batched
-kernels may sum in another order than the single run's; where the test asserts closeness
-rather than equality, it is 1e-5 relative on losses and estimates and 1e-6 absolute on
-parameters after two Adam steps (Adam divides by the gradient's running RMS, so a rounding
-difference in a near-zero gradient moves a weight by at most about lr x 1e-3).
+Tolerances: a packed seed's update runs as batched matrix products (or TorchRL's loss under
+``torch.vmap``), whose kernels may sum in another order than the single run's; where the
+test asserts closeness rather than equality, it is 1e-5 relative on losses and estimates and
+1e-6 absolute on parameters after two Adam steps (Adam divides by the gradient's running
+RMS, so a rounding difference in a near-zero gradient moves a weight by at most about
+lr x 1e-3).
 """
 
 import dataclasses
 import json
 import math
+import re
 import shutil
 import sys
 
@@ -112,16 +115,22 @@ def test_grouped_moments_are_one_set_of_moments_per_group(shape):
 
 # ---- stacked modules ----------------------------------------------------------------------
 #: Losses for the batched update against each seed's own: the variance network and a
-#: signed division (evad), the entropy bonus (original_entropy), value clipping (angorapy),
-#: the objective placement with the batch-mean division and the c3-scaled network loss
-#: (thesis_as_run), the reward placement, and a signal without a network (tvad_abs).
+#: signed division (evad), the entropy bonus (original_entropy), the angorapy preset, the
+#: objective placement with the batch-mean division and the c3-scaled network loss
+#: (thesis_as_run), the reward placement, a signal without a network (tvad_abs), the
+#: TanhNormal policy without value clipping, and no critic term (c1 = 0).
 LOSS_CASES = [
     ("variant=evad",),
     ("variant=original_entropy",),
     ("variant=tvad_abs", "ppo=angorapy", "num_envs=2", "ppo.frames_per_cycle=1024"),
     ("variant=evad", "form=thesis_as_run"),
     ("variant=ev", "form.placement=reward"),
+    ("variant=tdvad", "ppo.policy=tanh_normal", "ppo.clip_value=null"),
+    ("variant=tv", "ppo.critic_coeff=0"),
 ]
+#: The diagnostics that must differ between the two seeds' references (else a reduction
+#: pooled over the seeds would pass unseen).
+PER_SEED = ("clip_fraction", "kl_approx", "ESS", "max_ratio", "mean_ratio", "explained_variance")
 
 
 def _seed_losses_and_references(tmp_path, *overrides):
@@ -131,16 +140,30 @@ def _seed_losses_and_references(tmp_path, *overrides):
         VarianceTrainer(make_cfg(*overrides, f"seed={s}"), tmp_path / str(s)) for s in (1, 2)
     ]
     batches = []
-    for t in trainers:
+    gen = torch.Generator().manual_seed(0)
+    for i, t in enumerate(trainers):
         with torch.no_grad():
             rollout = t.env.rollout(64, t.actor, break_when_any_done=False)
-        t.estimate(rollout)
-        batches.append(rollout.reshape(-1)[:64].select(*t.loss.in_keys, strict=False))
+            t.estimate(rollout)
+        batch = rollout.reshape(-1)[:64].select(*t.loss.in_keys, strict=False)
+        # The behaviour policy's log-probabilities and values moved sample by sample, each
+        # seed by its own amount: clip fractions (of the ratio and of the value), KL, ESS and
+        # ratios then differ between the seeds (at the rollout's own policy they would not).
+        keys = t.loss.tensor_keys
+        for key, scale in ((keys.sample_log_prob, 0.2), (keys.value, 0.3)):
+            if key not in batch.keys():  # the value, without value clipping
+                continue
+            noise = torch.randn(batch.get(key).shape, generator=gen)
+            batch.set(key, batch.get(key) + scale * (i + 1) * noise)
+        batches.append(batch)
     reference = []
     for t, batch in zip(trainers, batches, strict=True):
         out = t.loss(batch)
         sum(v for k, v in out.items() if k.startswith("loss_")).backward()
-        reference.append((out.detach(), {n: p.grad.clone() for n, p in t.loss.named_parameters()}))
+        grads = {
+            n: None if p.grad is None else p.grad.clone() for n, p in t.loss.named_parameters()
+        }
+        reference.append((out.detach(), grads))
     losses = [t.loss for t in trainers]
     for loss in losses:
         loss.zero_grad(set_to_none=True)
@@ -157,7 +180,10 @@ def _assert_each_seed_is_its_own_loss(terms, losses, reference):
                 terms.get(key)[k].reshape(()), out.get(key).reshape(()), rtol=1e-5, atol=1e-7
             )
         for name, p in losses[k].named_parameters():
-            torch.testing.assert_close(p.grad, grads[name], rtol=1e-5, atol=1e-7)
+            if grads[name] is None:  # a network no term reaches (the critic, with c1 = 0)
+                assert p.grad is None, name
+            else:
+                torch.testing.assert_close(p.grad, grads[name], rtol=1e-5, atol=1e-7)
 
 
 def test_vmapped_loss_gives_each_seed_the_gradient_of_its_own_loss(tmp_path):
@@ -180,6 +206,10 @@ def test_batched_loss_gives_each_seed_the_terms_and_gradient_of_its_own_loss(ove
     # mean, a clip fraction, the ESS's logsumexp, the explained variance, the batch-mean
     # division) would give both seeds one number and fail.
     losses, batch, reference = _seed_losses_and_references(tmp_path, *overrides)
+    (first, _), (second, _) = reference
+    for key in (*PER_SEED, "value_clip_fraction"):
+        if key in first.keys():
+            assert first.get(key) != second.get(key), key
     packed = PackedVarianceLoss(losses)
     terms = packed(ParameterStack(losses, packed.names)(), batch)
     assert terms.batch_size == torch.Size([2])
@@ -187,13 +217,27 @@ def test_batched_loss_gives_each_seed_the_terms_and_gradient_of_its_own_loss(ove
 
 
 def test_batched_loss_refuses_what_it_does_not_mirror(tmp_path):
-    losses, _, _ = _seed_losses_and_references(tmp_path, "variant=original")
+    losses, batch, _ = _seed_losses_and_references(tmp_path, "variant=original")
     assert packed_loss_unsupported(losses[0]) is None
-    losses[0].normalize_advantage = True
-    reason = packed_loss_unsupported(losses[0])
-    assert "normalize_advantage" in reason
-    with pytest.raises(ValueError, match="normalize_advantage"):
-        PackedVarianceLoss(losses)
+    for attribute, value, reason in (
+        ("normalize_advantage", True, "normalize_advantage"),
+        ("reduction", "sum", "reduction='sum'"),
+    ):
+        saved = getattr(losses[0], attribute)
+        setattr(losses[0], attribute, value)
+        assert reason in packed_loss_unsupported(losses[0])
+        with pytest.raises(ValueError, match=re.escape(reason)):
+            PackedVarianceLoss(losses)
+        setattr(losses[0], attribute, saved)
+    # An entropy bonus without a closed form would be sampled from one stream for all seeds.
+    losses, batch, _ = _seed_losses_and_references(
+        tmp_path / "tanh", "variant=original_entropy", "ppo.policy=tanh_normal"
+    )
+    packed = PackedVarianceLoss(losses)
+    state = torch.get_rng_state()
+    with pytest.raises(ValueError, match="analytic entropy"):
+        packed(ParameterStack(losses, packed.names)(), batch)
+    assert torch.equal(torch.get_rng_state(), state)  # refused before any draw
 
 
 @pytest.mark.parametrize("policy", ["beta", "tanh_normal"])

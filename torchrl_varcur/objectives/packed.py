@@ -10,8 +10,9 @@ entropy and its weighting, the critic's distance and value clipping) and every r
 taken per seed, so that each seed's losses, gradients and diagnostics (clip fraction, KL,
 ESS, explained variance, the variance diagnostics) are those of its own loss on its own
 rows. TorchRL's loss stays the reference: the tests compare each seed's terms and gradients
-with its own ``ClipPPOVarianceLoss``, and ``forward`` below mirrors
-``ClipPPOVarianceLoss.forward`` (and ``ClipPPOLoss.forward`` under it) line for line.
+with its own ``ClipPPOVarianceLoss``, and ``forward`` below follows
+``ClipPPOVarianceLoss.forward`` (and ``ClipPPOLoss.forward`` and ``PPOLoss.loss_critic``
+under it) step by step, for a batch whose advantage was estimated per seed beforehand.
 
 Losses outside what the mirror covers are refused with the reason
 (:func:`packed_loss_unsupported`); the pack then keeps the vmapped loss.
@@ -24,6 +25,7 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
+from torchrl.modules.distributions.utils import has_analytic_entropy
 from torchrl.objectives.utils import distance_loss
 
 from torchrl_varcur.modules.stacked import (
@@ -47,6 +49,9 @@ def packed_loss_unsupported(loss: nn.Module) -> str | None:
     if type(loss) is not ClipPPOVarianceLoss:
         return f"{type(loss).__name__} is not ClipPPOVarianceLoss, whose forward it mirrors"
     reasons = {
+        f"reduction={loss.reduction!r} (the packed terms are each seed's mean)": (
+            loss.reduction != "mean"
+        ),
         "functional=True (parameter copies swapped in per call)": loss.functional,
         "normalize_advantage (a z-score over the minibatch)": loss.normalize_advantage,
         "advantage_norm (a running statistic updated in the loss)": (
@@ -76,7 +81,9 @@ class PackedVarianceLoss:
     Called as ``packed(params, batch)`` with ``params`` the seeds' parameters stacked
     (:func:`~torchrl_varcur.modules.stacked.stack_parameters`, differentiable: a gradient
     reaches each seed's own tensors) and ``batch`` ``[K, B]``; returns a ``[K]`` TensorDict of
-    the terms a seed's loss returns under ``reduction="mean"``, in its order.
+    the terms a seed's loss returns under ``reduction="mean"``, in its order. The loss's
+    coefficients (clip range, c1, c2, c3, eps, ...) are read once, when it is built: they
+    are the same for every seed of a pack and nothing changes them during training.
     """
 
     def __init__(self, losses: Sequence[ClipPPOVarianceLoss]):
@@ -92,12 +99,10 @@ class PackedVarianceLoss:
         # would pool the seeds (a non-finite loss term stops its seed, as in the vmapped loss).
         self.loss.analytic_entropy_unchecked = True
 
-    def __call__(self, params: TensorDictBase, batch: TensorDictBase) -> TensorDict:
+    def __call__(self, params: TensorDictBase, tensordict: TensorDictBase) -> TensorDict:
+        """``ClipPPOVarianceLoss.forward`` on ``[K, B]`` data with row ``k`` of ``params``
+        for row ``k`` of the data, every reduction per seed."""
         bind_stacked(self._layers, params)
-        return self.forward(batch)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        """``ClipPPOVarianceLoss.forward`` on ``[K, B]`` data, every reduction per seed."""
         loss = self.loss
         keys = loss.tensor_keys
         tensordict = tensordict.clone(False)
@@ -154,6 +159,12 @@ class PackedVarianceLoss:
         log_weight, dist, kl_approx, log_is_weight = loss._log_weight(
             tensordict, adv_shape=advantage.shape[:-1]
         )
+        if loss.entropy_bonus and not has_analytic_entropy(dist):
+            # ClipPPOLoss would estimate it by sampling, from one stream for every seed.
+            raise ValueError(
+                f"the packed loss needs an analytic entropy for its entropy bonus; "
+                f"{type(dist).__name__} has none"
+            )
         if log_weight.shape != advantage.shape:
             raise ValueError(
                 f"log-weight {tuple(log_weight.shape)} against advantage "

@@ -467,10 +467,11 @@ class ClipPPOVarianceLoss(ClipPPOLoss):
             )
         return bonus.detach()
 
-    #: Under ``torch.vmap`` (a pack of seeds, spec section 12) ClipPPOLoss's check of the
-    #: analytic entropy's finiteness is data-dependent control flow; with this set, the
-    #: analytic entropy is used as it is (a non-finite one then stops the seed as any
-    #: non-finite loss term does, where ClipPPOLoss would fall back to a Monte-Carlo estimate).
+    #: In a pack of seeds (spec section 12) ClipPPOLoss's check of the analytic entropy's
+    #: finiteness is data-dependent control flow under ``torch.vmap``, and one check for all
+    #: seeds in the batched loss; with this set, the analytic entropy is used as it is (a
+    #: non-finite one then stops the seed as any non-finite loss term does, where
+    #: ClipPPOLoss would fall back to a Monte-Carlo estimate).
     analytic_entropy_unchecked: bool = False
 
     def _get_entropy(self, dist, adv_shape):

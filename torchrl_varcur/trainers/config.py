@@ -85,7 +85,7 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
     if cfg.processes > 1 and cfg.seeds < 2 * cfg.processes:
         raise ConfigError(
             f"processes={cfg.processes} with seeds={cfg.seeds}: each process trains a part of "
-            "the pack of at least 2 seeds (a pack of one seed rounds its vmapped update "
+            "the pack of at least 2 seeds (a pack of one seed rounds its batched update "
             "differently from a larger pack's), so processes <= seeds / 2"
         )
     if cfg.seeds > 1 and spec.signal == Signal.rnd:
@@ -98,7 +98,7 @@ def validate_config(cfg: DictConfig | Mapping | TrainConfig) -> TrainConfig:
         raise ConfigError(
             f"an entropy bonus with ppo.policy={ppo.policy.value} cannot be packed (seeds > 1): "
             "its entropy has no closed form, and ClipPPOLoss's sampled estimate would draw "
-            "from one stream for every seed inside the vmapped update; use the beta policy"
+            "from one stream for every seed inside the pack's update; use the beta policy"
         )
     if cfg.seeds > 1 and cfg.logger.backend.value == "wandb":
         raise ConfigError(

@@ -296,7 +296,7 @@ def variance_term(
 
 def batch_mean(x: torch.Tensor, seed_dims: int = 0) -> torch.Tensor:
     """``x.mean()`` (``seed_dims=0``), or per leading row, keeping ``x``'s number of dims
-    (``seed_dims=1``: ``[K, ...] -> [K, 1, ...]``)."""
+    (``seed_dims=1``: ``[K, ...] -> [K, 1, ..., 1]``)."""
     if seed_dims == 0:
         return x.mean()
     return x.mean(dim=tuple(range(seed_dims, x.ndim)), keepdim=True)

@@ -19,8 +19,9 @@ batched:
 
 The update uses the batched copy too, for a whole loss whose reductions are then taken per
 seed (:class:`~torchrl_varcur.objectives.packed.PackedVarianceLoss`): vmap's per-operation
-cost was most of a minibatch's time. vmap over TorchRL's loss stays for losses that the
-batched one does not cover, and as its reference in the tests.
+cost was about 30 % of an 8-seed ``angorapy`` minibatch (``docs/results/packing/``). vmap
+over TorchRL's loss stays for losses that the batched one does not cover, and as its
+reference in the tests.
 """
 
 from __future__ import annotations

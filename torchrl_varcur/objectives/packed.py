@@ -1,21 +1,21 @@
 """A pack's update as one batched loss: every seed's ``ClipPPOVarianceLoss`` terms at once.
 
 A pack of K seeds (spec section 12) can run TorchRL's loss under ``torch.vmap``, one seed's
-parameters per row; vmap's batching rules then cost most of a minibatch's time, since the
-networks are small. :class:`PackedVarianceLoss` computes the same terms without vmap: one
-copy of the loss whose ``nn.Linear`` layers are batched matrix products on the seeds' stacked
-weights (:func:`~torchrl_varcur.modules.stacked.seed_batched_copy`), on the ``[K, B]``
-minibatch, with ``ClipPPOLoss``'s own pieces (the log-weight and its distribution, the
-entropy and its weighting, the critic's distance and value clipping) and every reduction
-taken per seed, so that each seed's losses, gradients and diagnostics (clip fraction, KL,
-ESS, explained variance, the variance diagnostics) are those of its own loss on its own
-rows. TorchRL's loss stays the reference: the tests compare each seed's terms and gradients
-with its own ``ClipPPOVarianceLoss``, and ``forward`` below follows
+parameters per row; vmap's batching rules then cost about 30 % of an 8-seed minibatch's
+time, since the networks are small. :class:`PackedVarianceLoss` computes the same terms
+without vmap: one copy of the loss whose ``nn.Linear`` layers are batched matrix products
+on the seeds' stacked weights (:func:`~torchrl_varcur.modules.stacked.seed_batched_copy`),
+on the ``[K, B]`` minibatch, with ``ClipPPOLoss``'s own pieces (the log-weight and its
+distribution, the entropy and its weighting, the critic's distance and value clipping) and
+every reduction taken per seed, so that each seed's losses, gradients and diagnostics (clip
+fraction, KL, ESS, explained variance, the variance diagnostics) are those of its own loss
+on its own rows. TorchRL's loss stays the reference: the tests compare each seed's terms and
+gradients with its own ``ClipPPOVarianceLoss``, and the call below follows
 ``ClipPPOVarianceLoss.forward`` (and ``ClipPPOLoss.forward`` and ``PPOLoss.loss_critic``
 under it) step by step, for a batch whose advantage was estimated per seed beforehand.
 
-Losses outside what the mirror covers are refused with the reason
-(:func:`packed_loss_unsupported`); the pack then keeps the vmapped loss.
+Losses outside what it covers are refused with the reason (:func:`packed_loss_unsupported`);
+the pack then keeps the vmapped loss.
 """
 
 from __future__ import annotations

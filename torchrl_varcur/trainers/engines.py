@@ -510,8 +510,9 @@ class SeedPack:
 
 def _check_shared_buffers(losses) -> None:
     """The pack's update (batched or vmapped) swaps in each seed's parameters only: every
-    buffer its forward reads (coefficients, clip bounds) must be the same for all seeds. Per-seed state lives in
-    the value estimators (running statistics, the noise generator), which run per seed."""
+    buffer its forward reads (coefficients, clip bounds) must be the same for all seeds.
+    Per-seed state lives in the value estimators (running statistics, the noise generator),
+    which run per seed."""
     first = {
         k: v for k, v in losses[0].state_dict().items() if not k.startswith("_value_estimator.")
     }

@@ -6,8 +6,8 @@ is: the dm_control env through ``DMControlWrapper``, one per worker in a ``Seria
 minibatches and ``ClipPPOLoss``, with the same networks and PPO hyperparameters as ours.
 
 Usage: ``python examples/benchmark_train.py [--ppo angorapy] [--cycles 3] [--parallel]``.
-Prints frames/s of both (whole runs, set-up included), their ratio, and where our cycles'
-time goes (env: physics, Panda env, TorchRL transforms; policy inference; estimators; update).
+Prints frames/s of both (whole runs: ours with its set-up, the stock pipeline's clock started
+once its envs are built), their ratio, and where our cycles' time goes (env: physics, Panda env, TorchRL transforms; policy inference; estimators; update).
 
 ``--variants original,ev,tdv,rnd [--repeats 3]`` instead prices each signal: our trainer
 on each variant in turn (interleaved, ``--repeats`` rounds), the median seconds per cycle
@@ -67,12 +67,13 @@ warnings.filterwarnings("ignore", message=".*VecNorm", category=FutureWarning)
 
 
 def ours(cfg) -> tuple[float, dict, float]:
-    """Frames/s of a whole ``fit`` (seed-frames/s of a pack: every seed's frames), seconds per
-    cycle in each stage, and mean seconds per cycle."""
+    """Frames/s of a whole ``fit`` (seed-frames/s of a pack: every seed's frames), its set-up
+    (the trainer's envs and networks) included, seconds per cycle in each stage, and mean
+    seconds per cycle."""
     with tempfile.TemporaryDirectory() as run_dir, StageTimer() as timer:
+        start = time.perf_counter()
         trainer = VarianceTrainer(cfg, run_dir)
         time_trainer_stages(trainer, timer)
-        start = time.perf_counter()
         trainer.fit()
         elapsed = time.perf_counter() - start
         rows = trainer.runs[0].metrics.rows
@@ -90,10 +91,11 @@ def ours(cfg) -> tuple[float, dict, float]:
 
 def ours_in_processes(cfg) -> tuple[float, float]:
     """Seed-frames/s of a whole ``fit`` of a pack split over processes (``cfg.processes``),
-    and its seconds per cycle: the slowest part's (the parts run at once)."""
+    set-up included as in :func:`ours` (the parts build their envs in their processes), and
+    its seconds per cycle: the slowest part's (the parts run at once)."""
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = VarianceTrainer(cfg, run_dir)
         start = time.perf_counter()
+        trainer = VarianceTrainer(cfg, run_dir)
         trainer.fit()
         elapsed = time.perf_counter() - start
         rows = {seed: read_metrics(path / "metrics.csv") for seed, path in trainer.run_dirs.items()}

@@ -515,3 +515,29 @@ def test_touching_counts_contacts_at_every_substep_and_leaves_the_physics_alone(
     np.testing.assert_array_equal(qpos, qpos_ref)
     assert ours.any(1).sum() > sampled.any(1).sum()  # touches inside a step were missed
     assert (ours | ~sampled).all()  # and every sampled touch is still seen
+
+
+@pytest.mark.parametrize("copy", [False, True])
+def test_lazily_indexed_physics_is_dm_controls(copy):
+    # PandaPhysics rebuilds dm_control's physics without its named indexers (built on first
+    # use): the same state, the same attributes, the same named views and bindings as
+    # dm_control's own mjcf.Physics, before and after a step.
+    from torchrl_varcur.envs.panda_model import build_scene
+    from torchrl_varcur.envs.tasks import PandaPhysics
+
+    scene = build_scene(with_cube=True)
+    ours, theirs = PandaPhysics.from_mjcf_model(scene), mjcf.Physics.from_mjcf_model(scene)
+    if copy:
+        ours, theirs = ours.copy(share_model=True), theirs.copy(share_model=True)
+    assert ours._named is None  # not built yet
+    cube = scene.find("body", "cube")
+    assert (ours.bind(cube).xpos == theirs.bind(cube).xpos).all()
+    assert set(vars(ours)) == set(vars(theirs))
+    for physics in (ours, theirs):
+        physics.named.data.qpos[:7] = [0.1, -0.2, 0.3, -1.9, 0.1, 1.8, 0.6]
+        physics.step()
+    assert ours.named.data.qpos.axes.row.names == theirs.named.data.qpos.axes.row.names
+    np.testing.assert_array_equal(ours.data.qpos, theirs.data.qpos)
+    np.testing.assert_array_equal(ours.named.data.xpos["cube"], theirs.named.data.xpos["cube"])
+    np.testing.assert_array_equal(ours.bind(cube).xpos, theirs.bind(cube).xpos)
+    assert ours.named.model.body_mass["cube"] == theirs.named.model.body_mass["cube"]

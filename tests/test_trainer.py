@@ -77,6 +77,21 @@ def kill_when_written(cmd, path, cwd) -> None:
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
 
 
+def test_the_learning_curve_leaves_the_callers_matplotlib_as_it_was(tmp_path, monkeypatch):
+    # A library call draws its own Figure: the caller's backend (a notebook's, say) stays,
+    # and the PNG is 7 x 4 inches at 90 dpi.
+    import matplotlib
+    from PIL import Image
+
+    from torchrl_varcur.records.metrics import plot_learning_curve
+
+    monkeypatch.setitem(matplotlib.rcParams, "backend", "pdf")
+    rows = [{"frames": 256 * i, "cycle_reward": -i, "eval_success": 0.5} for i in range(3)]
+    plot_learning_curve(rows, tmp_path / "curve.png", "a title")
+    assert matplotlib.get_backend() == "pdf"
+    assert Image.open(tmp_path / "curve.png").size == (630, 360)
+
+
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_two_cycles_of_every_variant_write_the_run_files(variant, tmp_path):
     summary = VarianceTrainer(make_cfg(f"variant={variant}"), tmp_path).fit()

@@ -12,9 +12,13 @@ run the same task code.
 from __future__ import annotations
 
 import collections
+import logging
 
 import numpy as np
 from dm_control import mjcf
+from dm_control.mjcf import physics as mjcf_physics
+from dm_control.mujoco import engine, index, wrapper
+from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 from scipy.spatial.transform import Rotation
@@ -41,6 +45,8 @@ from torchrl_varcur.envs.panda_model import (
     REACH_SENSORS,
     Layout,
 )
+
+log = logging.getLogger(__name__)
 
 # The tasks' numbers (panda-gym's), in one place.
 EPISODE_STEPS = 50  # episodes end by truncation after 50 control steps
@@ -91,6 +97,40 @@ class PandaPhysics(mjcf.Physics):
 
     A step is dm_control's, except that Push's contact sensor holds the largest number of
     hand-cube contacts over the step's substeps (:func:`step_holding_contacts`)."""
+
+    def _reload_from_data(self, data) -> None:
+        # dm_control's ``engine.Physics._reload_from_data`` and ``mjcf.Physics``'s, less the
+        # named indexers (``physics.named``), which are built on first use instead
+        # (:attr:`named`): nothing in a step or a reset reads them, and building them was
+        # about 10 ms of a copy's 12 ms here (160 copies of the decoy task: 1.98 s -> 0.39 s;
+        # a 5-seed ``fast`` pack and its evaluation env hold 240).
+        if not isinstance(data, wrapper.MjData):
+            raise TypeError(f"Expected wrapper.MjData. Got: {type(data)}.")
+        self._data = data
+        self._warnings = self.data.warning.number
+        self._warnings_before = np.empty_like(self._warnings)
+        self._new_warnings = np.empty(dtype=bool, shape=(len(self._warnings),))
+        with self._contexts_lock:
+            if self._contexts:
+                self._free_rendering_contexts()
+        try:
+            self.after_reset()
+        except control.PhysicsError as err:
+            log.warning(err)
+        self._named = None
+        self._bindings = {(): mjcf_physics._EMPTY_BINDING}
+        self._dirty = False
+
+    @property
+    def named(self) -> engine.NamedIndexStructs:
+        """dm_control's named indexing of the model and data, built on first use."""
+        if self._named is None:
+            axes = index.make_axis_indexers(self.model)
+            self._named = engine.NamedIndexStructs(
+                model=index.struct_indexer(self.model, "mjmodel", axes),
+                data=index.struct_indexer(self.data, "mjdata", axes),
+            )
+        return self._named
 
     def _step_with_up_to_date_position_velocity(self, nstep: int = 1) -> None:
         import mujoco

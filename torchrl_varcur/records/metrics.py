@@ -95,13 +95,13 @@ def _parse(v: str):
 
 def plot_learning_curve(rows: list[dict], path, title: str) -> None:
     """PNG of cycle reward and evaluation success against frames (written atomically)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # A Figure of its own, drawn by Agg: no pyplot (whose figure manager and backend are the
+    # caller's, left as they were), nothing to close.
+    from matplotlib.figure import Figure
 
     frames = [r["frames"] for r in rows]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     ax.plot(frames, [r["cycle_reward"] for r in rows], label="cycle reward")
     ax.set_xlabel("frames")
     ax.set_ylabel("mean episode return (raw)")
@@ -124,7 +124,6 @@ def plot_learning_curve(rows: list[dict], path, title: str) -> None:
     fig.subplots_adjust(left=0.12, right=0.87, bottom=0.13, top=0.91)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 

@@ -45,8 +45,10 @@ from multiprocessing.connection import wait
 
 log = logging.getLogger(__name__)
 
-#: Modules the forkserver imports once, before forking the parts.
-PRELOAD = ["torchrl_varcur.trainers.trainer"]
+#: Modules the forkserver imports once, before forking the parts: the trainer, and the
+#: matplotlib that draws each seed's learning curve at its end (0.8 s to import here, paid
+#: once per server rather than once per part).
+PRELOAD = ["torchrl_varcur.trainers.trainer", "matplotlib.backends.backend_agg"]
 
 
 def pack_parts(seeds: Sequence[int], processes: int) -> list[list[int]]:

@@ -6,8 +6,9 @@ is: the dm_control env through ``DMControlWrapper``, one per worker in a ``Seria
 minibatches and ``ClipPPOLoss``, with the same networks and PPO hyperparameters as ours.
 
 Usage: ``python examples/benchmark_train.py [--ppo angorapy] [--cycles 3] [--parallel]``.
-Prints frames/s of both (whole runs: ours with its set-up, the stock pipeline's clock started
-once its envs are built), their ratio, and where our cycles' time goes (env: physics, Panda env, TorchRL transforms; policy inference; estimators; update).
+Prints frames/s of both (whole runs: ours with its set-up; the stock pipeline's clock starts
+once its envs, networks and collector are built), their ratio, and where our cycles' time
+goes (env: physics, Panda env, TorchRL transforms; policy inference; estimators; update).
 
 ``--variants original,ev,tdv,rnd [--repeats 3]`` instead prices each signal: our trainer
 on each variant in turn (interleaved, ``--repeats`` rounds), the median seconds per cycle

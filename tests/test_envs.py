@@ -1,5 +1,7 @@
 """The Panda suite: specs, parity between the dm_control and batched envs, task semantics."""
 
+import pickle
+
 import numpy as np
 import pytest
 import torch
@@ -541,3 +543,6 @@ def test_lazily_indexed_physics_is_dm_controls(copy):
     np.testing.assert_array_equal(ours.named.data.xpos["cube"], theirs.named.data.xpos["cube"])
     np.testing.assert_array_equal(ours.bind(cube).xpos, theirs.bind(cube).xpos)
     assert ours.named.model.body_mass["cube"] == theirs.named.model.body_mass["cube"]
+    again = pickle.loads(pickle.dumps(ours))  # rebuilt through _reload_from_data
+    assert again._named is None
+    np.testing.assert_array_equal(again.named.data.qpos, theirs.named.data.qpos)

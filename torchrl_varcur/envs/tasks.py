@@ -103,7 +103,7 @@ class PandaPhysics(mjcf.Physics):
         # named indexers (``physics.named``), which are built on first use instead
         # (:attr:`named`): nothing in a step or a reset reads them, and building them was
         # about 10 ms of a copy's 12 ms here (160 copies of the decoy task: 1.98 s -> 0.39 s;
-        # a 5-seed ``fast`` pack and its evaluation env hold 240).
+        # a 5-seed ``fast`` pack, its evaluation env and a template hold 241).
         if not isinstance(data, wrapper.MjData):
             raise TypeError(f"Expected wrapper.MjData. Got: {type(data)}.")
         self._data = data

@@ -119,7 +119,8 @@ def pack_costs(
     part_threads: int = 1,
 ) -> None:
     """Seed-frames/s of ``seeds=K`` for each K against the single run (K = 1) and the stock
-    pipeline, in this one process (``repeats`` interleaved rounds, medians); the process's
+    pipeline, in this one process (``repeats`` interleaved rounds after an untimed warm-up
+    fit, medians); the process's
     peak memory after each K of the first round (K ascending: an upper bound for that K);
     where the largest pack's cycle goes. With ``processes`` P > 1, each K >= 2P also split
     over P processes (``env.num_threads=part_threads`` each), in the same rounds."""
@@ -130,6 +131,13 @@ def pack_costs(
         print(
             f"  the parts' forkserver started in {time.perf_counter() - start:.1f} s (once per job)"
         )
+    # An untimed one-cycle single run first: the process's first fit pays imports and first
+    # calls (matplotlib, torch's kernels), which would otherwise fall on round 0's single run.
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        warm = compose("config", overrides=[*overrides, "seeds=1", "cycles=1", "eval_every=1"])
+    start = time.perf_counter()
+    ours(warm)
+    print(f"  an untimed one-cycle single run first (warm-up): {time.perf_counter() - start:.1f} s")
     fps, cycle, peak, stages = {k: [] for k in seeds}, {k: [] for k in seeds}, {}, {}
     split_fps, split_cycle = {k: [] for k in split}, {k: [] for k in split}
     for round_ in range(repeats):

@@ -67,6 +67,12 @@ CONF = pathlib.Path(__file__).resolve().parents[1] / "conf"
 warnings.filterwarnings("ignore", message=".*VecNorm", category=FutureWarning)
 
 
+def app_config(overrides: list[str]):
+    """The training app's config (``conf/``) with these overrides, as ``train.py`` composes it."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
 def ours(cfg) -> tuple[float, dict, float]:
     """Frames/s of a whole ``fit`` (seed-frames/s of a pack: every seed's frames), its set-up
     (the trainer's envs and networks) included, seconds per cycle in each stage, and mean
@@ -133,8 +139,7 @@ def pack_costs(
         )
     # An untimed one-cycle single run first: the process's first fit pays imports and first
     # calls (matplotlib, torch's kernels), which would otherwise fall on round 0's single run.
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        warm = compose("config", overrides=[*overrides, "seeds=1", "cycles=1", "eval_every=1"])
+    warm = app_config([*overrides, "seeds=1", "cycles=1", "eval_every=1"])
     start = time.perf_counter()
     ours(warm)
     print(f"  an untimed one-cycle single run first (warm-up): {time.perf_counter() - start:.1f} s")
@@ -143,8 +148,7 @@ def pack_costs(
     for round_ in range(repeats):
         for k in seeds:
             extra = [f"env.num_threads={threads}"] if k > 1 else []
-            with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-                cfg = compose("config", overrides=[*overrides, f"seeds={k}", *extra])
+            cfg = app_config([*overrides, f"seeds={k}", *extra])
             k_fps, stages[k], per_cycle = ours(cfg)
             fps[k].append(k_fps)
             cycle[k].append(per_cycle)
@@ -152,8 +156,7 @@ def pack_costs(
             print(f"  round {round_}: seeds={k:<3d} {k_fps:8.0f} seed-frames/s", flush=True)
             if k in split:
                 more = [f"seeds={k}", f"processes={processes}", f"env.num_threads={part_threads}"]
-                with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-                    split_cfg = compose("config", overrides=[*overrides, *more])
+                split_cfg = app_config([*overrides, *more])
                 k_fps, per_cycle = ours_in_processes(split_cfg)
                 split_fps[k].append(k_fps)
                 split_cycle[k].append(per_cycle)
@@ -228,8 +231,7 @@ def variant_costs(overrides: list[str], variants: list[str], repeats: int) -> No
     times = {v: [] for v in variants}
     for _ in range(repeats):
         for variant in variants:
-            with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-                cfg = compose("config", overrides=[*overrides, f"variant={variant}"])
+            cfg = app_config([*overrides, f"variant={variant}"])
             times[variant].append(ours(cfg)[2])
     base = statistics.median(times[variants[0]])
     print(f"{' '.join(overrides)}: seconds per cycle, median of {repeats} interleaved rounds")
@@ -371,8 +373,7 @@ def main() -> None:
     if args.variants:
         variant_costs(overrides, args.variants.split(","), args.repeats)
         return
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose("config", overrides=overrides)
+    cfg = app_config(overrides)
     ours_fps, stages, ours_cycle = ours(cfg)
     stock_fps, stock_collect, stock_update = stock(cfg, args.parallel)
     frames = cfg.ppo.frames_per_cycle

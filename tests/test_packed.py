@@ -40,7 +40,9 @@ from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.envs.batched import PandaBatchEnv
 from torchrl_varcur.envs.transforms import RunningMoments
 from torchrl_varcur.modules.stacked import (
+    ROW_UNIT,
     ParameterStack,
+    StackedParameters,
     seed_batched_copy,
     stack_parameters,
     vmap_over_seeds,
@@ -114,6 +116,118 @@ def test_grouped_moments_are_one_set_of_moments_per_group(shape):
 
 
 # ---- stacked modules ----------------------------------------------------------------------
+#: Parameter shapes for the stacked leaves: whole rows of ROW_UNIT floats and odd sizes
+#: (a Beta head's 6 biases, a critic's 1, a 0-d scalar), which fill part of a padded row.
+LEAF_SHAPES = [(64, 13), (64,), (6, 64), (6,), (1,), (), (7, 5)]
+
+
+class _Params(torch.nn.Module):
+    def __init__(self, seed, shapes=LEAF_SHAPES):
+        super().__init__()
+        g = torch.Generator().manual_seed(seed)
+        for i, shape in enumerate(shapes):
+            self.register_parameter(f"p{i}", torch.nn.Parameter(torch.randn(shape, generator=g)))
+
+
+def _grads(step, seed, shapes=LEAF_SHAPES):
+    # Seed `seed`'s gradients at `step`, spanning magnitudes 1e-4 .. 10.
+    g = torch.Generator().manual_seed(1000 * seed + step)
+    return [torch.randn(s, generator=g) * 10.0 ** (step % 6 - 4) for s in shapes]
+
+
+def _stacked_pack(seeds, shapes=LEAF_SHAPES):
+    modules = [_Params(s, shapes) for s in seeds]
+    names = [n for n, _ in modules[0].named_parameters()]
+    return modules, StackedParameters(modules, names)
+
+
+def test_stacked_parameters_are_each_modules_own_tensors_as_rows():
+    originals = [{n: p.detach().clone() for n, p in _Params(s).named_parameters()} for s in (4, 5)]
+    modules, stacked = _stacked_pack((4, 5))
+    # The values kept; each parameter a view of its row (a write to the leaf shows in it).
+    for module, original in zip(modules, originals, strict=True):
+        for name, p in module.named_parameters():
+            assert torch.equal(p, original[name]) and isinstance(p, torch.nn.Parameter), name
+    for i, leaf in enumerate(stacked.leaves):
+        assert leaf.is_leaf and leaf.requires_grad and leaf.shape[1] % ROW_UNIT == 0
+        assert torch.equal(
+            stacked.view(i, leaf),
+            stack_parameters(modules, stacked.names)[tuple(stacked.names[i].split("."))],
+        )
+        with torch.no_grad():
+            leaf[1] += 1.0
+        p = dict(modules[1].named_parameters())[stacked.names[i]]
+        assert torch.equal(p, originals[1][stacked.names[i]] + 1.0)
+        assert torch.equal(
+            dict(modules[0].named_parameters())[stacked.names[i]], originals[0][stacked.names[i]]
+        )
+    # A gradient of the views reaches the leaves, row k the gradient of module k's own terms.
+    params = stacked()
+    weights = torch.tensor([2.0, -3.0])
+    total = sum((params.get(n).reshape(2, -1) ** 2).sum(1) @ weights for n in stacked.names)
+    total.backward()
+    for i, (name, leaf) in enumerate(zip(stacked.names, stacked.leaves, strict=True)):
+        for k in range(2):
+            p = dict(modules[k].named_parameters())[name]
+            assert torch.equal(stacked.row(i, leaf.grad, k), 2 * weights[k] * p.detach()), name
+        assert not leaf.grad[:, stacked.shapes[i].numel() :].any()  # the padding: none
+
+
+def test_adam_on_the_leaves_is_each_seeds_own_adam_wherever_the_seed_sits():
+    # Against each module's own fused Adam (the single run's), and bitwise against the same
+    # seed in another place of another pack (one process against a part of a split pack).
+    # Fused Adam's scalar tail rounds differently from its vector lanes in a few elements per
+    # thousand steps; many 7-float tensors give it a chance to show: with unpadded rows
+    # (ROW_UNIT = 1) five of them differ here, as the split-pack test fails.
+    shapes = [*LEAF_SHAPES, *[(7,)] * 40]
+    five, stacked5 = _stacked_pack((0, 1, 2, 3, 4), shapes)
+    two, stacked2 = _stacked_pack((3, 4), shapes)
+    alone = [_Params(s, shapes) for s in (3, 4)]
+    optims = [
+        torch.optim.Adam(s.leaves, lr=1e-3, eps=1e-5, fused=True) for s in (stacked5, stacked2)
+    ]
+    own = [torch.optim.Adam(m.parameters(), lr=1e-3, eps=1e-5, fused=True) for m in alone]
+    for step in range(150):
+        grads = {s: _grads(step, s, shapes) for s in range(5)}
+        for stacked, seeds in ((stacked5, (0, 1, 2, 3, 4)), (stacked2, (3, 4))):
+            for i, leaf in enumerate(stacked.leaves):
+                leaf.grad = torch.zeros_like(leaf)
+                for k, s in enumerate(seeds):
+                    stacked.row(i, leaf.grad, k).copy_(grads[s][i])
+        for module, s in zip(alone, (3, 4), strict=True):
+            for p, g in zip(module.parameters(), grads[s], strict=True):
+                p.grad = g
+        for optim in (*optims, *own):
+            optim.step()
+    for j, s in enumerate((3, 4)):
+        ours = dict(five[s].named_parameters())
+        for name, p in two[j].named_parameters():
+            assert torch.equal(ours[name], p), (s, name)  # its place in the pack: no matter
+        for name, p in alone[j].named_parameters():
+            torch.testing.assert_close(ours[name], p, rtol=1e-6, atol=1e-7)
+
+
+def test_per_seed_clipping_is_clip_grad_norm_of_each_seeds_groups():
+    modules, stacked = _stacked_pack((0, 1, 2))
+    alone = [_Params(s) for s in (0, 1, 2)]
+    groups = [[0, 1, 2], [3, 4], [5, 6]]
+    scale = [1e-3, 1.0, 30.0]  # under, near and over the bound
+    for i, leaf in enumerate(stacked.leaves):
+        leaf.grad = torch.zeros_like(leaf)
+        for k in range(3):
+            stacked.row(i, leaf.grad, k).copy_(_grads(0, k)[i] * scale[k])
+    for k, module in enumerate(alone):
+        for p, g in zip(module.parameters(), _grads(0, k), strict=True):
+            p.grad = g * scale[k]
+    stacked.clip_grad_norm_(groups, 0.5)
+    for k, module in enumerate(alone):
+        params = list(module.parameters())
+        for group in groups:
+            torch.nn.utils.clip_grad_norm_([params[i] for i in group], 0.5)
+        for i, p in enumerate(params):
+            torch.testing.assert_close(stacked.row(i, stacked.leaves[i].grad, k), p.grad)
+
+
 #: Losses for the batched update against each seed's own: the variance network and a
 #: signed division (evad), the entropy bonus (original_entropy), the angorapy preset, the
 #: objective placement with the batch-mean division and the c3-scaled network loss
@@ -525,6 +639,36 @@ def test_kill_and_resume_of_a_pack_equals_uninterrupted(tmp_path):
     assert alone.cfg.seed == 3 and alone.cycle == 6
 
 
+def test_a_pack_checkpoint_with_one_adam_state_per_seed_tensor_resumes(tmp_path):
+    # Packs wrote their optimizer before the stacked leaves as one Adam over every seed's own
+    # tensors (seed k's tensor i at k * n + i, each its single run's state): such a checkpoint
+    # restores to the same optimizer state as the leaves' own.
+    pack = VarianceTrainer(make_cfg("variant=evad", "seed=1", "seeds=3", "cycles=2"), tmp_path)
+    pack.fit()
+    engine = pack.engine
+    state = load_checkpoint(engine.pack_path)
+    n = len(engine.names)
+    old = {
+        "state": {
+            k * n + i: row
+            for k in range(3)
+            for i, row in engine.member_state(k)["optimizer"]["state"].items()
+        },
+        "param_groups": [{**state["optimizer"]["param_groups"][0], "params": list(range(3 * n))}],
+    }
+    engine.restore({**state, "optimizer": old})
+    restored = engine.optim.state_dict()
+    assert restored["param_groups"] == state["optimizer"]["param_groups"]
+    assert restored["state"].keys() == state["optimizer"]["state"].keys()
+    for i, saved in state["optimizer"]["state"].items():
+        assert saved.keys() == restored["state"][i].keys()
+        for key, value in saved.items():
+            assert torch.equal(restored["state"][i][key], value), (i, key)
+    wrong = {**old, "param_groups": [{**old["param_groups"][0], "params": list(range(2 * n))}]}
+    with pytest.raises(ValueError, match="neither"):
+        engine.restore({**state, "optimizer": wrong})
+
+
 def test_a_pack_killed_after_its_last_checkpoint_finishes_its_seeds_on_resume(tmp_path):
     cfg = ["variant=tv", "seed=0", "seeds=2"]
     VarianceTrainer(make_cfg(*cfg), tmp_path).fit()
@@ -604,8 +748,11 @@ def test_a_seed_going_nan_stops_alone(tmp_path):
         assert (run / "summary.json").is_file() and not (run / "error.txt").exists()
         assert len(read_metrics(run / "metrics.csv")) == 4
     stopped = pack.members[1]
-    for p in stopped.loss.parameters():
-        assert torch.isfinite(p).all()  # back to its last finite values, and no step since
+    # Back to its last finite values (those of its last good checkpoint), and no step since:
+    # its Adam moments went to zero with it, so its two cycles of zero gradients move nothing.
+    saved = load_checkpoint(failed / "checkpoints" / "last.pt")["loss"]
+    for name, p in stopped.loss.named_parameters():
+        assert torch.equal(p, saved[name]), name
     assert pack.policy.frozen.tolist() == [False, True, False]
 
 

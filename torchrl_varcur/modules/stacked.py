@@ -2,13 +2,17 @@
 
 TorchRL's ensemble recipe (stacked parameters in a ``TensorDict``, swapped into one module
 with ``to_module`` under ``torch.vmap``, as its ensemble losses and tensordict's
-``EnsembleModule`` do), kept to what a pack of seeds needs (spec section 12). Each seed keeps its own modules and their own ``nn.Parameter`` tensors, so its
-optimizer state, gradient clipping and checkpoint are its single run's; only the calls are
-batched:
+``EnsembleModule`` do), kept to what a pack of seeds needs (spec section 12). Each seed
+keeps its own modules, so that its checkpoint, gradient clipping and optimizer state are its
+single run's; only the calls are batched:
 
 * :func:`stack_parameters` stacks K modules' parameters into one ``[K, ...]`` TensorDict,
   differentiably (a gradient of the stack reaches each module's own tensors);
-  :class:`ParameterStack` does it for every minibatch of an update;
+  :class:`ParameterStack` does it for repeated calls;
+* :class:`StackedParameters` holds K modules' parameters as the rows of one leaf tensor per
+  parameter, each module's ``nn.Parameter`` a view of its row: a pack's update runs on the
+  leaves, with one optimizer over them (12 tensors for Adam, not K x 12) and no stack per
+  minibatch;
 * :func:`vmap_over_seeds` runs a function of one seed's parameters and data on all K rows at
   once (TorchRL's loss). Nothing mixes rows, so row ``k``'s outputs and gradients are those
   of module ``k`` alone (tested against the modules run one by one);
@@ -64,6 +68,90 @@ class ParameterStack:
     def __call__(self) -> TensorDict:
         stacked = {name: torch.stack(rows) for name, rows in self._rows.items()}
         return TensorDict(stacked, batch_size=[self._num]).unflatten_keys(".")
+
+
+#: Floats in a unit of a stacked leaf's row (64 bytes: a cache line, two AVX2 vectors, one
+#: AVX-512 vector). Every seed's row is padded to whole units, so that torch's fused Adam,
+#: which steps whole vectors and then a scalar tail, and splits its work at cache lines,
+#: treats every element of a row alike wherever the row sits in the pack: a seed's numbers
+#: do not depend on its place (one process, or a part of a split pack).
+ROW_UNIT = 16
+
+
+class StackedParameters:
+    """K modules' parameters held as the rows of one leaf tensor per parameter: a pack's
+    update then runs on K stacked tensors per name (no stack per minibatch) and one
+    optimizer over the leaves (one fused Adam step per name, not per seed and name).
+
+    Each module's ``nn.Parameter`` becomes a view of its row (``p.data``): what a seed's
+    modules compute, save, load or copy into its parameters is its row of the leaves, and an
+    optimizer step on the leaves is visible in every seed's modules. Rows do not mix: row
+    ``k`` of a gradient is module ``k``'s, so an optimizer whose step is elementwise (Adam)
+    gives each seed its own step, with one step count for all of them.
+
+    Args:
+        modules: K modules with the same parameters, in order.
+        names: the parameters to hold (e.g. all of ``modules[0].named_parameters()``).
+
+    Attributes:
+        leaves: one ``[K, width]`` leaf per name, in ``names`` order (``width``: the
+            parameter's number of elements, padded to whole :data:`ROW_UNIT`; the padding
+            stays zero: it receives zero gradients).
+    """
+
+    def __init__(self, modules: Sequence[nn.Module], names: Sequence[str]):
+        tensors = [dict(m.named_parameters()) for m in modules]
+        for t in tensors[1:]:
+            if list(t) != list(tensors[0]):
+                raise ValueError("the modules to stack must have the same parameters, in order")
+        self.names = list(names)
+        self._num = len(modules)
+        self.shapes = [tensors[0][name].shape for name in self.names]
+        self.leaves = []
+        with torch.no_grad():
+            for name, shape in zip(self.names, self.shapes, strict=True):
+                numel = shape.numel()
+                width = -(-numel // ROW_UNIT) * ROW_UNIT
+                leaf = tensors[0][name].new_zeros(self._num, width)
+                for k, t in enumerate(tensors):
+                    leaf[k, :numel] = t[name].reshape(-1)
+                    t[name].data = leaf[k, :numel].view(shape)
+                self.leaves.append(leaf.requires_grad_())
+        # The views, taken once: they stay views of the leaves (an optimizer steps the leaves
+        # in place), and autograd takes a view's gradient to its leaf at every backward.
+        pairs = enumerate(zip(self.names, self.leaves, strict=True))
+        views = {name: self.view(i, leaf) for i, (name, leaf) in pairs}
+        self._views = TensorDict(views, batch_size=[self._num]).unflatten_keys(".")
+
+    def view(self, i: int, tensor: torch.Tensor) -> torch.Tensor:
+        """``tensor [K, width]`` (leaf ``i``, its gradient or optimizer state) as ``[K, *shape]``."""
+        shape = self.shapes[i]
+        return tensor[:, : shape.numel()].view(self._num, *shape)
+
+    def row(self, i: int, tensor: torch.Tensor, k: int) -> torch.Tensor:
+        """Seed ``k``'s part of ``tensor [K, width]`` (leaf ``i``'s layout), in its shape."""
+        shape = self.shapes[i]
+        return tensor[k, : shape.numel()].view(shape)
+
+    def __call__(self) -> TensorDict:
+        """The leaves as ``[K, *shape]`` views (differentiable: a gradient reaches the
+        leaves), keyed as the modules' (as :func:`stack_parameters` gives them); the same
+        views at every call (read them, do not set into them)."""
+        return self._views
+
+    @torch.no_grad()
+    def clip_grad_norm_(self, groups: Sequence[Sequence[int]], max_norm: float) -> None:
+        """``torch.nn.utils.clip_grad_norm_(group, max_norm)`` of each seed's own gradient,
+        for each group of leaves (indices): per row, ``g *= min(1, max_norm / (||g|| +
+        1e-6))`` with ``||g||`` the 2-norm over the group's tensors."""
+        for group in groups:
+            grads = [self.leaves[i].grad for i in group if self.leaves[i].grad is not None]
+            if not grads:
+                continue
+            norms = torch.stack([torch.linalg.vector_norm(g, dim=1) for g in grads], dim=1)
+            coef = (max_norm / (torch.linalg.vector_norm(norms, dim=1) + 1e-6)).clamp(max=1.0)
+            for g in grads:
+                g.mul_(coef[:, None])
 
 
 def vmap_over_seeds(
@@ -248,6 +336,7 @@ __all__ = [
     "ParameterStack",
     "RowLinear",
     "SeedStream",
+    "StackedParameters",
     "bind_stacked",
     "row_linears",
     "seed_batched_copy",

@@ -9,8 +9,10 @@ each seed's record are the trainer's (:class:`~torchrl_varcur.trainers.trainer.V
 * :class:`SingleSeed`: one run as it always ran: its env of ``N`` copies, its actor as the
   policy, torch's global stream for actions and shuffles, one fused Adam.
 * :class:`SeedPack` (spec section 12): one ``[K, N]`` env seeded row by row as each single
-  run, each seed's modules built as its single run builds them and kept as its own tensors,
-  the policy and the update as batched matrix products on the stacked weights (the update's
+  run, each seed's modules built as its single run builds them, their parameters then held
+  as rows of stacked leaves (:class:`~torchrl_varcur.modules.stacked.StackedParameters`: one
+  fused Adam over the leaves, each seed's row its own state), the policy and the update as
+  batched matrix products on the stacked weights (the update's
   reductions per seed: :class:`~torchrl_varcur.objectives.packed.PackedVarianceLoss`, tested
   against TorchRL's loss; or that loss under ``torch.vmap`` where the batched one does not
   cover the loss), a random stream per seed (:class:`~torchrl_varcur.modules.stacked.SeedStream`).
@@ -30,8 +32,8 @@ from torchrl_varcur.envs.transforms import RunningObservationNorm
 from torchrl_varcur.errors import NonFiniteError
 from torchrl_varcur.modules.stacked import (
     PackPolicy,
-    ParameterStack,
     SeedStream,
+    StackedParameters,
     vmap_over_seeds,
 )
 from torchrl_varcur.objectives.packed import PackedVarianceLoss, packed_loss_unsupported
@@ -282,18 +284,18 @@ class SeedPack:
         losses = [r.loss for r in self.runs]
         _check_shared_buffers(losses)
         self.names = [name for name, _ in losses[0].named_parameters()]
-        self._stack = ParameterStack(losses, self.names)  # stacked anew for each minibatch
+        # The seeds' parameters as the rows of one leaf per name (each seed's tensors become
+        # views of its rows): the update and its optimizer run on the leaves.
+        self._stack = StackedParameters(losses, self.names)
+        ids = {id(p): i for i, p in enumerate(losses[0].parameters())}
+        self._clip_groups = [[ids[id(p)] for p in group] for group in self.runs[0].clip_groups]
         # The policy of every seed at once on the [K, N] env, each sampling from its stream.
         self.policy = PackPolicy([r.actor for r in self.runs], [r.stream for r in self.runs])
         self.frames_per_cycle = len(self.seeds) * ppo.frames_per_cycle
-        # One Adam over every seed's own tensors: the fused step treats each tensor alone, so
-        # each seed's is its single run's step (state and arithmetic).
-        self.optim = torch.optim.Adam(
-            [p for loss in losses for p in loss.parameters()],
-            lr=ppo.lr,
-            eps=ppo.adam_eps,
-            fused=True,
-        )
+        # One Adam over the leaves: its step is elementwise, so row k is seed k's single-run
+        # step (state and arithmetic, to float rounding: a fused step's vector lanes against
+        # the single run's scalar tail), and every seed steps on its own gradient.
+        self.optim = torch.optim.Adam(self._stack.leaves, lr=ppo.lr, eps=ppo.adam_eps, fused=True)
         # The loss of every seed at once, ``step(stacked parameters, [K, B] minibatch)``.
         self._losses = losses
         reason = packed_loss_unsupported(losses[0]) if self.batched_update else "switched off"
@@ -385,13 +387,13 @@ class SeedPack:
                     self._stop_nonfinite_losses(terms, loss_keys, finite)
                 self.optim.zero_grad(set_to_none=True)
                 total.sum().backward()  # rows do not mix: each seed's gradient is its own
-                for run in self.runs:
-                    if run.stopped is not None:  # Adam leaves a tensor without grad alone
-                        for p in run.loss.parameters():
-                            p.grad = None
-                    elif ppo.max_grad_norm is not None:  # as its single run clips
-                        for group in run.clip_groups:
-                            torch.nn.utils.clip_grad_norm_(group, ppo.max_grad_norm)
+                stopped = [r.index for r in self.runs if r.stopped is not None]
+                if stopped:  # zero gradients on zero moments (stop): Adam's step is zero
+                    for leaf in self._stack.leaves:
+                        if leaf.grad is not None:
+                            leaf.grad[stopped] = 0.0
+                if ppo.max_grad_norm is not None:  # per seed and network, as its single run
+                    self._stack.clip_grad_norm_(self._clip_groups, ppo.max_grad_norm)
                 self.optim.step()
                 history.append(terms.detach())
         for run in self.live:
@@ -432,6 +434,17 @@ class SeedPack:
         if self._cycle_start is not None:
             self._restore_cycle_start(run)
         self.policy.frozen[run.index] = True
+        self._zero_moments(run.index)
+
+    @torch.no_grad()
+    def _zero_moments(self, k: int) -> None:
+        # A stopped seed's Adam moments: zero, so that its zero gradients (optimise) make its
+        # steps exactly zero (m = 0, v = 0: the step is 0 / eps) and its parameters stay as
+        # they are, finite moments or not.
+        for leaf in self._stack.leaves:
+            for key, value in self.optim.state.get(leaf, {}).items():
+                if key != "step":
+                    value[k] = 0.0
 
     @torch.no_grad()
     def _restore_cycle_start(self, run: SeedRun) -> None:
@@ -448,11 +461,18 @@ class SeedPack:
     def member_state(self, k: int) -> dict:
         """Seed ``k``'s optimizer, env-transform and random states in a single run's format."""
         optim = self.optim.state_dict()
-        size = len(self.names)  # seed k's tensors are the optimizer's k*size .. k*size+size-1
+        # The optimizer's tensors are the leaves (one per name, in a single run's order): seed
+        # k's state is row k of each moment, and the step count they share.
         state = {
-            i: optim["state"][k * size + i] for i in range(size) if k * size + i in optim["state"]
+            i: {
+                key: value if key == "step" else self._stack.row(i, value, k)
+                for key, value in saved.items()
+            }
+            for i, saved in optim["state"].items()
         }
-        groups = [{**group, "params": list(range(size))} for group in optim["param_groups"]]
+        groups = [
+            {**group, "params": list(range(len(self.names)))} for group in optim["param_groups"]
+        ]
         transform = {}
         for key, value in self.env.transform.state_dict().items():
             single = self._single_shapes[key]
@@ -503,9 +523,43 @@ class SeedPack:
             run.stream.state = saved["stream"]
             if run.stopped is not None:
                 self.policy.frozen[run.index] = True
-        _restore_shared(self, state)
+        _restore_shared(self, {**state, "optimizer": self._stacked_optimizer(state["optimizer"])})
+        for run in self.runs:
+            if run.stopped is not None:
+                self._zero_moments(run.index)
         self.policy.refresh()
         return state["cycle"], state["wall_time"]
+
+    def _stacked_optimizer(self, saved: dict) -> dict:
+        """``saved`` (a pack checkpoint's optimizer state) for the leaves. Before the leaves,
+        a pack's Adam held each seed's tensors (seed k's tensor i at ``k * n + i``): those
+        states become rows, the step count the seeds' largest (the training seeds')."""
+        n, num_seeds = len(self.names), len(self.seeds)
+        (group,) = saved["param_groups"]
+        if len(group["params"]) == n:
+            return saved
+        if len(group["params"]) != n * num_seeds:
+            raise ValueError(
+                f"the pack checkpoint's optimizer holds {len(group['params'])} tensors: "
+                f"neither {n} (stacked) nor {n} per seed for {num_seeds} seeds"
+            )
+        state = {}
+        for i in range(n):
+            rows = [saved["state"].get(k * n + i) for k in range(num_seeds)]
+            if all(row is None for row in rows):
+                continue
+            like = next(row for row in rows if row is not None)
+            steps = [row["step"] for row in rows if row is not None]
+            entry = {"step": max(steps, key=float).clone()}
+            for key, value in like.items():
+                if key != "step":
+                    leaf = torch.zeros_like(self._stack.leaves[i], dtype=value.dtype)
+                    for k, row in enumerate(rows):
+                        if row is not None:
+                            self._stack.row(i, leaf, k).copy_(row[key])
+                    entry[key] = leaf
+            state[i] = entry
+        return {"state": state, "param_groups": [{**group, "params": list(range(n))}]}
 
 
 def _check_shared_buffers(losses) -> None:

@@ -23,7 +23,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from torch.profiler import profile
 
-from torchrl_varcur.modules.stacked import stack_parameters, vmap_over_seeds
+from torchrl_varcur.modules.stacked import vmap_over_seeds
 from torchrl_varcur.trainers import VarianceTrainer, register_configs
 
 CONF = pathlib.Path(__file__).resolve().parents[3] / "conf"
@@ -78,7 +78,7 @@ def main(variant: str, ppo: str, k: int) -> None:
             backward(batched_step(engine._stack(), batch))
 
         def vmapped():
-            backward(vmapped_step(stack_parameters(engine._losses, engine.names), batch))
+            backward(vmapped_step(engine._stack(), batch))
 
         def single():
             backward(engine._one_seed_loss(batch[0]))
@@ -88,13 +88,14 @@ def main(variant: str, ppo: str, k: int) -> None:
         def single_wide():
             backward(engine._one_seed_loss(wide))
 
+        adam_tensors = len(engine.optim.param_groups[0]["params"])
         pieces = {
             f"one seed's loss, forward + backward (no vmap, B={cfg.ppo.minibatch_size})": single,
             f"one seed's loss on {k} x {cfg.ppo.minibatch_size} samples (no vmap)": single_wide,
-            f"{k} seeds: parameter stack + batched loss, forward + backward": batched,
+            f"{k} seeds: stacked parameters + batched loss, forward + backward": batched,
             f"{k} seeds: parameter stack + vmapped loss, forward + backward": vmapped,
-            f"{k} seeds: parameter stack alone": engine._stack,
-            f"{k} seeds: Adam step (fused, {k} x {len(engine.names)} tensors)": engine.optim.step,
+            f"{k} seeds: stacked parameters alone (views of the leaves)": engine._stack,
+            f"{k} seeds: Adam step (fused, {adam_tensors} tensors)": engine.optim.step,
         }
         print(f"variant={variant} ppo={ppo} seeds={k}: ms per minibatch (median of 100)")
         for name, value in zip(pieces, interleaved(list(pieces.values())), strict=True):

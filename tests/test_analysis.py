@@ -143,17 +143,16 @@ def test_symlog_threshold_is_a_power_of_ten_four_decades_down(largest, threshold
 def test_symlog_ticks_nearest_zero_sit_a_decade_from_it():
     """The ticks at +-threshold are at least as far from 0 as threshold is from 10 x threshold,
     so their labels cannot overlap 0's (a threshold of 5e-5 put 1e-5 a fifth of a decade off)."""
-    fig, ax = figures.plt.subplots()
+    fig, ax = figures.new_figure(figsize=(6.4, 4.8))
     ax.plot([0, 1, 2], [-0.5, 0.0, 0.5])
     ax.set_yscale("symlog", linthresh=figures.symlog_threshold(0.5))
-    fig.canvas.draw()
+    fig.draw_without_rendering()
     ticks = sorted(t for t in ax.get_yticks() if -0.5 <= t <= 0.5)
     nearest = ticks.index(0.0)  # the ticks beside 0, and the next one up
     np.testing.assert_allclose(ticks[nearest - 1 : nearest + 3], [-1e-5, 0.0, 1e-5, 1e-4])
     y = ax.transData.transform([(0, v) for v in ticks[nearest - 1 : nearest + 3]])[:, 1]
     decade = y[3] - y[2]  # matplotlib gives each linear half a decade's height / (1 - 1/10)
     assert y[1] - y[0] == pytest.approx(y[2] - y[1]) == pytest.approx(decade / 0.9)
-    figures.plt.close(fig)
 
 
 def test_signal_magnitude_curves_and_figure_hand_computed(tmp_path, monkeypatch):
@@ -827,10 +826,29 @@ def test_learning_curve_band_is_the_t_interval_clipped_to_the_values_range(
     np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), mean)
     clipped = {"touch_rate": ", clipped to [0, 1]", "cube_moved": ", clipped below at 0"}
     assert ax.get_ylabel() == f"{value} (mean, 95% CI over seeds{clipped.get(value, '')})"
-    figures.plt.close(drawn[0])
 
 
 def test_every_outcome_curve_has_its_range():
     from torchrl_varcur.analysis.report import OUTCOME_CURVES
 
     assert set(figures.VALUE_RANGES) == set(OUTCOME_CURVES)
+
+
+def test_the_analysis_leaves_the_callers_matplotlib_as_it_was(tmp_path):
+    # A notebook that imports the analysis and draws its figures keeps its backend and its own
+    # pyplot figures: the modules draw on matplotlib Figure objects, outside pyplot. (Their
+    # import once switched the backend to Agg.)
+    code = f"""
+import matplotlib
+matplotlib.use("pdf")
+import matplotlib.pyplot as plt
+import pandas as pd
+plt.figure()
+from torchrl_varcur.analysis import figures, study_report
+runs = pd.DataFrame({{"env": ["e"] * 4, "variant": ["a", "a", "b", "b"],
+                     "best_reward": [1.0, 2.0, 3.0, 4.0], "best_iteration": [1, 2, 3, 4]}})
+print(matplotlib.get_backend(), plt.get_fignums(), figures.box_plots(runs, {str(tmp_path)!r}))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["pdf", "[1]", "['boxes_e.png']"]
+    assert (tmp_path / "boxes_e.png").stat().st_size > 0 and (tmp_path / "boxes_e.svg").is_file()

@@ -6,12 +6,11 @@ from __future__ import annotations
 import pathlib
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from scipy import stats as sps  # noqa: E402
+import numpy as np
+import pandas as pd
+from matplotlib.artist import setp
+from matplotlib.figure import Figure
+from scipy import stats as sps
 
 #: Line styles after the 10 colours are used up: series i is colour i % 10, style i // 10.
 LINE_STYLES = ("-", "--", ":", "-.")
@@ -21,7 +20,7 @@ def series_style(i: int) -> dict:
     """The i-th series' colour and line style: distinct for up to 40 series (13 variants
     outrun a 10-colour palette)."""
     return {
-        "color": plt.get_cmap("tab10")(i % 10),
+        "color": matplotlib.colormaps["tab10"](i % 10),
         "linestyle": LINE_STYLES[(i // 10) % len(LINE_STYLES)],
     }
 
@@ -41,13 +40,20 @@ def file_name(name: str) -> str:
     return f"{name.encode()[: MAX_NAME - 11].decode(errors='ignore')}-{digest}"
 
 
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize, **kwargs):
+    """A figure and its axes (``Figure.subplots``, which takes pyplot's ``subplots``
+    arguments), made without pyplot: importing or drawing leaves the caller's backend (a
+    notebook's) and pyplot's figures as they were."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
 def save_figure(fig, out_dir: pathlib.Path, name: str) -> str:
     """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` in ``out_dir`` (long names cut,
     :func:`file_name`); returns the PNG's name."""
     name = file_name(name)
     for ext in ("png", "svg"):
         fig.savefig(out_dir / f"{name}.{ext}", dpi=100, bbox_inches="tight")
-    plt.close(fig)
     return f"{name}.png"
 
 
@@ -79,7 +85,7 @@ def learning_curves(curves: pd.DataFrame, out_dir, value: str = "cycle_reward") 
     if value not in curves:
         return names
     for env, d in curves[curves[value].notna()].groupby("env", sort=True):
-        fig, ax = plt.subplots(figsize=(8, 4.5))
+        fig, ax = new_figure(figsize=(8, 4.5))
         for i, (variant, dv) in enumerate(d.groupby("variant", sort=True)):
             g = dv.groupby("frames")[value]
             mean, sem, n = g.mean(), g.sem(), g.count()
@@ -113,7 +119,7 @@ def box_plots(runs: pd.DataFrame, out_dir, metrics=("best_reward", "best_iterati
     names = []
     for env, d in runs.groupby("env", sort=True):
         variants = sorted(d.variant.unique())
-        fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4.5), squeeze=False)
+        fig, axes = new_figure(1, len(metrics), figsize=(5 * len(metrics), 4.5), squeeze=False)
         for ax, metric in zip(axes[0], metrics, strict=True):
             data = [d[d.variant == v][metric].dropna().to_numpy() for v in variants]
             ax.boxplot(data, tick_labels=variants)
@@ -126,7 +132,7 @@ def box_plots(runs: pd.DataFrame, out_dir, metrics=("best_reward", "best_iterati
                     alpha=0.5,
                 )
             ax.set(title=f"{env}: {metric}", ylabel=metric)
-            plt.setp(ax.get_xticklabels(), rotation=45, ha="right")
+            setp(ax.get_xticklabels(), rotation=45, ha="right")
 
         names.append(save_figure(fig, out_dir, f"boxes_{env}"))
     return names
@@ -139,7 +145,7 @@ def iqm_plot(iqm: pd.DataFrame, out_dir) -> list[str]:
     for env, e in iqm.groupby("env", sort=True):
         metrics = list(e.metric.unique())
         variants = sorted(e.variant.unique())
-        fig, axes = plt.subplots(
+        fig, axes = new_figure(
             1,
             len(metrics),
             figsize=(4 * len(metrics) + 1.5, 0.4 * len(variants) + 1.5),
@@ -166,7 +172,7 @@ def performance_profile_plot(profiles: pd.DataFrame, out_dir) -> list[str]:
     names = []
     for env, e in profiles.groupby("env", sort=True) if len(profiles) else []:
         metric = e.metric.iloc[0]
-        fig, ax = plt.subplots(figsize=(6.5, 4))
+        fig, ax = new_figure(figsize=(6.5, 4))
         for i, (variant, d) in enumerate(e.groupby("variant", sort=True)):
             d = d.sort_values("tau")
             style = series_style(i)
@@ -221,7 +227,7 @@ def signal_magnitude_plot(magnitudes: pd.DataFrame, out_dir, variants=None) -> l
         everyone = sorted(set(e.variant) | set((variants or {}).get(env, ())))
         style = {v: series_style(i) for i, v in enumerate(everyone)}
         runs = e.groupby("variant").runs.max()
-        fig, axes = plt.subplots(
+        fig, axes = new_figure(
             1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False, sharex=True
         )
         legend = {}

@@ -14,20 +14,21 @@ import math
 import pathlib
 import warnings
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from torchrl_varcur.analysis.collect import collect_runs  # noqa: E402
-from torchrl_varcur.analysis.document import fmt_table, write_report  # noqa: E402
-from torchrl_varcur.analysis.figures import learning_curves, save_figure, series_style  # noqa: E402
-from torchrl_varcur.analysis.outcomes import outcome_table, trapped  # noqa: E402
-from torchrl_varcur.analysis.robust import improvement_table, iqm_table  # noqa: E402
-from torchrl_varcur.analysis.stats import ALPHA  # noqa: E402
-from torchrl_varcur.analysis.study import (  # noqa: E402
+from torchrl_varcur.analysis.collect import collect_runs
+from torchrl_varcur.analysis.document import fmt_table, write_report
+from torchrl_varcur.analysis.figures import (
+    learning_curves,
+    new_figure,
+    save_figure,
+    series_style,
+)
+from torchrl_varcur.analysis.outcomes import outcome_table, trapped
+from torchrl_varcur.analysis.robust import improvement_table, iqm_table
+from torchrl_varcur.analysis.stats import ALPHA
+from torchrl_varcur.analysis.study import (
     REFERENCE,
     frames_to_solve,
     paired_mcnemar,
@@ -39,7 +40,7 @@ from torchrl_varcur.analysis.study import (  # noqa: E402
     strength,
     survival,
 )
-from torchrl_varcur.records.files import atomic_write_text  # noqa: E402
+from torchrl_varcur.records.files import atomic_write_text
 
 STAGES = ("screening", "confirmation", "sparse")
 
@@ -351,7 +352,7 @@ def _solved_plot(solved: pd.DataFrame, out_dir) -> str:
     conf = solved[solved.stage == "confirmation"].sort_values("fraction")
     names = list(conf.variant_name)
     labels = dict(zip(conf.variant_name, conf.label, strict=True))
-    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 1.6))
+    fig, ax = new_figure(figsize=(7.5, 0.42 * len(names) + 1.6))
     for offset, stage, marker in ((0.17, "screening", "s"), (-0.17, "confirmation", "o")):
         d = solved[solved.stage == stage].set_index("variant_name").reindex(names)
         y = np.arange(len(names)) + offset
@@ -379,7 +380,7 @@ def _survival_plot(km: pd.DataFrame, labels: dict, out_dir) -> str:
     """Each variant's Kaplan-Meier curve of the fraction of runs that reached an evaluation
     with success >= 0.5, flat to the budget;
     ``original``, the reference, in a thick black line above the others."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = new_figure(figsize=(8, 4.5))
     for i, (variant, d) in enumerate(km.groupby("variant", sort=True)):
         style = series_style(i)
         if variant == REFERENCE:
@@ -408,7 +409,7 @@ def _signal_plot(signals: pd.DataFrame, labels: dict, out_dir) -> str | None:
         return None
     d = signals.assign(label=signals.variant.map(lambda v: labels.get(v, v))).sort_values("label")
     places = [p for p in ("at_decoy", "at_goal", "elsewhere") if p in d and d[p].notna().any()]
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(d) + 1.6))
+    fig, ax = new_figure(figsize=(8, 0.45 * len(d) + 1.6))
     y = np.arange(len(d))
     width = 0.8 / max(len(places), 1)
     for i, place in enumerate(places):

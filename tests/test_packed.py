@@ -150,10 +150,8 @@ def test_stacked_parameters_are_each_modules_own_tensors_as_rows():
             assert torch.equal(p, original[name]) and isinstance(p, torch.nn.Parameter), name
     for i, leaf in enumerate(stacked.leaves):
         assert leaf.is_leaf and leaf.requires_grad and leaf.shape[1] % ROW_UNIT == 0
-        assert torch.equal(
-            stacked.view(i, leaf),
-            stack_parameters(modules, stacked.names)[tuple(stacked.names[i].split("."))],
-        )
+        name = stacked.names[i]
+        assert torch.equal(stacked.view(i, leaf), torch.stack([o[name] for o in originals]))
         with torch.no_grad():
             leaf[1] += 1.0
         p = dict(modules[1].named_parameters())[stacked.names[i]]
@@ -171,6 +169,11 @@ def test_stacked_parameters_are_each_modules_own_tensors_as_rows():
             p = dict(modules[k].named_parameters())[name]
             assert torch.equal(stacked.row(i, leaf.grad, k), 2 * weights[k] * p.detach()), name
         assert not leaf.grad[:, stacked.shapes[i].numel() :].any()  # the padding: none
+    # A parameter left out of training would be trained as a row: refused.
+    fixed = _Params(6)
+    fixed.p0.requires_grad_(False)
+    with pytest.raises(ValueError, match="require no grad"):
+        StackedParameters([fixed, _Params(7)], [n for n, _ in fixed.named_parameters()])
 
 
 def test_adam_on_the_leaves_is_each_seeds_own_adam_wherever_the_seed_sits():
@@ -208,24 +211,31 @@ def test_adam_on_the_leaves_is_each_seeds_own_adam_wherever_the_seed_sits():
 
 
 def test_per_seed_clipping_is_clip_grad_norm_of_each_seeds_groups():
-    modules, stacked = _stacked_pack((0, 1, 2))
-    alone = [_Params(s) for s in (0, 1, 2)]
+    # Against torch's clip_grad_norm_ of each module's groups, and bitwise against the same
+    # seeds at other places of another pack.
     groups = [[0, 1, 2], [3, 4], [5, 6]]
-    scale = [1e-3, 1.0, 30.0]  # under, near and over the bound
-    for i, leaf in enumerate(stacked.leaves):
-        leaf.grad = torch.zeros_like(leaf)
-        for k in range(3):
-            stacked.row(i, leaf.grad, k).copy_(_grads(0, k)[i] * scale[k])
-    for k, module in enumerate(alone):
-        for p, g in zip(module.parameters(), _grads(0, k), strict=True):
-            p.grad = g * scale[k]
-    stacked.clip_grad_norm_(groups, 0.5)
-    for k, module in enumerate(alone):
-        params = list(module.parameters())
+    scale = {0: 1e-3, 1: 1.0, 2: 30.0, 3: 7.0, 4: 1e-2}  # under, near and over the bound
+    packs = {seeds: _stacked_pack(seeds)[1] for seeds in ((0, 1, 2, 3, 4), (3, 1))}
+    for seeds, stacked in packs.items():
+        for i, leaf in enumerate(stacked.leaves):
+            leaf.grad = torch.zeros_like(leaf)
+            for k, s in enumerate(seeds):
+                stacked.row(i, leaf.grad, k).copy_(_grads(0, s)[i] * scale[s])
+        stacked.clip_grad_norm_(groups, 0.5)
+    five, two = packs.values()
+    for s in range(5):
+        params = list(_Params(s).parameters())
+        for p, g in zip(params, _grads(0, s), strict=True):
+            p.grad = g * scale[s]
         for group in groups:
             torch.nn.utils.clip_grad_norm_([params[i] for i in group], 0.5)
         for i, p in enumerate(params):
-            torch.testing.assert_close(stacked.row(i, stacked.leaves[i].grad, k), p.grad)
+            torch.testing.assert_close(five.row(i, five.leaves[i].grad, s), p.grad)
+            if s in (3, 1):
+                k = (3, 1).index(s)
+                assert torch.equal(
+                    five.row(i, five.leaves[i].grad, s), two.row(i, two.leaves[i].grad, k)
+                )
 
 
 #: Losses for the batched update against each seed's own: the variance network and a
@@ -667,6 +677,53 @@ def test_a_pack_checkpoint_with_one_adam_state_per_seed_tensor_resumes(tmp_path)
     wrong = {**old, "param_groups": [{**old["param_groups"][0], "params": list(range(2 * n))}]}
     with pytest.raises(ValueError, match="neither"):
         engine.restore({**state, "optimizer": wrong})
+
+
+def test_an_optimizer_state_per_seed_tensor_converts_to_the_leaves_state():
+    # The reference: one fused Adam over every seed's own tensors, as packs ran before the
+    # leaves (seed k's tensor i at k * n + i), seed 1 stopped after 2 of 5 steps (its
+    # tensors got no more gradients). Converted, the live seeds' rows are the leaves' own
+    # Adam's state after the same steps (to rounding: vector lanes against a scalar tail);
+    # the stopped seed's rows keep its state, and the step count is the live seeds'.
+    import types
+
+    seeds = (0, 1, 2)
+    _, stacked = _stacked_pack(seeds)
+    separate = [list(_Params(s).parameters()) for s in seeds]
+    old = torch.optim.Adam([p for ps in separate for p in ps], lr=1e-3, eps=1e-5, fused=True)
+    new = torch.optim.Adam(stacked.leaves, lr=1e-3, eps=1e-5, fused=True)
+    for step in range(5):
+        for k, s in enumerate(seeds):
+            for p, g in zip(separate[k], _grads(step, s), strict=True):
+                p.grad = None if (s == 1 and step >= 2) else g
+        for i, leaf in enumerate(stacked.leaves):
+            leaf.grad = torch.zeros_like(leaf)
+            for k, s in enumerate(seeds):
+                stacked.row(i, leaf.grad, k).copy_(_grads(step, s)[i])
+        old.step()
+        new.step()
+    pack = types.SimpleNamespace(names=stacked.names, seeds=list(seeds), _stack=stacked)
+    converted = SeedPack._stacked_optimizer(pack, old.state_dict())
+    ours = new.state_dict()
+    n = len(stacked.names)
+    assert converted["param_groups"] == ours["param_groups"]
+    for i, entry in ours["state"].items():
+        assert float(converted["state"][i]["step"]) == float(entry["step"]) == 5.0
+        for key in ("exp_avg", "exp_avg_sq"):
+            for k in (0, 2):
+                torch.testing.assert_close(
+                    stacked.row(i, converted["state"][i][key], k),
+                    stacked.row(i, entry[key], k),
+                    rtol=1e-6,
+                    atol=0,
+                )
+            assert torch.equal(
+                stacked.row(i, converted["state"][i][key], 1), old.state_dict()["state"][n + i][key]
+            )
+    # Shapes not the leaves' (another row padding, a mangled file): refused, not misread.
+    bad = {**ours, "state": {**ours["state"], 0: {**ours["state"][0], "exp_avg": torch.zeros(1)}}}
+    with pytest.raises(ValueError, match="has shape"):
+        SeedPack._stacked_optimizer(pack, bad)
 
 
 def test_a_pack_killed_after_its_last_checkpoint_finishes_its_seeds_on_resume(tmp_path):

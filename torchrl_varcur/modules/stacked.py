@@ -3,8 +3,9 @@
 TorchRL's ensemble recipe (stacked parameters in a ``TensorDict``, swapped into one module
 with ``to_module`` under ``torch.vmap``, as its ensemble losses and tensordict's
 ``EnsembleModule`` do), kept to what a pack of seeds needs (spec section 12). Each seed
-keeps its own modules, so that its checkpoint, gradient clipping and optimizer state are its
-single run's; only the calls are batched:
+keeps its own modules, so that its checkpoint is its single run's; the calls, and where a
+pack holds them as :class:`StackedParameters`, the parameters' storage, its optimizer and
+the gradient clipping are batched, row by row:
 
 * :func:`stack_parameters` stacks K modules' parameters into one ``[K, ...]`` TensorDict,
   differentiably (a gradient of the stack reaches each module's own tensors);
@@ -84,10 +85,14 @@ class StackedParameters:
     optimizer over the leaves (one fused Adam step per name, not per seed and name).
 
     Each module's ``nn.Parameter`` becomes a view of its row (``p.data``): what a seed's
-    modules compute, save, load or copy into its parameters is its row of the leaves, and an
+    modules compute, load or copy into their parameters is their row of the leaves, and an
     optimizer step on the leaves is visible in every seed's modules. Rows do not mix: row
     ``k`` of a gradient is module ``k``'s, so an optimizer whose step is elementwise (Adam)
-    gives each seed its own step, with one step count for all of them.
+    gives each seed its own step, with one step count for all of them. Two cautions: a
+    module's ``state_dict`` holds views of the whole leaves (clone them before saving one
+    seed alone), and a write through a module's parameter is not seen by autograd (the
+    parameter has its own version counter): write between a backward and the next forward,
+    or through the leaves. All parameters must require gradients (the leaves do).
 
     Args:
         modules: K modules with the same parameters, in order.
@@ -107,6 +112,9 @@ class StackedParameters:
         self.names = list(names)
         self._num = len(modules)
         self.shapes = [tensors[0][name].shape for name in self.names]
+        frozen = [n for t in tensors for n in self.names if not t[n].requires_grad]
+        if frozen:
+            raise ValueError(f"StackedParameters trains every row: {frozen} require no grad")
         self.leaves = []
         with torch.no_grad():
             for name, shape in zip(self.names, self.shapes, strict=True):

@@ -314,6 +314,7 @@ class SeedPack:
             # randomness="error": the update draws nothing (the streams are the seeds' own).
             self._loss_step = vmap_over_seeds(loss0, self._one_seed_loss, randomness="error")
         self._cycle_start = None  # the parameters at the update's start, during it
+        self._frozen = {}  # a stopped seed's index: its parameters, kept in its rows
 
     @property
     def live(self) -> list[SeedRun]:
@@ -388,21 +389,21 @@ class SeedPack:
                 self.optim.zero_grad(set_to_none=True)
                 total.sum().backward()  # rows do not mix: each seed's gradient is its own
                 stopped = [r.index for r in self.runs if r.stopped is not None]
-                if stopped:  # zero gradients on zero moments (stop): Adam's step is zero
+                if stopped:  # no NaN into their moments (their rows are kept: _freeze)
                     for leaf in self._stack.leaves:
                         if leaf.grad is not None:
                             leaf.grad[stopped] = 0.0
                 if ppo.max_grad_norm is not None:  # per seed and network, as its single run
                     self._stack.clip_grad_norm_(self._clip_groups, ppo.max_grad_norm)
                 self.optim.step()
+                self._write_frozen()
                 history.append(terms.detach())
         for run in self.live:
-            for name, p in run.loss.named_parameters():
-                if not torch.isfinite(p).all():
-                    self._restore_cycle_start(run)
-                    message = run.nonfinite_message(f"parameter {name!r}")
-                    self.stop(run, NonFiniteError(message))
-                    break
+            names = (n for n, p in run.loss.named_parameters() if not torch.isfinite(p).all())
+            name = next(names, None)
+            if name is not None:
+                self.stop(run, NonFiniteError(run.nonfinite_message(f"parameter {name!r}")))
+        self._write_frozen()
         self._cycle_start = None
         self.policy.refresh()  # the next rollout's policy: the parameters just updated
         # Each term's mean over the minibatches, per seed (as the single run logs it).
@@ -431,26 +432,29 @@ class SeedPack:
             return
         log.warning("seed %d stopped: %s", run.cfg.seed, err)
         run.record_stop(err)
-        if self._cycle_start is not None:
-            self._restore_cycle_start(run)
+        self._freeze(run, self._cycle_start[run.index] if self._cycle_start is not None else None)
         self.policy.frozen[run.index] = True
-        self._zero_moments(run.index)
 
     @torch.no_grad()
-    def _zero_moments(self, k: int) -> None:
-        # A stopped seed's Adam moments: zero, so that its zero gradients (optimise) make its
-        # steps exactly zero (m = 0, v = 0: the step is 0 / eps) and its parameters stay as
-        # they are, finite moments or not.
+    def _freeze(self, run: SeedRun, values=None) -> None:
+        # A stopped seed keeps ``values`` (its parameters at the update's start during an
+        # update, else its parameters now): written into its rows of the leaves after each
+        # optimizer step (not at once: a forward's saved tensors may view them), whatever the
+        # optimizer's step did there. Its moments go to zero, and its gradients are zeroed
+        # in each minibatch, so that the pack's optimizer state holds no NaN for it.
+        if values is None:
+            values = [p.detach() for p in run.loss.parameters()]
+        self._frozen[run.index] = [v.clone() for v in values]
         for leaf in self._stack.leaves:
             for key, value in self.optim.state.get(leaf, {}).items():
                 if key != "step":
-                    value[k] = 0.0
+                    value[run.index] = 0.0
 
     @torch.no_grad()
-    def _restore_cycle_start(self, run: SeedRun) -> None:
-        saved = self._cycle_start[run.index]
-        for p, value in zip(run.loss.parameters(), saved, strict=True):
-            p.copy_(value)
+    def _write_frozen(self) -> None:
+        for k, values in self._frozen.items():
+            for i, (leaf, value) in enumerate(zip(self._stack.leaves, values, strict=True)):
+                self._stack.row(i, leaf, k).copy_(value)
 
     def evaluate(self) -> list[dict[str, float]]:
         """Every seed's deterministic policy on its own ``eval_episodes`` fresh episodes."""
@@ -526,7 +530,7 @@ class SeedPack:
         _restore_shared(self, {**state, "optimizer": self._stacked_optimizer(state["optimizer"])})
         for run in self.runs:
             if run.stopped is not None:
-                self._zero_moments(run.index)
+                self._freeze(run)
         self.policy.refresh()
         return state["cycle"], state["wall_time"]
 
@@ -537,6 +541,13 @@ class SeedPack:
         n, num_seeds = len(self.names), len(self.seeds)
         (group,) = saved["param_groups"]
         if len(group["params"]) == n:
+            for i, entry in saved["state"].items():
+                for key, value in entry.items():
+                    if key != "step" and value.shape != self._stack.leaves[i].shape:
+                        raise ValueError(
+                            f"the pack checkpoint's Adam state {key!r} of tensor {i} has shape "
+                            f"{tuple(value.shape)}, its leaf {tuple(self._stack.leaves[i].shape)}"
+                        )
             return saved
         if len(group["params"]) != n * num_seeds:
             raise ValueError(

@@ -1,5 +1,5 @@
 """Where a pack's update goes, operator by operator (issue 21): one part of a split pack
-(``seeds=K``, one torch thread), its loss forward and backward with the parameter stack,
+(``seeds=K``, one torch thread), its loss forward and backward on the stacked parameters,
 batched (``PackedVarianceLoss``, the pack's default) and vmapped (TorchRL's
 ``ClipPPOVarianceLoss`` under ``torch.vmap``), and Adam, on one real rollout; against one
 seed's loss without vmap, on one minibatch and on as many samples as the K seeds'
@@ -93,8 +93,8 @@ def main(variant: str, ppo: str, k: int) -> None:
             f"one seed's loss, forward + backward (no vmap, B={cfg.ppo.minibatch_size})": single,
             f"one seed's loss on {k} x {cfg.ppo.minibatch_size} samples (no vmap)": single_wide,
             f"{k} seeds: stacked parameters + batched loss, forward + backward": batched,
-            f"{k} seeds: parameter stack + vmapped loss, forward + backward": vmapped,
-            f"{k} seeds: stacked parameters alone (views of the leaves)": engine._stack,
+            f"{k} seeds: stacked parameters + vmapped loss, forward + backward": vmapped,
+            f"{k} seeds: stacked parameters alone (views of the leaves, taken once)": engine._stack,
             f"{k} seeds: Adam step (fused, {adam_tensors} tensors)": engine.optim.step,
         }
         print(f"variant={variant} ppo={ppo} seeds={k}: ms per minibatch (median of 100)")

@@ -48,6 +48,15 @@ def stack_parameters(modules: Sequence[nn.Module], names: Sequence[str]) -> Tens
     return ParameterStack(modules, names)()
 
 
+def _named_parameters_alike(modules: Sequence[nn.Module]) -> list[dict[str, nn.Parameter]]:
+    # Each module's named parameters; the modules must have the same ones, in order.
+    tensors = [dict(m.named_parameters()) for m in modules]
+    for t in tensors[1:]:
+        if list(t) != list(tensors[0]):
+            raise ValueError("the modules to stack must have the same parameters, in order")
+    return tensors
+
+
 class ParameterStack:
     """:func:`stack_parameters` for repeated calls: the modules' tensors are looked up once
     (walking a loss's modules for its parameters costs more than stacking them), and each
@@ -59,10 +68,7 @@ class ParameterStack:
     """
 
     def __init__(self, modules: Sequence[nn.Module], names: Sequence[str]):
-        tensors = [dict(m.named_parameters()) for m in modules]
-        for t in tensors[1:]:
-            if list(t) != list(tensors[0]):
-                raise ValueError("the modules to stack must have the same parameters, in order")
+        tensors = _named_parameters_alike(modules)
         self._rows = {name: [t[name] for t in tensors] for name in names}
         self._num = len(modules)
 
@@ -105,16 +111,13 @@ class StackedParameters:
     """
 
     def __init__(self, modules: Sequence[nn.Module], names: Sequence[str]):
-        tensors = [dict(m.named_parameters()) for m in modules]
-        for t in tensors[1:]:
-            if list(t) != list(tensors[0]):
-                raise ValueError("the modules to stack must have the same parameters, in order")
+        tensors = _named_parameters_alike(modules)
         self.names = list(names)
         self._num = len(modules)
         self.shapes = [tensors[0][name].shape for name in self.names]
-        frozen = [n for t in tensors for n in self.names if not t[n].requires_grad]
-        if frozen:
-            raise ValueError(f"StackedParameters trains every row: {frozen} require no grad")
+        no_grad = [n for t in tensors for n in self.names if not t[n].requires_grad]
+        if no_grad:
+            raise ValueError(f"StackedParameters trains every row: {no_grad} require no grad")
         self.leaves = []
         with torch.no_grad():
             for name, shape in zip(self.names, self.shapes, strict=True):

@@ -84,9 +84,8 @@ class PackedVarianceLoss:
     reaches; :func:`~torchrl_varcur.modules.stacked.stack_parameters` gives a stack whose
     gradient reaches each seed's own tensors) and ``batch`` ``[K, B]``; returns a ``[K]``
     TensorDict of the terms a seed's loss returns under ``reduction="mean"``, in its order.
-    The loss's
-    coefficients (clip range, c1, c2, c3, eps, ...) are read once, when it is built: they
-    are the same for every seed of a pack and nothing changes them during training.
+    The loss's coefficients (clip range, c1, c2, c3, eps, ...) are read once, when it is
+    built: they are the same for every seed of a pack and nothing changes them in training.
     """
 
     def __init__(self, losses: Sequence[ClipPPOVarianceLoss]):

@@ -813,6 +813,42 @@ def test_a_seed_going_nan_stops_alone(tmp_path):
     assert pack.policy.frozen.tolist() == [False, True, False]
 
 
+def test_a_seed_whose_parameters_go_nan_in_an_update_stops_alone(tmp_path):
+    # Every loss stays finite: the last optimizer step of cycle 2 sends seed 1's first tensor
+    # to NaN (an infinite gradient row: Adam's inf / inf). The check after the update, not the
+    # loss check, stops the seed, back at its values of the update's start.
+    cfg = make_cfg("variant=tv", "seed=0", "seeds=3", "cycles=4")
+    pack = VarianceTrainer(cfg, tmp_path)
+    engine = pack.engine
+    per_cycle = cfg.ppo.epochs * (cfg.ppo.frames_per_cycle // cfg.ppo.minibatch_size)
+    step, calls = engine.optim.step, []
+
+    def poisoned(*args, **kwargs):
+        calls.append(pack.cycle)
+        if pack.cycle == 2 and calls.count(2) == per_cycle:
+            engine._stack.leaves[0].grad[1] = float("inf")
+        return step(*args, **kwargs)
+
+    engine.optim.step = poisoned
+    summaries = pack.fit()
+    assert calls.count(2) == per_cycle  # the poisoned step was the cycle's last
+    assert [s["seed"] for s in summaries] == [0, 2]
+    failed = seed_run_dir(tmp_path, 1)
+    name = engine._stack.names[0]
+    assert f"cycle 2: non-finite parameter {name!r}" in (failed / "error.txt").read_text()
+    assert len(read_metrics(failed / "metrics.csv")) == 2
+    saved = load_checkpoint(failed / "checkpoints" / "last.pt")
+    assert saved["cycle"] == 2
+    for n, p in pack.members[1].loss.named_parameters():
+        assert torch.isfinite(p).all() and torch.equal(p, saved["loss"][n]), n
+    for leaf in engine._stack.leaves:  # no NaN in the pack's optimizer state for it
+        for key, value in engine.optim.state[leaf].items():
+            assert key == "step" or torch.isfinite(value).all(), key
+    for s in (0, 2):
+        assert len(read_metrics(seed_run_dir(tmp_path, s) / "metrics.csv")) == 4
+    assert pack.policy.frozen.tolist() == [False, True, False]
+
+
 def test_packed_sweep_analyses_as_single_runs_and_reruns_skip(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [

@@ -852,3 +852,43 @@ print(matplotlib.get_backend(), plt.get_fignums(), figures.box_plots(runs, {str(
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["pdf", "[1]", "['boxes_e.png']"]
     assert (tmp_path / "boxes_e.png").stat().st_size > 0 and (tmp_path / "boxes_e.svg").is_file()
+
+
+def _multirun_yaml(path: pathlib.Path, task: list[str], launcher: str = "") -> None:
+    path.mkdir(parents=True)
+    target = f"{{_target_: hydra_plugins.{launcher}}}" if launcher else "{}"
+    (path / "multirun.yaml").write_text(
+        f"hydra:\n  overrides:\n    task: {task}\n  launcher: {target}\n"
+        "ppo: {name: angorapy}\ncycles: 60\nnum_envs: 12\n"
+    )
+
+
+def test_the_report_names_the_sweeps_of_a_directory_that_merges_several(tmp_path):
+    from torchrl_varcur.analysis.report import _sweep_config
+
+    common = ["ppo=angorapy", "env=panda_reach"]
+    _multirun_yaml(tmp_path / "stage" / "tv", [*common, "variant=tv", "seed=10"], "x.Joblib")
+    _multirun_yaml(tmp_path / "stage" / "original", [*common, "variant=original", "seed=0"])
+    _multirun_yaml(tmp_path / "one", ["variant=ev"])
+    assert _sweep_config(tmp_path / "stage") == [
+        "2 Hydra sweeps (their multirun.yaml); in common: `ppo=angorapy`, "
+        "`env=panda_reach`, ppo preset: `angorapy`, cycles: 60, num_envs: 12",
+        "`original/`: `variant=original`, `seed=0`, launcher: `?`",
+        "`tv/`: `variant=tv`, `seed=10`, launcher: `Joblib`",
+    ]
+    # One sweep: its own items, as before; none: said so.
+    assert _sweep_config(tmp_path / "one") == [
+        "`variant=ev`",
+        "launcher: `?`",
+        "ppo preset: `angorapy`, cycles: 60, num_envs: 12",
+    ]
+    # A sweep with a later part below it: both, the sweep itself as `./`.
+    _multirun_yaml(tmp_path / "one" / "part", ["variant=ev", "seed=5"])
+    assert _sweep_config(tmp_path / "one")[1:] == [
+        "`./`: nothing else",
+        "`part/`: `seed=5`",
+    ]
+    (tmp_path / "empty").mkdir()
+    assert _sweep_config(tmp_path / "empty") == [
+        "(no multirun.yaml in it or below: not made by a Hydra sweep)"
+    ]

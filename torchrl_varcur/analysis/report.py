@@ -247,16 +247,31 @@ def _concat(frames, columns) -> pd.DataFrame:
 
 
 # ---- the report -------------------------------------------------------------------------
-def _sweep_config(sweep_dir: pathlib.Path) -> list[str]:
-    path = sweep_dir / "multirun.yaml"
-    if not path.is_file():
-        return ["(no multirun.yaml: not a Hydra sweep directory)"]
+def _sweep_facts(path: pathlib.Path) -> list[str]:
+    # A sweep's overrides (each its own item), its launcher and its preset, from multirun.yaml.
     cfg = OmegaConf.load(path)
-    lines = [f"`{o}`" for o in cfg.hydra.overrides.task]
     launcher = cfg.hydra.launcher.get("_target_", "?").rsplit(".", 1)[-1]
-    return lines + [
+    return [f"`{o}`" for o in cfg.hydra.overrides.task] + [
         f"launcher: `{launcher}`",
         f"ppo preset: `{cfg.ppo.name}`, cycles: {cfg.cycles}, num_envs: {cfg.num_envs}",
+    ]
+
+
+def _sweep_config(sweep_dir: pathlib.Path) -> list[str]:
+    """What made the runs: the sweep's ``multirun.yaml``, or, where the directory merges
+    several sweeps (a study's stage and its parts, as :func:`collect_runs` merges them), each
+    one in it or below it: what all share once, then each sweep's own items."""
+    found = sorted(sweep_dir.rglob("multirun.yaml"))
+    if not found:
+        return ["(no multirun.yaml in it or below: not made by a Hydra sweep)"]
+    if len(found) == 1:
+        return _sweep_facts(found[0])
+    facts = {p.parent.relative_to(sweep_dir).as_posix(): _sweep_facts(p) for p in found}
+    common = [f for f in next(iter(facts.values())) if all(f in v for v in facts.values())]
+    lines = [f"{len(found)} Hydra sweeps (their multirun.yaml); in common: {', '.join(common)}"]
+    return lines + [
+        f"`{where}/`: {', '.join(f for f in own if f not in common) or 'nothing else'}"
+        for where, own in facts.items()
     ]
 
 

@@ -854,12 +854,12 @@ print(matplotlib.get_backend(), plt.get_fignums(), figures.box_plots(runs, {str(
     assert (tmp_path / "boxes_e.png").stat().st_size > 0 and (tmp_path / "boxes_e.svg").is_file()
 
 
-def _multirun_yaml(path: pathlib.Path, task: list[str], launcher: str = "") -> None:
+def _multirun_yaml(path: pathlib.Path, task: list[str], launcher: str = "", preset="angorapy"):
     path.mkdir(parents=True)
     target = f"{{_target_: hydra_plugins.{launcher}}}" if launcher else "{}"
     (path / "multirun.yaml").write_text(
         f"hydra:\n  overrides:\n    task: {task}\n  launcher: {target}\n"
-        "ppo: {name: angorapy}\ncycles: 60\nnum_envs: 12\n"
+        f"ppo: {{name: {preset}}}\ncycles: 60\nnum_envs: 12\n"
     )
 
 
@@ -882,12 +882,32 @@ def test_the_report_names_the_sweeps_of_a_directory_that_merges_several(tmp_path
         "launcher: `?`",
         "ppo preset: `angorapy`, cycles: 60, num_envs: 12",
     ]
-    # A sweep with a later part below it: both, the sweep itself as `./`.
+    # A sweep with parts below it: the sweep itself first, as `./`, each directory before
+    # those below it.
     _multirun_yaml(tmp_path / "one" / "part", ["variant=ev", "seed=5"])
-    assert _sweep_config(tmp_path / "one")[1:] == [
-        "`./`: nothing else",
-        "`part/`: `seed=5`",
+    _multirun_yaml(tmp_path / "one" / "a", ["seed=1"])
+    _multirun_yaml(tmp_path / "one" / "a" / "b", ["variant=ev", "seed=1"])
+    assert _sweep_config(tmp_path / "one") == [
+        "4 Hydra sweeps (their multirun.yaml); in common: launcher: `?`, "
+        "ppo preset: `angorapy`, cycles: 60, num_envs: 12",
+        "`./`: `variant=ev`",
+        "`a/`: `seed=1`",
+        "`a/b/`: `variant=ev`, `seed=1`",
+        "`part/`: `variant=ev`, `seed=5`",
     ]
+    # One sweep below the directory: named; sweeps sharing nothing: said so.
+    _multirun_yaml(tmp_path / "below" / "only", ["variant=tv"])
+    assert _sweep_config(tmp_path / "below") == [
+        "one Hydra sweep, in `only/`",
+        "`variant=tv`",
+        "launcher: `?`",
+        "ppo preset: `angorapy`, cycles: 60, num_envs: 12",
+    ]
+    _multirun_yaml(tmp_path / "apart" / "x", ["seed=1"], "x.Joblib", preset="fast")
+    _multirun_yaml(tmp_path / "apart" / "y", ["seed=2"])
+    assert _sweep_config(tmp_path / "apart")[0] == (
+        "2 Hydra sweeps (their multirun.yaml); in common: nothing"
+    )
     (tmp_path / "empty").mkdir()
     assert _sweep_config(tmp_path / "empty") == [
         "(no multirun.yaml in it or below: not made by a Hydra sweep)"

@@ -826,7 +826,7 @@ def test_a_seed_whose_parameters_go_nan_in_an_update_stops_alone(tmp_path):
     def poisoned(*args, **kwargs):
         calls.append(pack.cycle)
         if pack.cycle == 2 and calls.count(2) == per_cycle:
-            engine._stack.leaves[0].grad[1] = float("inf")
+            engine._stack.row(0, engine._stack.leaves[0].grad, 1).fill_(float("inf"))
         return step(*args, **kwargs)
 
     engine.optim.step = poisoned

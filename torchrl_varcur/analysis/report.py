@@ -261,14 +261,23 @@ def _sweep_config(sweep_dir: pathlib.Path) -> list[str]:
     """What made the runs: the sweep's ``multirun.yaml``, or, where the directory merges
     several sweeps (a study's stage and its parts, as :func:`collect_runs` merges them), each
     one in it or below it: what all share once, then each sweep's own items."""
-    found = sorted(sweep_dir.rglob("multirun.yaml"))
+    # By directory, the sweep itself first and each directory before those below it.
+    found = sorted(
+        sweep_dir.rglob("multirun.yaml"), key=lambda p: p.parent.relative_to(sweep_dir).parts
+    )
     if not found:
         return ["(no multirun.yaml in it or below: not made by a Hydra sweep)"]
-    if len(found) == 1:
-        return _sweep_facts(found[0])
     facts = {p.parent.relative_to(sweep_dir).as_posix(): _sweep_facts(p) for p in found}
+    if list(facts) == ["."]:
+        return facts["."]
+    if len(facts) == 1:
+        ((where, own),) = facts.items()
+        return [f"one Hydra sweep, in `{where}/`", *own]
     common = [f for f in next(iter(facts.values())) if all(f in v for v in facts.values())]
-    lines = [f"{len(found)} Hydra sweeps (their multirun.yaml); in common: {', '.join(common)}"]
+    lines = [
+        f"{len(found)} Hydra sweeps (their multirun.yaml); in common: "
+        + (", ".join(common) or "nothing")
+    ]
     return lines + [
         f"`{where}/`: {', '.join(f for f in own if f not in common) or 'nothing else'}"
         for where, own in facts.items()

@@ -20,15 +20,31 @@ took 1.5 x as long on Push as on Reach: the model's ratio is printed beside it.
 
 from __future__ import annotations
 
+import pathlib
 import statistics
 import sys
 
-from torchrl_varcur.envs import PandaBatchEnv
+from hydra import compose, initialize_config_dir
 
-TASKS = ("PandaReachDense", "PandaPushDense")  # conf/env/panda_reach.yaml, panda_push.yaml
-NUM_ENVS, STEPS = 12, 512  # conf/ppo/angorapy.yaml: 12 workers x horizon 512 = 6,144 frames
-FRAMES_PER_SEED = 500 * NUM_ENVS * STEPS  # a thesis-length seed: 500 cycles
+from torchrl_varcur.envs import PandaBatchEnv
+from torchrl_varcur.trainers import register_configs
+
+CONF = pathlib.Path(__file__).resolve().parents[3] / "conf"
 SEEDS_PER_TASK = 7 * 20  # 7 models x 20 seeds
+
+
+def thesis_config(env: str):
+    """The training app's ``ppo=angorapy`` config on ``env`` (as ``train.py`` composes it)."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("config", overrides=["ppo=angorapy", f"env={env}"])
+
+
+register_configs()
+_CFGS = [thesis_config(env) for env in ("panda_reach", "panda_push")]
+TASKS = tuple(cfg.env.name.value for cfg in _CFGS)  # PandaReachDense, PandaPushDense
+NUM_ENVS, CYCLES = _CFGS[0].num_envs, _CFGS[0].cycles  # 12 workers, 500 cycles
+STEPS = _CFGS[0].ppo.frames_per_cycle // NUM_ENVS  # horizon 512
+FRAMES_PER_SEED = CYCLES * NUM_ENVS * STEPS  # a thesis-length seed: 3,072,000 frames
 
 
 def floor(task: str, seeds: int, threads: int) -> float:
@@ -68,7 +84,10 @@ def main(rounds: int = 3, reach_share: float = 0.62, seeds: int = 16, threads: i
     # A pack of K seeds steps K x the frames at the pack's rate: per seed, one seed's frames.
     per_seed = FRAMES_PER_SEED / median[TASKS[0]] / 60
     print(f"  a thesis-length Reach seed packed, at a share of 1.0: {per_seed:.2f} min")
-    print(f"  5 min per seed needs a share of at least {per_seed / 5:.2f}, evaluations included")
+    beyond = " (above 1: out of reach)" if per_seed > 5 else ""
+    print(
+        f"  5 min per seed needs a share of at least {per_seed / 5:.2f}, evaluations included{beyond}"
+    )
     push_seed = FRAMES_PER_SEED / median[TASKS[1]] / 60
     print(f"  a thesis-length Push seed packed, at a share of 1.0: {push_seed:.2f} min")
     # Seconds per frame: MuJoCo's on each task, and the rest's, the same on both.

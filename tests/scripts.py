@@ -8,8 +8,11 @@ environment, stdin from ``/dev/null``, fresh global random states, its stdout an
 read to their end (every process that holds them done, as :func:`subprocess.run` waits),
 the exit code, a traceback from the script's frame, atexit. What differs: the modules are
 already imported (so an import-time failure or warning of the script's own imports is not
-seen: a script whose imports the tests must see runs fresh), and the string hash seed is
-the zygote's for every child (two forked runs cannot show a set-order dependence). Where
+seen: a script whose imports the tests must see runs fresh), the string hash seed is the
+zygote's for every child (two forked runs cannot show a set-order dependence), and the
+script ends without the interpreter's last teardown (after its threads, its atexit handlers
+and the flushing of files it left open: ``tests/zygote.py``'s ``_exit``), so that a finalizer
+that runs only when the modules are torn down does not run. Where
 the environment differs from the zygote's in anything but pytest's own variables (an import
 may read it), for a relative or missing script path or a missing ``cwd``, and for any other
 command or option, it is :func:`subprocess.run` itself. A timeout or an interrupt kills the

@@ -757,19 +757,15 @@ def test_table1_hypotheses_script_reads_one_analysis_per_env(tmp_path):
     script = str(ROOT / "examples" / "table1_hypotheses.py")
     dirs = f"analyses={tmp_path / 'PandaPushDense'},{tmp_path / 'PandaReachDense'}"
     out = tmp_path / "hypotheses.csv"
-    done = subprocess.run(
-        [sys.executable, script, dirs, f"out={out}"], capture_output=True, text=True
-    )
+    done = scripts.run([sys.executable, script, dirs, f"out={out}"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "H1 (one observation per run, no ANOVA rejects): holds" in done.stdout
     table = pd.read_csv(out)
     assert table.artefact.all() and len(table) == 4
     (tmp_path / "PandaReachDense" / "anova_pseudo.csv").unlink()
-    missing = subprocess.run([sys.executable, script, dirs], capture_output=True, text=True)
+    missing = scripts.run([sys.executable, script, dirs], capture_output=True, text=True)
     assert missing.returncode != 0 and "anova_pseudo.csv" in missing.stderr
-    unknown = subprocess.run(
-        [sys.executable, script, dirs, "outt=x"], capture_output=True, text=True
-    )
+    unknown = scripts.run([sys.executable, script, dirs, "outt=x"], capture_output=True, text=True)
     assert unknown.returncode != 0 and "unknown option(s) ['outt']" in unknown.stderr
 
 

@@ -274,7 +274,7 @@ def test_clipping_per_network_keeps_the_as_run_form_inert(tmp_path):
 def test_evaluate_refuses_unknown_options_and_records_what_it_evaluated(finished, tmp_path):
     ckpt = finished / "checkpoints" / "last.pt"
     script = str(ROOT / "examples" / "evaluate.py")
-    out = subprocess.run(
+    out = scripts.run(
         [sys.executable, script, f"checkpoint={ckpt}", "env=panda_push"],
         capture_output=True,
         text=True,
@@ -299,7 +299,7 @@ def test_evaluate_refuses_unknown_options_and_records_what_it_evaluated(finished
 
 def test_analyze_refuses_a_missing_sweep_dir_without_creating_it(tmp_path):
     missing = tmp_path / "nope"
-    out = subprocess.run(
+    out = scripts.run(
         [sys.executable, str(ROOT / "examples" / "analyze.py"), f"sweep_dir={missing}"],
         capture_output=True,
         text=True,

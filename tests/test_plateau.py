@@ -274,8 +274,9 @@ def test_plateau_decision_rule_refuses_what_it_cannot_decide():
 
 def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     import pathlib
-    import subprocess
     import sys
+
+    from . import scripts
 
     pairs = [("original", v, 0.0, 0.9) for v in _VARIANTS[1:]]
     pairs += [("noise", v, 0.0, 0.9) for v in ("rnd", "original_entropy")]
@@ -292,7 +293,7 @@ def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     runs.to_csv(tmp_path / "runs.csv", index=False)
     script = str(pathlib.Path(__file__).resolve().parents[1] / "examples/plateau_hypotheses.py")
     out = tmp_path / "hypotheses.csv"
-    done = subprocess.run(
+    done = scripts.run(
         [sys.executable, script, f"analysis={tmp_path}", f"out={out}"],
         capture_output=True,
         text=True,
@@ -301,7 +302,7 @@ def test_plateau_hypotheses_script_reads_an_analysis(tmp_path):
     assert "): holds\n" in done.stdout and "holds for rnd\n" in done.stdout
     assert pd.read_csv(out).set_index("variant").helps.sum() == 1
     (tmp_path / "runs.csv").unlink()
-    missing = subprocess.run(
+    missing = scripts.run(
         [sys.executable, script, f"analysis={tmp_path}"], capture_output=True, text=True
     )
     assert missing.returncode != 0 and "runs.csv" in missing.stderr

@@ -33,11 +33,12 @@ def test_stage_timer_accumulates_and_restores():
 
 def test_benchmark_train_prices_variants():
     # A smoke run of the benchmark's variant mode (its numbers are not checked: timing).
-    import subprocess
     import sys
 
+    from . import scripts
+
     root = pathlib.Path(__file__).resolve().parents[1]
-    out = subprocess.run(
+    out = scripts.run(
         [
             sys.executable,
             str(root / "examples" / "benchmark_train.py"),

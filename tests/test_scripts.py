@@ -35,6 +35,17 @@ if how == "kill":
     os.kill(os.getpid(), 9)
 if how == "leave":  # a process that outlives the script, holding its stdout
     subprocess.Popen([sys.executable, "-c", "import time; time.sleep(1); print('late')"])
+if how == "thread":  # a thread that outlives the main one: joined before the atexit handlers
+    import threading, time
+
+    threading.Thread(target=lambda: (time.sleep(0.5), print("thread done"))).start()
+if how == "unclosed":  # files left open, flushed as the interpreter frees them: held past
+    text = open("unclosed.txt", "w")  # the script's namespace (runpy frees that one itself)
+    text.write("text kept")
+    data = open("unclosed.bin", "wb")
+    data.write(b"bytes kept")
+    sys.left_open = [text, data]
+    print("unflushed", end="")
 """
 
 
@@ -52,12 +63,23 @@ def _forked(cmd, **kw):
     return out
 
 
-@pytest.mark.parametrize("how", ["return", "raise", "exit", "message", "kill", "leave"])
+HOW = ["return", "raise", "exit", "message", "kill", "leave", "thread", "unclosed"]
+
+
+@pytest.mark.parametrize("how", HOW)
 def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
     cmd = [sys.executable, str(_probe(tmp_path)), how, "x=1"]
     fresh = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    left = {
+        f: (tmp_path / f).read_bytes()
+        for f in ("unclosed.txt", "unclosed.bin")
+        if how == "unclosed"
+    }
+    for f in left:
+        (tmp_path / f).unlink()
     forked = _forked(cmd, cwd=tmp_path)
     assert (forked.returncode, forked.stdout) == (fresh.returncode, fresh.stdout)
+    assert left == {f: (tmp_path / f).read_bytes() for f in left}
     fresh_err, forked_err = fresh.stderr.splitlines(), forked.stderr.splitlines()
     assert forked_err[1:] == fresh_err[1:]  # the same traceback or message
     # Each global generator seeded anew, as in a fresh interpreter: not the zygote's.
@@ -69,6 +91,11 @@ def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
         assert "ValueError: raised here" in forked.stderr
     if how == "leave":
         assert forked.stdout.endswith("late\n")
+    if how == "thread":  # after the thread, the atexit handler
+        assert forked.stdout.endswith("thread done\natexit ran\n")
+    if how == "unclosed":
+        assert left == {"unclosed.txt": b"text kept", "unclosed.bin": b"bytes kept"}
+        assert forked.stdout.endswith("unflushedatexit ran\n")
 
 
 def test_what_a_fork_cannot_give_runs_fresh(tmp_path, monkeypatch):

@@ -9,6 +9,8 @@ import pytest
 
 from torchrl_varcur.studies import PlanError, StudyPlan, check_checkout
 
+from . import scripts
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 PLAN = """
@@ -154,16 +156,14 @@ def test_run_study_runs_any_stage_its_plan_names(tmp_path):
     plan = tmp_path / "study.yaml"
     plan.write_text(PLAN)
     cmd = [sys.executable, str(ROOT / "examples" / "run_study.py"), f"plan={plan}"]
-    out = subprocess.run(
+    out = scripts.run(
         [*cmd, "stage=disjoint", f"runs={tmp_path}", "dry_run=true"],
         capture_output=True,
         text=True,
         check=True,
     ).stdout
     assert out.count("train.py -m") == 3 and "seed=1010" in out and "disjoint/evad" in out
-    refused = subprocess.run(
-        [*cmd, "stage=nope", f"runs={tmp_path}"], capture_output=True, text=True
-    )
+    refused = scripts.run([*cmd, "stage=nope", f"runs={tmp_path}"], capture_output=True, text=True)
     assert refused.returncode != 0 and "unknown stage 'nope'" in refused.stderr
 
 
@@ -192,7 +192,7 @@ def test_a_stage_can_take_another_studys_selection(tmp_path):
     cmd += [f"runs={runs}"]
 
     def run(*extra):
-        return subprocess.run([*cmd, *extra], capture_output=True, text=True)
+        return scripts.run([*cmd, *extra], capture_output=True, text=True)
 
     missing = run("dry_run=true")
     assert missing.returncode != 0 and "does not exist" in missing.stderr
@@ -292,20 +292,20 @@ def test_export_copies_only_the_stages_named(tmp_path, monkeypatch):
         str(ROOT / "examples" / "run_study.py"),
         f"plan={tmp_path / 'study.yaml'}",
     ]
-    refused = subprocess.run(
+    refused = scripts.run(
         [*cmd, "stage=disjoint", f"runs={runs}", "only=disjoint"], capture_output=True, text=True
     )
     assert refused.returncode != 0 and "only= is an option of stage=export" in refused.stderr
-    listed = subprocess.run(  # only=a,b on the command line: two names
+    listed = scripts.run(  # only=a,b on the command line: two names
         [*cmd, "stage=export", f"runs={runs}", "only=screening,nope"],
         capture_output=True,
         text=True,
     )
     assert listed.returncode != 0 and "not ['nope']" in listed.stderr, listed.stderr
-    report = subprocess.run([*cmd, "stage=report", "only=disjoint"], capture_output=True, text=True)
+    report = scripts.run([*cmd, "stage=report", "only=disjoint"], capture_output=True, text=True)
     assert report.returncode != 0 and "only= is an option of stage=export" in report.stderr
     shutil.rmtree(out)
-    exported = subprocess.run(  # the real export, only=[...] on the command line
+    exported = scripts.run(  # the real export, only=[...] on the command line
         [*cmd, "stage=export", f"runs={runs}", "only=[disjoint]"],
         capture_output=True,
         text=True,

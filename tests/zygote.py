@@ -1,7 +1,8 @@
 """A Python that has imported torch, tensordict, torchrl, Hydra and this package once, and
 forks a child for each script the tests run (``tests/scripts.py`` is its client): the child
 runs ``python <script> <args>`` from ``runpy``, as the interpreter would, without the 6-10 s
-of imports each fresh interpreter pays.
+of imports each fresh interpreter pays, and ends as it would, without the 1.5 s of teardown
+(:func:`_exit`).
 
 The protocol runs over a ``SOCK_SEQPACKET`` Unix socket (its file descriptor is the one
 argument): a request is one JSON packet (``argv``, ``cwd``, ``env``) carrying the write ends
@@ -15,6 +16,7 @@ the one thread that runs Python and no intra-op pool has started (nothing runs a
 op before the fork), so that the child holds no lock another thread took.
 """
 
+import io
 import json
 import os
 import runpy
@@ -50,27 +52,72 @@ def _child(request: dict, stdout: int, stderr: int) -> None:
     script, *args = request["argv"][1:]
     sys.argv = [script, *args]
     sys.path[0] = os.path.dirname(os.path.realpath(script))  # as `python <script>` sets it
-    # SystemExit leaves from here: the interpreter exits with its code, running the atexit
-    # handlers, as at the end of `python <script>`; an exception is reported from the
-    # script's frame on, as there (a KeyboardInterrupt with the frames above it too).
+    # An exception is reported from the script's frame on, as `python <script>` reports it
+    # (a KeyboardInterrupt, with the frames above it too, takes the interpreter's own exit).
     try:
         runpy.run_path(script, run_name="__main__")
+        code = 0
+    except SystemExit as done:
+        code = done.code
     except Exception as err:
         tb = err.__traceback__
         while tb is not None and tb.tb_frame.f_code.co_filename != script:
             tb = tb.tb_next
         tb = tb or err.__traceback__
         sys.excepthook(type(err), err.with_traceback(tb), tb)
-        sys.exit(1)
+        code = 1
+    _exit(code)
+
+
+def _exit(code) -> None:
+    """End the child as the interpreter ends at a script's end or ``SystemExit(code)``: a
+    message code printed (status 1), the non-daemon threads joined, the atexit handlers run
+    (the zygote's imports' too, as ``logging.shutdown``), files left open flushed, stdout and
+    stderr last. Then ``os._exit``, without the rest of the teardown (the modules' and their
+    objects'), which takes 1.5-1.7 s a child here with torch loaded."""
+    import atexit
+    import gc
+
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    threading._shutdown()  # what Py_FinalizeEx does first, then the atexit handlers
+    atexit._run_exitfuncs()
+    # A file the script left open is flushed when the teardown frees it: text layers
+    # first (into their buffers), then the buffers.
+    std = {id(s) for s in (sys.stdout, sys.stderr, sys.stdout.buffer, sys.stderr.buffer)}
+    left = [o for o in gc.get_objects() if type(o) in _WRITERS and id(o) not in std]
+    for stream in sorted(left, key=lambda o: type(o) is not io.TextIOWrapper):
+        try:
+            if not stream.closed:
+                stream.flush()
+        except (OSError, ValueError):
+            pass  # as the teardown: an error closing a file does not change the status
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            code = 120  # the interpreter's status when it cannot flush stdout at exit
+    os._exit(code & 0xFF)
+
+
+_WRITERS = (io.TextIOWrapper, io.BufferedWriter, io.BufferedRandom)
 
 
 def serve(sock: socket.socket) -> int | None:
-    """Answer requests until the client goes; in a child, return to exit as its script did."""
+    """Answer requests until the client goes; a child ends as its script did (:func:`_exit`)."""
+    # What the scripts import, once: the training stack, and the analysis (pandas, scipy,
+    # statsmodels, matplotlib's Agg; about 2 s a run otherwise).
     import hydra  # noqa: F401
+    import matplotlib.backends.backend_agg  # noqa: F401
     import tensordict  # noqa: F401
     import torch  # noqa: F401
     import torchrl  # noqa: F401
 
+    import torchrl_varcur.analysis.report  # noqa: F401
+    import torchrl_varcur.analysis.study_report  # noqa: F401
     import torchrl_varcur.trainers  # noqa: F401
     import torchrl_varcur.trainers.evaluation  # noqa: F401
 
@@ -88,7 +135,7 @@ def serve(sock: socket.socket) -> int | None:
         pid = os.fork()
         if pid == 0:
             sock.close()
-            _child(request, *fds)
+            _child(request, *fds)  # exits (os._exit), or raises a KeyboardInterrupt
             return None
         for fd in fds:
             os.close(fd)

@@ -54,7 +54,7 @@ from torchrl.envs import (
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from torchrl_varcur.envs import PandaBatchEnv, copy_seeds, load
+from torchrl_varcur.envs import copy_seeds, load, pack_physics_floor
 from torchrl_varcur.modules import make_actor, make_critic
 from torchrl_varcur.records.metrics import read_metrics
 from torchrl_varcur.trainers import VarianceTrainer, register_configs
@@ -214,15 +214,11 @@ def pack_costs(
 
 def physics_floor(cfg, seeds: int, threads: int) -> float:
     """Frames/s of a pack's copies stepped by MuJoCo alone, one cycle's steps
-    (:meth:`~torchrl_varcur.envs.PandaBatchEnv.physics_floor`)."""
-    env = PandaBatchEnv(
-        cfg.env.name.value, num_envs=cfg.num_envs, pack=list(range(seeds)), num_threads=threads
+    (:func:`~torchrl_varcur.envs.pack_physics_floor`)."""
+    steps = cfg.ppo.frames_per_cycle // cfg.num_envs
+    return pack_physics_floor(
+        cfg.env.name.value, num_envs=cfg.num_envs, seeds=seeds, num_threads=threads, steps=steps
     )
-    env.reset()
-    try:
-        return env.physics_floor(cfg.ppo.frames_per_cycle // cfg.num_envs)
-    finally:
-        env.close()
 
 
 def variant_costs(overrides: list[str], variants: list[str], repeats: int) -> None:

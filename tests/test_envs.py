@@ -354,6 +354,23 @@ def test_physics_floor_steps_every_copy_by_the_control_period(num_threads):
     env.close()
 
 
+def test_pack_physics_floor_measures_a_fresh_pack_and_closes_it(monkeypatch):
+    from torchrl_varcur.envs import pack_physics_floor
+
+    seen = []
+
+    def floor(env, steps):
+        seen.append((env.task_name, tuple(env.batch_size), env.pack, env._num_threads, steps))
+        return 123.0
+
+    monkeypatch.setattr(PandaBatchEnv, "physics_floor", floor)
+    closed = []
+    monkeypatch.setattr(PandaBatchEnv, "close", lambda env, **kw: closed.append(env.pack))
+    fps = pack_physics_floor("PandaPushDense", num_envs=2, seeds=3, num_threads=2, steps=5)
+    assert fps == 123.0 and closed == [[0, 1, 2]]
+    assert seen[0] == ("PandaPushDense", (3, 2), [0, 1, 2], 2, 5)
+
+
 def _step_alike(envs, steps, num_envs):
     # step every env with the same actions from its own reset; their outputs must be equal
     tds = [env.reset() for env in envs]

@@ -15,6 +15,7 @@ _WHERE = {
     "PandaBatchEnv": "batched",
     "copy_seeds": "batched",
     "make_env": "batched",
+    "pack_physics_floor": "batched",
     "EPISODE_STEPS": "suite",
     "TASKS": "suite",
     "load": "suite",

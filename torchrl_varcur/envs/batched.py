@@ -295,6 +295,20 @@ class PandaBatchEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
 
+def pack_physics_floor(
+    name: str, *, num_envs: int, seeds: int, num_threads: int, steps: int
+) -> float:
+    """Frames/s of MuJoCo alone (:meth:`PandaBatchEnv.physics_floor`, ``steps`` control
+    steps) on a fresh pack of ``seeds`` x ``num_envs`` copies of task ``name``, reset once and
+    closed after (the benchmark's and the sweep estimate's floor)."""
+    env = PandaBatchEnv(name, num_envs=num_envs, pack=list(range(seeds)), num_threads=num_threads)
+    env.reset()
+    try:
+        return env.physics_floor(steps)
+    finally:
+        env.close()
+
+
 def _join(futures) -> None:
     # Wait for every chunk before raising any chunk's error: none is left stepping.
     wait(futures)

@@ -26,7 +26,7 @@ import sys
 
 from hydra import compose, initialize_config_dir
 
-from torchrl_varcur.envs import PandaBatchEnv
+from torchrl_varcur.envs import pack_physics_floor
 from torchrl_varcur.trainers import register_configs
 
 CONF = pathlib.Path(__file__).resolve().parents[3] / "conf"
@@ -49,12 +49,9 @@ FRAMES_PER_SEED = CYCLES * NUM_ENVS * STEPS  # a thesis-length seed: 3,072,000 f
 
 def floor(task: str, seeds: int, threads: int) -> float:
     """Frames/s of MuJoCo alone on a ``seeds``-seed pack of ``task``'s copies."""
-    env = PandaBatchEnv(task, num_envs=NUM_ENVS, pack=list(range(seeds)), num_threads=threads)
-    env.reset()
-    try:
-        return env.physics_floor(STEPS)
-    finally:
-        env.close()
+    return pack_physics_floor(
+        task, num_envs=NUM_ENVS, seeds=seeds, num_threads=threads, steps=STEPS
+    )
 
 
 def main(rounds: int = 3, reach_share: float = 0.62, seeds: int = 16, threads: int = 2) -> None:

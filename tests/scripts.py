@@ -12,7 +12,9 @@ seen: a script whose imports the tests must see runs fresh), the string hash see
 zygote's for every child (two forked runs cannot show a set-order dependence), and the
 script ends without the interpreter's last teardown (after its threads, its atexit handlers
 and the flushing of files it left open: ``tests/zygote.py``'s ``_exit``), so that a finalizer
-that runs only when the modules are torn down does not run. Where
+that runs only when the modules are torn down does not run, and its peak resident memory
+(``ru_maxrss``) starts at the zygote's, imports included: a test of a script's memory runs it
+fresh. Where
 the environment differs from the zygote's in anything but pytest's own variables (an import
 may read it), for a relative or missing script path or a missing ``cwd``, and for any other
 command or option, it is :func:`subprocess.run` itself. A timeout or an interrupt kills the

@@ -364,11 +364,27 @@ def test_pack_physics_floor_measures_a_fresh_pack_and_closes_it(monkeypatch):
         return 123.0
 
     monkeypatch.setattr(PandaBatchEnv, "physics_floor", floor)
-    closed = []
-    monkeypatch.setattr(PandaBatchEnv, "close", lambda env, **kw: closed.append(env.pack))
+    reset = PandaBatchEnv.reset
+    monkeypatch.setattr(
+        PandaBatchEnv,
+        "reset",
+        lambda env, *a, **kw: (seen.append("reset"), reset(env, *a, **kw))[1],
+    )
+    closed, close = [], PandaBatchEnv.close
+    monkeypatch.setattr(
+        PandaBatchEnv, "close", lambda env, **kw: (closed.append(env.pack), close(env, **kw))[1]
+    )
     fps = pack_physics_floor("PandaPushDense", num_envs=2, seeds=3, num_threads=2, steps=5)
     assert fps == 123.0 and closed == [[0, 1, 2]]
-    assert seen[0] == ("PandaPushDense", (3, 2), [0, 1, 2], 2, 5)
+    assert seen == ["reset", ("PandaPushDense", (3, 2), [0, 1, 2], 2, 5)]
+
+    def fails(env, steps):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(PandaBatchEnv, "physics_floor", fails)
+    with pytest.raises(KeyboardInterrupt):  # closed all the same
+        pack_physics_floor("PandaReachDense", num_envs=1, seeds=2, num_threads=1, steps=1)
+    assert closed == [[0, 1, 2], [0, 1]]
 
 
 def _step_alike(envs, steps, num_envs):

@@ -39,13 +39,17 @@ if how == "thread":  # a thread that outlives the main one: joined before the at
     import threading, time
 
     threading.Thread(target=lambda: (time.sleep(0.5), print("thread done"))).start()
-if how == "unclosed":  # files left open, flushed as the interpreter frees them: held past
-    text = open("unclosed.txt", "w")  # the script's namespace (runpy frees that one itself)
+if how == "unclosed":  # files left open (held to the end), flushed as the interpreter ends
+    text = open("unclosed.txt", "w")
     text.write("text kept")
     data = open("unclosed.bin", "wb")
     data.write(b"bytes kept")
     sys.left_open = [text, data]
+    sys.stdout = open(1, "w", closefd=False)  # buffered even under PYTHONUNBUFFERED
     print("unflushed", end="")
+if how == "no_stdout":  # nothing to flush at the end: status 0
+    sys.stdout.flush()
+    sys.stdout = None
 """
 
 
@@ -63,7 +67,7 @@ def _forked(cmd, **kw):
     return out
 
 
-HOW = ["return", "raise", "exit", "message", "kill", "leave", "thread", "unclosed"]
+HOW = ["return", "raise", "exit", "message", "kill", "leave", "thread", "unclosed", "no_stdout"]
 
 
 @pytest.mark.parametrize("how", HOW)
@@ -96,6 +100,8 @@ def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
     if how == "unclosed":
         assert left == {"unclosed.txt": b"text kept", "unclosed.bin": b"bytes kept"}
         assert forked.stdout.endswith("unflushedatexit ran\n")
+    if how == "no_stdout":
+        assert forked.returncode == 0 and "atexit ran" not in forked.stdout
 
 
 def test_what_a_fork_cannot_give_runs_fresh(tmp_path, monkeypatch):

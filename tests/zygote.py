@@ -72,34 +72,50 @@ def _child(request: dict, stdout: int, stderr: int) -> None:
 def _exit(code) -> None:
     """End the child as the interpreter ends at a script's end or ``SystemExit(code)``: a
     message code printed (status 1), the non-daemon threads joined, the atexit handlers run
-    (the zygote's imports' too, as ``logging.shutdown``), files left open flushed, stdout and
-    stderr last. Then ``os._exit``, without the rest of the teardown (the modules' and their
-    objects'), which takes 1.5-1.7 s a child here with torch loaded."""
+    (the zygote's imports' too, as ``logging.shutdown``), the files of ``open()``'s own types
+    that were left open flushed, ``sys.stdout`` and ``sys.stderr`` last (status 120 if that
+    fails). Then ``os._exit``, without the rest of the teardown (the modules' and their
+    objects', which takes 1.5-1.7 s a child here with torch loaded): no other finalizer runs,
+    such as a gzip file's close or a ``NamedTemporaryFile``'s deletion."""
     import atexit
     import gc
+    import traceback
 
     if code is None:
         code = 0
     elif not isinstance(code, int):
-        print(code, file=sys.stderr)
+        if sys.stderr is None:  # the interpreter writes to the C stderr then
+            os.write(2, f"{code}\n".encode())
+        else:
+            print(code, file=sys.stderr)
         code = 1
     threading._shutdown()  # what Py_FinalizeEx does first, then the atexit handlers
     atexit._run_exitfuncs()
-    # A file the script left open is flushed when the teardown frees it: text layers
-    # first (into their buffers), then the buffers.
-    std = {id(s) for s in (sys.stdout, sys.stderr, sys.stdout.buffer, sys.stderr.buffer)}
-    left = [o for o in gc.get_objects() if type(o) in _WRITERS and id(o) not in std]
-    for stream in sorted(left, key=lambda o: type(o) is not io.TextIOWrapper):
-        try:
-            if not stream.closed:
-                stream.flush()
-        except (OSError, ValueError):
-            pass  # as the teardown: an error closing a file does not change the status
+    # A file the script left open is flushed when the teardown frees it.
+    streams = [s for s in (sys.stdout, sys.stderr) if s is not None]
+    std = {id(x) for s in streams for x in (s, getattr(s, "buffer", None))}
+    for stream in gc.get_objects():
+        if type(stream) in _WRITERS and id(stream) not in std:
+            try:
+                if not stream.closed:
+                    stream.flush()
+            except (OSError, ValueError):
+                pass  # as in the teardown: a failed close does not change the status
+    # As Py_FinalizeEx flushes them: a closed or missing one is skipped; a failure gives
+    # status 120, stdout's reported as an unraisable exception.
     for stream in (sys.stdout, sys.stderr):
+        if stream is None or getattr(stream, "closed", False):
+            continue
         try:
             stream.flush()
-        except (OSError, ValueError):
-            code = 120  # the interpreter's status when it cannot flush stdout at exit
+        except Exception as err:
+            if stream is sys.stdout and sys.stderr is not None:
+                try:
+                    print(f"Exception ignored in: {stream!r}", file=sys.stderr)
+                    traceback.print_exception(err, file=sys.stderr)
+                except Exception:
+                    pass
+            code = 120
     os._exit(code & 0xFF)
 
 

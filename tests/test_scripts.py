@@ -74,11 +74,8 @@ HOW = ["return", "raise", "exit", "message", "kill", "leave", "thread", "unclose
 def test_a_forked_script_gives_what_a_fresh_interpreter_gives(how, tmp_path):
     cmd = [sys.executable, str(_probe(tmp_path)), how, "x=1"]
     fresh = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
-    left = {
-        f: (tmp_path / f).read_bytes()
-        for f in ("unclosed.txt", "unclosed.bin")
-        if how == "unclosed"
-    }
+    files = ("unclosed.txt", "unclosed.bin") if how == "unclosed" else ()
+    left = {f: (tmp_path / f).read_bytes() for f in files}
     for f in left:
         (tmp_path / f).unlink()
     forked = _forked(cmd, cwd=tmp_path)

@@ -100,7 +100,7 @@ def _exit(code) -> None:
                 if not stream.closed:
                     stream.flush()
             except (OSError, ValueError):
-                pass  # as in the teardown: a failed close does not change the status
+                pass  # as in the teardown: a failed flush does not change the status
     # As Py_FinalizeEx flushes them: a closed or missing one is skipped; a failure gives
     # status 120, stdout's reported as an unraisable exception.
     for stream in (sys.stdout, sys.stderr):

@@ -302,8 +302,8 @@ def pack_physics_floor(
     steps) on a fresh pack of ``seeds`` x ``num_envs`` copies of task ``name``, reset once and
     closed after (the benchmark's and the sweep estimate's floor)."""
     env = PandaBatchEnv(name, num_envs=num_envs, pack=list(range(seeds)), num_threads=num_threads)
-    env.reset()
     try:
+        env.reset()
         return env.physics_floor(steps)
     finally:
         env.close()

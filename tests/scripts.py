@@ -24,6 +24,7 @@ script, as :func:`subprocess.run` kills its child.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
 import os
 import pathlib
@@ -123,9 +124,10 @@ def _reply(sock: socket.socket) -> dict:
     return json.loads(reply)
 
 
-def _kill(sock: socket.socket) -> None:
+def _kill(sock: socket.socket) -> int:
     """Have the zygote kill the child of a request left unanswered (as subprocess.run kills
-    its child) and take its last reply; a zygote that does not give it is discarded."""
+    its child) and take its last reply, the child's ``returncode`` (a child that had ended
+    gives its own); a zygote that does not give it is discarded."""
     try:
         sock.send(json.dumps({"kill": True}).encode())
         deadline = time.monotonic() + 30  # a zygote still importing forks, then kills
@@ -138,6 +140,7 @@ def _kill(sock: socket.socket) -> None:
     except BaseException:
         _discard()
         raise
+    return reply["returncode"]
 
 
 def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=False, **kw):
@@ -193,3 +196,64 @@ def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=
     if check:
         done.check_returncode()
     return done
+
+
+class _Forked:
+    """The part of :class:`subprocess.Popen` a test that kills a script uses: ``pid``,
+    ``poll``, ``wait``, ``kill`` and ``returncode``, for a child of the zygote (which reaps
+    it, so its ``kill`` goes through the zygote: never to a reused pid)."""
+
+    def __init__(self, sock: socket.socket, pid: int):
+        self.sock, self.pid, self.returncode = sock, pid, None
+
+    def _take(self, timeout: float | None) -> None:
+        if self.returncode is None and select.select([self.sock], [], [], timeout)[0]:
+            self.returncode = _reply(self.sock)["returncode"]
+
+    def poll(self) -> int | None:
+        self._take(0)
+        return self.returncode
+
+    def wait(self) -> int:
+        self._take(None)
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            self.returncode = _kill(self.sock)
+
+
+@contextlib.contextmanager
+def started(cmd, *, cwd):
+    """``subprocess.Popen(cmd, stdout=DEVNULL, stderr=DEVNULL, cwd=cwd)``, the script forked
+    from the zygote where :func:`run` would fork it; yields the process (``pid``, ``poll``,
+    ``wait``, ``kill``), killed and reaped when the block ends."""
+    if not _forkable(cmd, True, cwd, {}):
+        with subprocess.Popen(
+            cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd
+        ) as proc:
+            try:
+                yield proc
+            finally:
+                proc.kill()
+        return
+    request = {"argv": [str(c) for c in cmd], "cwd": str(pathlib.Path(cwd).resolve())}
+    request["env"] = dict(os.environ)
+    with _lock:
+        _, sock, _ = _start()
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            socket.send_fds(sock, [json.dumps(request).encode()], [null, null])
+            pid = _reply(sock)["pid"]
+        except BaseException:
+            _discard()
+            raise
+        finally:
+            os.close(null)
+        global forked
+        forked += 1
+        proc = _Forked(sock, pid)
+        try:
+            yield proc
+        finally:
+            proc.kill()

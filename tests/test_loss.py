@@ -1,5 +1,6 @@
 """ClipPPOVarianceLoss: inert in the thesis' form, effective in ours (spec sections 1, 4, 5)."""
 
+import functools
 import importlib.util
 import inspect
 import pathlib
@@ -583,6 +584,17 @@ def _custom_pipeline():
     return module
 
 
+_QUIET = {"iterations": 2, "frames_per_batch": 200, "epochs": 2, "log": lambda *_: None}
+
+
+@functools.cache
+def _original_as_run() -> tuple[torch.Tensor, ...]:
+    # The reference of every variant below, trained once per test process: the pipeline seeds
+    # torch and its env itself, so what ran before it in the process does not reach its bits.
+    actor, _ = _custom_pipeline().run("original", form="thesis_as_run", **_QUIET)
+    return tuple(p.detach().clone() for p in actor.parameters())
+
+
 @pytest.mark.parametrize(
     "variant", ["absolute", "noise", "tv", "tvad", "tvad_abs", "ev", "evad", "evad_abs"]
 )
@@ -590,18 +602,14 @@ def test_short_training_in_thesis_form_ends_bitwise_equal_to_original(variant):
     # (The field baselines have no as-run form; their inertness under the objective
     # placement is test_objective_placement_is_inert's paper case.)
     pipeline = _custom_pipeline()
-    quiet = {"iterations": 2, "frames_per_batch": 200, "epochs": 2, "log": lambda *_: None}
     # As-run treats time limits as terminal: compare with original under the same rule.
-    reference, _ = pipeline.run("original", form="thesis_as_run", **quiet)
-    actor, _ = pipeline.run(variant, form="thesis_as_run", **quiet)
-    for a, b in zip(reference.parameters(), actor.parameters(), strict=True):
+    reference = _original_as_run()
+    actor, _ = pipeline.run(variant, form="thesis_as_run", **_QUIET)
+    for a, b in zip(reference, actor.parameters(), strict=True):
         assert torch.equal(a, b)
     # ... and the effective form does move the policy elsewhere.
-    moved, _ = pipeline.run(variant, form="effective", **quiet)
-    assert any(
-        not torch.equal(a, b)
-        for a, b in zip(reference.parameters(), moved.parameters(), strict=True)
-    )
+    moved, _ = pipeline.run(variant, form="effective", **_QUIET)
+    assert any(not torch.equal(a, b) for a, b in zip(reference, moved.parameters(), strict=True))
 
 
 @pytest.mark.parametrize("variant", ["evad", "tdv", "rnd"])

@@ -9,7 +9,6 @@ process runner.
 import json
 import logging
 import operator
-import os
 import pathlib
 import re
 import shutil
@@ -22,6 +21,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests import scripts
 from tests.test_trainer import ROOT, SMALL, comparable, make_cfg, same_numbers, same_summary
 from torchrl_varcur.analysis.collect import collect_runs
 from torchrl_varcur.records.files import load_checkpoint
@@ -278,14 +278,14 @@ def test_killed_split_pack_stops_every_part_and_resumes_as_uninterrupted(tmp_pat
         "processes=2",
         f"hydra.run.dir={job}",
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
     first = job / "checkpoints" / "pack-2-3.pt"
-    deadline = time.time() + 180
-    while not first.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    started = _descendants(proc.pid)  # its forkserver, the parts, the resource tracker
-    os.kill(proc.pid, signal.SIGKILL)  # the caller only: its parts must stop with it
-    proc.wait()
+    with scripts.started(cmd, cwd=tmp_path) as proc:
+        deadline = time.time() + 180
+        while not first.exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.02)
+        started = _descendants(proc.pid)  # its forkserver, the parts, the resource tracker
+        proc.kill()  # SIGKILL to the caller only: its parts must stop with it
+        proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the job finished before it could be killed"
     assert len(started) >= 3
     deadline = time.time() + 30

@@ -2,6 +2,7 @@
 ``python <script>`` gives, checked against :func:`subprocess.run` itself."""
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -132,6 +133,43 @@ def test_a_script_past_its_timeout_is_killed_and_the_zygote_goes_on(tmp_path):
     done = _forked(probe, cwd=tmp_path)
     assert done.returncode == 3 and "atexit ran" in done.stdout
     assert scripts._zygote[0].pid == zygote
+
+
+@pytest.mark.parametrize("fork", [True, False])
+def test_a_started_script_is_killed_or_waited_for_as_popen_does(fork, tmp_path, monkeypatch):
+    probe = [sys.executable, str(_probe(tmp_path)), "exit"]
+    _forked(probe, cwd=tmp_path)  # the zygote is up
+    zygote = scripts._zygote[0].pid
+    if not fork:  # an environment the zygote lacks: subprocess.Popen itself
+        monkeypatch.setenv("ZYGOTE_PROBE", "set")
+    before = scripts.forked
+    slow, pid = tmp_path / "slow.py", tmp_path / "pid"
+    slow.write_text("import os, sys, time\nopen(sys.argv[1], 'w').write(str(os.getpid()))\n")
+    slow.write_text(slow.read_text() + "time.sleep(60)\n")
+
+    def running(proc):
+        deadline = time.monotonic() + 60
+        while not (pid.exists() and pid.read_text()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert int(pid.read_text()) == proc.pid and proc.poll() is None
+        pid.unlink()
+
+    with scripts.started([sys.executable, str(slow), str(pid)], cwd=tmp_path) as proc:
+        running(proc)
+        proc.kill()
+        assert proc.wait() == -signal.SIGKILL == proc.returncode
+    with pytest.raises(ProcessLookupError):  # reaped
+        os.kill(proc.pid, 0)
+    with scripts.started([sys.executable, str(slow), str(pid)], cwd=tmp_path) as left:
+        running(left)
+    assert left.returncode == -signal.SIGKILL  # the block's end killed it
+    with scripts.started(probe, cwd=tmp_path) as done:
+        assert done.wait() == 3 == done.poll()
+        done.kill()  # an ended script keeps its own status
+        assert done.returncode == 3
+    assert scripts.forked == before + (3 if fork else 0)
+    monkeypatch.delenv("ZYGOTE_PROBE", raising=False)  # the zygote still forks
+    assert _forked(probe, cwd=tmp_path).returncode == 3 and scripts._zygote[0].pid == zygote
 
 
 def test_a_timeout_after_the_script_ended_is_a_timeout_at_once(tmp_path):

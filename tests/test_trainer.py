@@ -1,13 +1,13 @@
 """The training app: files, determinism, kill-and-resume, divergence, config errors."""
 
+import copy
 import csv
+import functools
 import io
 import json
 import math
-import os
 import pathlib
 import signal
-import subprocess
 import sys
 import time
 
@@ -37,6 +37,13 @@ SMALL = [
 
 
 def make_cfg(*overrides):
+    """The app's config for ``SMALL`` and ``overrides``, as Hydra composes it: composed once per
+    test process for each list (0.3 s a compose), a copy each call (a test may change its own)."""
+    return copy.deepcopy(_composed(tuple(overrides)))
+
+
+@functools.cache
+def _composed(overrides: tuple[str, ...]):
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return compose("config", overrides=[*SMALL, *overrides])
 
@@ -67,13 +74,14 @@ def same_numbers(a, b):
 
 
 def kill_when_written(cmd, path, cwd) -> None:
-    """Run ``cmd`` and SIGKILL it as soon as ``path`` exists (it must not finish first)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
-    deadline = time.time() + 120
-    while not path.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    """Run ``cmd`` (forked: :func:`scripts.started`) and SIGKILL it as soon as ``path``
+    exists (it must not finish first)."""
+    with scripts.started(cmd, cwd=cwd) as proc:
+        deadline = time.time() + 120
+        while not path.exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.02)
+        proc.kill()
+        proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
 
 

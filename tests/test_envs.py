@@ -431,23 +431,27 @@ class _CountingRandom:
     def uniform(self, *args, **kwargs):
         return self.random.uniform(*args, **kwargs)
 
+    def random_sample(self, *args, **kwargs):
+        return self.random.random_sample(*args, **kwargs)
+
 
 @pytest.mark.parametrize(
-    "options",
+    ("options", "draws"),
     [
-        {"min_angle": 135.0},
-        {"min_angle": 90.0},
-        {"min_angle": 180.0},
-        # decoys often outside the workspace: the branch that skips the goal's arithmetic
-        {"decoy_distance": (0.2, 0.3)},
+        ({"min_angle": 135.0}, 3000),
+        ({"min_angle": 90.0}, 3000),
+        ({"min_angle": 180.0}, 3000),
+        # decoys often outside the workspace: the branch that skips the goal's arithmetic, in
+        # about 15 rejected tries per draw (6,891 in these 500 draws)
+        ({"decoy_distance": (0.2, 0.3)}, 500),
     ],
 )
-def test_decoy_draw_equals_its_first_version_bit_for_bit(options):
+def test_decoy_draw_equals_its_first_version_bit_for_bit(options, draws):
     task = PandaReachDecoy(**options)
     ours, reference = np.random.RandomState(7), np.random.RandomState(7)
     counting = _CountingRandom(ours)
     rejected = 0
-    for _ in range(3000):
+    for _ in range(draws):
         tries = counting.tries
         goal, decoy = task.sample_targets(counting)
         goal_ref, decoy_ref = _draw_targets_as_first_written(task, reference)
@@ -456,7 +460,7 @@ def test_decoy_draw_equals_its_first_version_bit_for_bit(options):
     state, state_ref = ours.get_state(), reference.get_state()  # the streams end alike
     assert (state[1] == state_ref[1]).all() and state[2:] == state_ref[2:]
     if "decoy_distance" in options:
-        assert rejected > 1000  # tries rejected, most for their decoy at this distance
+        assert rejected > 5000  # tries rejected, most for their decoy at this distance
 
 
 def test_scripted_goal_policy_succeeds_and_earns_more_than_the_decoy_policy():

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 
 import numpy as np
 from dm_control import mjcf
@@ -363,26 +364,38 @@ class PandaReachDecoy(PandaReach):
         """``(goal, decoy)``: directions uniform on the sphere (the goal's on the cap of
         half-angle ``180 - min_angle`` around the decoy's opposite), distances uniform in
         their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``. Each try makes all its
-        draws first, in the stream's order; a decoy outside skips the goal's arithmetic."""
-        start = np.asarray(START_TCP)
-        cos_max = np.cos(np.radians(180.0 - self.min_angle))
+        draws first, in the stream's order; a decoy outside skips the goal's arithmetic.
+
+        The arithmetic runs on plain floats, each operation the one numpy made on the try's
+        3-vectors, so the bits are the first version's (``tests/test_envs.py``): a
+        ``uniform(low, high)`` is ``low + (high - low) * random_sample()``, a norm is the square
+        root of numpy's ``dot`` (as ``numpy.linalg.norm``), cos and sin are numpy's."""
+        cos_max = float(np.cos(np.radians(180.0 - self.min_angle)))
+        # The decoy's distance, then the goal's direction (the cos of its angle to -u, uniform
+        # in [cos_max, 1], and its azimuth) and distance.
+        ranges = (self.decoy_distance, (cos_max, 1.0), (0.0, 2 * np.pi), self.goal_distance)
         for _ in range(10_000):
             u = random.normal(size=3)
-            u /= np.linalg.norm(u)
-            decoy = start + random.uniform(*self.decoy_distance) * u
-            # A direction on the cap around -u: cos of its angle to -u uniform in [cos_max, 1].
-            cos = random.uniform(cos_max, 1.0)
-            phi = random.uniform(0.0, 2 * np.pi)
-            reach = random.uniform(*self.goal_distance)
+            u /= math.sqrt(u.dot(u))
+            far, cos, phi, reach = (
+                low + (high - low) * x
+                for (low, high), x in zip(ranges, random.random_sample(4).tolist(), strict=True)
+            )
+            u = u.tolist()
+            decoy = [p + far * a for p, a in zip(START_TCP, u, strict=True)]
             if not _in_decoy_workspace(decoy):
                 continue
-            e1 = _cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
-            e1 /= np.linalg.norm(e1)
+            e1 = np.array(_cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0)))
+            e1 = (e1 / math.sqrt(e1.dot(e1))).tolist()
             e2 = _cross(u, e1)
-            sin = np.sqrt(max(0.0, 1.0 - cos * cos))
-            goal = start + reach * (-cos * u + sin * (np.cos(phi) * e1 + np.sin(phi) * e2))
+            sin = math.sqrt(max(0.0, 1.0 - cos * cos))
+            c, s = np.cos(phi), np.sin(phi)
+            goal = [
+                p + reach * (-cos * a + sin * (c * b + s * d))
+                for p, a, b, d in zip(START_TCP, u, e1, e2, strict=True)
+            ]
             if _in_decoy_workspace(goal):
-                return goal, decoy
+                return np.array(goal), np.array(decoy)
         raise RuntimeError(
             "no goal and decoy inside the workspace in 10,000 draws: check the ranges"
         )
@@ -417,17 +430,15 @@ class PandaReachDecoy(PandaReach):
         return -np.minimum(to_goal, to_decoy + self.delta)
 
 
-def _cross(a, b) -> np.ndarray:
-    """``a x b`` of two 3-vectors: ``numpy.cross``'s arithmetic (the same products and
-    differences, so the same bits) without its per-call axis handling."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+def _cross(a, b) -> list[float]:
+    """``a x b`` of two 3-vectors of floats: ``numpy.cross``'s products and differences (so
+    the same bits) without its per-call axis handling."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
-def _in_decoy_workspace(p: np.ndarray) -> bool:
+def _in_decoy_workspace(p) -> bool:
     low, high = DECOY_WORKSPACE
-    return all(lo <= x <= hi for x, lo, hi in zip(p.tolist(), low, high, strict=True))
+    return all(lo <= x <= hi for x, lo, hi in zip(p, low, high, strict=True))
 
 
 def _range(value, what: str) -> tuple[float, float]:

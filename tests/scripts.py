@@ -30,6 +30,7 @@ import os
 import pathlib
 import select
 import selectors
+import signal
 import socket
 import subprocess
 import sys
@@ -38,6 +39,8 @@ import time
 
 ZYGOTE = pathlib.Path(__file__).with_name("zygote.py")
 _lock = threading.Lock()
+#: The thread inside a :func:`started` block (the zygote serves it alone meanwhile).
+_holder: int | None = None
 _zygote: tuple[subprocess.Popen, socket.socket, dict] | None = None
 #: How many runs were forked (the tests of the runner check that theirs were).
 forked = 0
@@ -86,6 +89,8 @@ def _discard() -> None:
 def _forkable(cmd, capture_output, cwd, kw) -> bool:
     if kw or not capture_output or len(cmd) < 2 or cmd[0] != sys.executable:
         return False
+    if _holder == threading.get_ident():
+        return False  # a run inside a started() block: the zygote is serving that one
     script = pathlib.Path(cmd[1])
     if not (script.is_absolute() and script.suffix == ".py" and script.is_file()):
         return False
@@ -219,15 +224,26 @@ class _Forked:
         return self.returncode
 
     def kill(self) -> None:
-        if self.poll() is None:
-            self.returncode = _kill(self.sock)
+        try:
+            if self.poll() is None:
+                self.returncode = _kill(self.sock)
+        except (RuntimeError, TimeoutError):
+            # The zygote died (its child is init's now) or did not answer (its child is not
+            # reaped): either way the pid is still the child's, if it runs.
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signal.SIGKILL)
+            _discard()
+            raise
 
 
 @contextlib.contextmanager
-def started(cmd, *, cwd):
+def started(cmd, *, cwd=None):
     """``subprocess.Popen(cmd, stdout=DEVNULL, stderr=DEVNULL, cwd=cwd)``, the script forked
-    from the zygote where :func:`run` would fork it; yields the process (``pid``, ``poll``,
-    ``wait``, ``kill``), killed and reaped when the block ends."""
+    from the zygote where :func:`run` would fork it (its stdin is ``/dev/null`` then, and
+    ``wait`` takes no timeout); yields the process (``pid``, ``poll``, ``wait``, ``kill``),
+    killed and reaped when the block ends. A :func:`run` or :func:`started` inside the block
+    runs fresh."""
+    global forked, _holder
     if not _forkable(cmd, True, cwd, {}):
         with subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd
@@ -237,7 +253,10 @@ def started(cmd, *, cwd):
             finally:
                 proc.kill()
         return
-    request = {"argv": [str(c) for c in cmd], "cwd": str(pathlib.Path(cwd).resolve())}
+    request = {
+        "argv": [str(c) for c in cmd],
+        "cwd": str(pathlib.Path(cwd or os.getcwd()).resolve()),
+    }
     request["env"] = dict(os.environ)
     with _lock:
         _, sock, _ = _start()
@@ -250,10 +269,10 @@ def started(cmd, *, cwd):
             raise
         finally:
             os.close(null)
-        global forked
         forked += 1
-        proc = _Forked(sock, pid)
+        proc, _holder = _Forked(sock, pid), threading.get_ident()
         try:
             yield proc
         finally:
+            _holder = None
             proc.kill()

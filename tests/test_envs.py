@@ -431,9 +431,6 @@ class _CountingRandom:
     def uniform(self, *args, **kwargs):
         return self.random.uniform(*args, **kwargs)
 
-    def random_sample(self, *args, **kwargs):
-        return self.random.random_sample(*args, **kwargs)
-
 
 @pytest.mark.parametrize(
     ("options", "draws"),
@@ -442,7 +439,7 @@ class _CountingRandom:
         ({"min_angle": 90.0}, 3000),
         ({"min_angle": 180.0}, 3000),
         # decoys often outside the workspace: the branch that skips the goal's arithmetic, in
-        # about 15 rejected tries per draw (6,891 in these 500 draws)
+        # about 14 rejected tries per draw (6,891 in these 500 draws)
         ({"decoy_distance": (0.2, 0.3)}, 500),
     ],
 )

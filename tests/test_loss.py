@@ -589,8 +589,9 @@ _QUIET = {"iterations": 2, "frames_per_batch": 200, "epochs": 2, "log": lambda *
 
 @functools.cache
 def _original_as_run() -> tuple[torch.Tensor, ...]:
-    # The reference of every variant below, trained once per test process: the pipeline seeds
-    # torch and its env itself, so what ran before it in the process does not reach its bits.
+    # The reference of every variant below, trained once per test process. The pipeline seeds
+    # torch and its env itself; the rest of the process' state it runs under (torch's thread
+    # count) is the same for every test of this file, which none of them changes.
     actor, _ = _custom_pipeline().run("original", form="thesis_as_run", **_QUIET)
     return tuple(p.detach().clone() for p in actor.parameters())
 

@@ -144,8 +144,9 @@ def test_a_started_script_is_killed_or_waited_for_as_popen_does(fork, tmp_path, 
         monkeypatch.setenv("ZYGOTE_PROBE", "set")
     before = scripts.forked
     slow, pid = tmp_path / "slow.py", tmp_path / "pid"
-    slow.write_text("import os, sys, time\nopen(sys.argv[1], 'w').write(str(os.getpid()))\n")
-    slow.write_text(slow.read_text() + "time.sleep(60)\n")
+    slow.write_text(
+        "import os, sys, time\nopen(sys.argv[1], 'w').write(str(os.getpid()))\ntime.sleep(60)\n"
+    )
 
     def running(proc):
         deadline = time.monotonic() + 60
@@ -162,12 +163,20 @@ def test_a_started_script_is_killed_or_waited_for_as_popen_does(fork, tmp_path, 
         os.kill(proc.pid, 0)
     with scripts.started([sys.executable, str(slow), str(pid)], cwd=tmp_path) as left:
         running(left)
+        inside = scripts.forked
+        assert scripts.run(probe, capture_output=True, cwd=tmp_path).returncode == 3
+        assert scripts.forked == inside  # run fresh: the zygote serves the block's script
     assert left.returncode == -signal.SIGKILL  # the block's end killed it
+    with pytest.raises(ValueError, match="in the block"):
+        with scripts.started([sys.executable, str(slow), str(pid)], cwd=tmp_path) as failed:
+            running(failed)
+            raise ValueError("in the block")
+    assert failed.returncode == -signal.SIGKILL
     with scripts.started(probe, cwd=tmp_path) as done:
         assert done.wait() == 3 == done.poll()
         done.kill()  # an ended script keeps its own status
         assert done.returncode == 3
-    assert scripts.forked == before + (3 if fork else 0)
+    assert scripts.forked == before + (4 if fork else 0)
     monkeypatch.delenv("ZYGOTE_PROBE", raising=False)  # the zygote still forks
     assert _forked(probe, cwd=tmp_path).returncode == 3 and scripts._zygote[0].pid == zygote
 

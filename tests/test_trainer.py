@@ -74,8 +74,8 @@ def same_numbers(a, b):
 
 
 def kill_when_written(cmd, path, cwd) -> None:
-    """Run ``cmd`` (forked: :func:`scripts.started`) and SIGKILL it as soon as ``path``
-    exists (it must not finish first)."""
+    """Run ``cmd`` (:func:`scripts.started`: forked where it can be) and SIGKILL it as soon
+    as ``path`` exists (it must not finish first)."""
     with scripts.started(cmd, cwd=cwd) as proc:
         deadline = time.time() + 120
         while not path.exists() and proc.poll() is None and time.time() < deadline:

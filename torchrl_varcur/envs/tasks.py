@@ -366,10 +366,10 @@ class PandaReachDecoy(PandaReach):
         their ranges; redrawn until both lie inside ``DECOY_WORKSPACE``. Each try makes all its
         draws first, in the stream's order; a decoy outside skips the goal's arithmetic.
 
-        The arithmetic runs on plain floats, each operation the one numpy made on the try's
-        3-vectors, so the bits are the first version's (``tests/test_envs.py``): a
-        ``uniform(low, high)`` is ``low + (high - low) * random_sample()``, a norm is the square
-        root of numpy's ``dot`` (as ``numpy.linalg.norm``), cos and sin are numpy's."""
+        The draws are numpy's own calls; the arithmetic runs on plain floats, each operation
+        the one numpy made on the try's 3-vectors (one ufunc each, which no compiler fuses),
+        so the bits are the first version's on any CPU (``tests/test_envs.py``): a norm is the
+        square root of numpy's ``dot`` (as ``numpy.linalg.norm``), cos and sin are numpy's."""
         cos_max = float(np.cos(np.radians(180.0 - self.min_angle)))
         # The decoy's distance, then the goal's direction (the cos of its angle to -u, uniform
         # in [cos_max, 1], and its azimuth) and distance.
@@ -377,10 +377,7 @@ class PandaReachDecoy(PandaReach):
         for _ in range(10_000):
             u = random.normal(size=3)
             u /= math.sqrt(u.dot(u))
-            far, cos, phi, reach = (
-                low + (high - low) * x
-                for (low, high), x in zip(ranges, random.random_sample(4).tolist(), strict=True)
-            )
+            far, cos, phi, reach = (random.uniform(low, high) for low, high in ranges)
             u = u.tolist()
             decoy = [p + far * a for p, a in zip(START_TCP, u, strict=True)]
             if not _in_decoy_workspace(decoy):

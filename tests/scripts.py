@@ -210,6 +210,10 @@ class _Forked:
 
     def __init__(self, sock: socket.socket, pid: int):
         self.sock, self.pid, self.returncode = sock, pid, None
+        try:  # for a kill without the zygote: the process itself, never a reused pid
+            self.pidfd = os.pidfd_open(pid)
+        except ProcessLookupError:  # ended and reaped already: its returncode is on its way
+            self.pidfd = None
 
     def _take(self, timeout: float | None) -> None:
         if self.returncode is None and select.select([self.sock], [], [], timeout)[0]:
@@ -224,16 +228,30 @@ class _Forked:
         return self.returncode
 
     def kill(self) -> None:
+        if self.returncode is not None:
+            return
+        if self.sock.fileno() < 0:  # the zygote is gone (an earlier kill found it so)
+            self._sigkill()
+            return
         try:
             if self.poll() is None:
                 self.returncode = _kill(self.sock)
-        except (RuntimeError, TimeoutError):
-            # The zygote died (its child is init's now) or did not answer (its child is not
-            # reaped): either way the pid is still the child's, if it runs.
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, signal.SIGKILL)
+        except (OSError, RuntimeError, TimeoutError):
+            # The zygote died or did not answer: the child, if it still runs, is killed
+            # through its pidfd.
+            self._sigkill()
             _discard()
             raise
+
+    def _sigkill(self) -> None:
+        if self.pidfd is not None:
+            with contextlib.suppress(ProcessLookupError):
+                signal.pidfd_send_signal(self.pidfd, signal.SIGKILL)
+
+    def close(self) -> None:
+        if self.pidfd is not None:
+            os.close(self.pidfd)
+            self.pidfd = None
 
 
 @contextlib.contextmanager
@@ -242,7 +260,7 @@ def started(cmd, *, cwd=None):
     from the zygote where :func:`run` would fork it (its stdin is ``/dev/null`` then, and
     ``wait`` takes no timeout); yields the process (``pid``, ``poll``, ``wait``, ``kill``),
     killed and reaped when the block ends. A :func:`run` or :func:`started` inside the block
-    runs fresh."""
+    runs fresh in the block's thread; another thread's waits for the block's end."""
     global forked, _holder
     if not _forkable(cmd, True, cwd, {}):
         with subprocess.Popen(
@@ -275,4 +293,7 @@ def started(cmd, *, cwd=None):
             yield proc
         finally:
             _holder = None
-            proc.kill()
+            try:
+                proc.kill()
+            finally:
+                proc.close()

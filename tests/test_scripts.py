@@ -176,9 +176,33 @@ def test_a_started_script_is_killed_or_waited_for_as_popen_does(fork, tmp_path, 
         assert done.wait() == 3 == done.poll()
         done.kill()  # an ended script keeps its own status
         assert done.returncode == 3
-    assert scripts.forked == before + (4 if fork else 0)
+    with scripts.started(probe) as here:  # cwd=None: the caller's
+        assert here.wait() == 3
+    assert scripts.forked == before + (5 if fork else 0)
+    if fork:  # a zygote that dies mid-block: its script is killed all the same
+        with pytest.raises(RuntimeError, match="zygote ended"):
+            with scripts.started([sys.executable, str(slow), str(pid)], cwd=tmp_path) as orphan:
+                running(orphan)
+                scripts._zygote[0].kill()
+                scripts._zygote[0].wait()
+        deadline = time.monotonic() + 30
+        while _runs(orphan.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _runs(orphan.pid), "the dead zygote's script still runs"
+        assert scripts._zygote is None  # discarded: the next run starts another
+        zygote = None
     monkeypatch.delenv("ZYGOTE_PROBE", raising=False)  # the zygote still forks
-    assert _forked(probe, cwd=tmp_path).returncode == 3 and scripts._zygote[0].pid == zygote
+    assert _forked(probe, cwd=tmp_path).returncode == 3
+    assert zygote is None or scripts._zygote[0].pid == zygote
+
+
+def _runs(pid: int) -> bool:
+    """Whether ``pid`` runs: not gone, and not a zombie that no one reaped yet."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
 
 
 def test_a_timeout_after_the_script_ended_is_a_timeout_at_once(tmp_path):

@@ -148,6 +148,19 @@ def _kill(sock: socket.socket) -> int:
     return reply["returncode"]
 
 
+def _send(sock: socket.socket, cmd, cwd, stdout: int, stderr: int) -> None:
+    """Ask the zygote to run ``cmd`` in ``cwd`` (the caller's if None) with this environment,
+    ``stdout`` and ``stderr`` its output; a zygote that may have half received it is
+    discarded."""
+    cwd = str(pathlib.Path(cwd or os.getcwd()).resolve())
+    request = {"argv": [str(c) for c in cmd], "cwd": cwd, "env": dict(os.environ)}
+    try:
+        socket.send_fds(sock, [json.dumps(request).encode()], [stdout, stderr])
+    except BaseException:
+        _discard()  # what it received, if anything, is not known
+        raise
+
+
 def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=False, **kw):
     """:func:`subprocess.run` (``capture_output``, ``text``, ``cwd``, ``timeout``, ``check``),
     the script forked from the zygote where that gives what a fresh interpreter would."""
@@ -163,18 +176,13 @@ def run(cmd, *, capture_output=False, text=False, cwd=None, timeout=None, check=
             **kw,
         )
     cmd = [str(c) for c in cmd]
-    request = {"argv": cmd, "cwd": str(pathlib.Path(cwd or os.getcwd()).resolve())}
-    request["env"] = dict(os.environ)
     with _lock:
         _, sock, _ = _start()
         (out_r, out_w), (err_r, err_w) = os.pipe(), os.pipe()
         output = {out_r: [], err_r: []}
         try:
             try:
-                socket.send_fds(sock, [json.dumps(request).encode()], [out_w, err_w])
-            except BaseException:
-                _discard()  # what it received, if anything, is not known
-                raise
+                _send(sock, cmd, cwd, out_w, err_w)
             finally:
                 os.close(out_w)
                 os.close(err_w)
@@ -271,22 +279,18 @@ def started(cmd, *, cwd=None):
             finally:
                 proc.kill()
         return
-    request = {
-        "argv": [str(c) for c in cmd],
-        "cwd": str(pathlib.Path(cwd or os.getcwd()).resolve()),
-    }
-    request["env"] = dict(os.environ)
     with _lock:
         _, sock, _ = _start()
         null = os.open(os.devnull, os.O_WRONLY)
         try:
-            socket.send_fds(sock, [json.dumps(request).encode()], [null, null])
+            _send(sock, cmd, cwd, null, null)
+        finally:
+            os.close(null)
+        try:
             pid = _reply(sock)["pid"]
         except BaseException:
             _discard()
             raise
-        finally:
-            os.close(null)
         forked += 1
         proc, _holder = _Forked(sock, pid), threading.get_ident()
         try:

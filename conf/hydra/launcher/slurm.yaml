@@ -7,7 +7,7 @@ defaults:
 
 # submitit's launcher; its jobs hold Slurm's warning until the trainer's next cycle (see the class).
 _target_: hydra_plugins.torchrl_varcur_launcher.slurm_launcher.SlurmLauncher
-timeout_min: 120            # ppo=fast runs take minutes; ppo=angorapy 26-70 min here; a pack more (README)
+timeout_min: 120            # ppo=fast: minutes; ppo=angorapy: 15.5-70 min here; a pack: hours (README)
 cpus_per_task: 2
 mem_gb: 4
 tasks_per_node: 1

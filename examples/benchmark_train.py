@@ -18,7 +18,9 @@ of each and its ratio to the first variant's.
 ``seeds=K`` for each K (K = 1 is the single run; interleaved rounds, medians) against the
 single run and the stock pipeline, the peak memory of the process, and where a pack's cycle
 goes, and MuJoCo alone on the largest pack's copies (``mj_step``, the same substeps and
-threads, no IK or TorchRL): the floor, and the share of it the pack reaches.
+threads, no IK or TorchRL) once per round, after the round's fits: the floor, and the share of
+it the pack reaches, each round against its own floor (the host's speed drifts). Each round's
+line gives a fit's seed-frames/s, seconds per cycle and ratio to that round's single run.
 ``--processes 2`` adds each pack split over 2 processes (``processes=2``, one physics thread
 each: ``--part-threads``), in the same rounds.
 """
@@ -145,6 +147,7 @@ def pack_costs(
     print(f"  an untimed one-cycle single run first (warm-up): {time.perf_counter() - start:.1f} s")
     fps, cycle, peak, stages = {k: [] for k in seeds}, {k: [] for k in seeds}, {}, {}
     split_fps, split_cycle = {k: [] for k in split}, {k: [] for k in split}
+    floors, k_max = [], max(seeds)
     for round_ in range(repeats):
         for k in seeds:
             extra = [f"env.num_threads={threads}"] if k > 1 else []
@@ -153,18 +156,20 @@ def pack_costs(
             fps[k].append(k_fps)
             cycle[k].append(per_cycle)
             peak.setdefault(k, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
-            print(f"  round {round_}: seeds={k:<3d} {k_fps:8.0f} seed-frames/s", flush=True)
+            single = None if k == seeds[0] else fps[seeds[0]][-1]  # this round's single run
+            print(round_line(round_, f"seeds={k:<3d}", k_fps, per_cycle, single), flush=True)
             if k in split:
                 more = [f"seeds={k}", f"processes={processes}", f"env.num_threads={part_threads}"]
                 split_cfg = app_config([*overrides, *more])
                 k_fps, per_cycle = ours_in_processes(split_cfg)
                 split_fps[k].append(k_fps)
                 split_cycle[k].append(per_cycle)
-                print(
-                    f"  round {round_}: seeds={k:<3d} in {processes} processes "
-                    f"{k_fps:8.0f} seed-frames/s",
-                    flush=True,
-                )
+                name = f"seeds={k:<3d} in {processes} processes"
+                print(round_line(round_, name, k_fps, per_cycle, single), flush=True)
+        # The floor in every round, right after the largest pack's fits: a host whose speed
+        # drifts between rounds gives each round's share against its own floor.
+        floors.append(physics_floor(cfg, k_max, threads))
+        print(f"  round {round_}: MuJoCo alone {floors[-1]:8.0f} frames/s", flush=True)
     stock_fps = statistics.median(stock(cfg, parallel)[0] for _ in range(repeats))
     single = statistics.median(fps[seeds[0]])
     frames = cfg.ppo.frames_per_cycle
@@ -188,20 +193,20 @@ def pack_costs(
             f"  {k:5d}  {k_fps:13.0f}  {k_fps / single:8.2f}  {k_fps / stock_fps:7.2f}  "
             f"{per_cycle:7.3f}  {minutes:27.2f}  {last}"
         )
-    k = max(seeds)
-    floor = statistics.median(physics_floor(cfg, k, threads) for _ in range(repeats))
-    per_cycle = statistics.median(cycle[k])
+    k, frames_k = k_max, k_max * frames
     print(
         f"  MuJoCo alone (mj_step x {cfg.num_envs * k} copies, same substeps and {threads} "
-        f"threads, no IK or TorchRL): {floor:8.0f} frames/s; seeds={k} reaches "
-        f"{k * frames / per_cycle / floor:.2f} of it per training cycle, "
-        f"{statistics.median(fps[k]) / floor:.2f} over whole fits"
+        f"threads, no IK or TorchRL), once per round: {statistics.median(floors):8.0f} frames/s "
+        f"(median; rounds {min(floors):.0f}-{max(floors):.0f})"
     )
+    print("  each round's share of its own floor, median over rounds:")
+    packs = [(f"seeds={k}", fps[k], cycle[k])]
     if k in split:  # the same copies on the same cores: P processes of part_threads each
-        per_cycle = statistics.median(split_cycle[k])
+        packs.append((f"seeds={k} in {processes} processes", split_fps[k], split_cycle[k]))
+    for name, k_fps, k_cycle in packs:
+        per_cycle, whole = floor_shares(frames_k, k_cycle, k_fps, floors)
         print(
-            f"  seeds={k} in {processes} processes reaches {k * frames / per_cycle / floor:.2f} "
-            f"of it per training cycle, {statistics.median(split_fps[k]) / floor:.2f} over "
+            f"  {name} reaches {per_cycle:.2f} of it per training cycle, {whole:.2f} over "
             "whole fits"
         )
     per_cycle = cycle[k][-1]
@@ -210,6 +215,28 @@ def pack_costs(
     )
     for name, seconds in stages[k].items():
         print(f"    {name:<48s} {seconds:6.3f}  ({seconds / per_cycle:4.0%})")
+
+
+def round_line(round_: int, name: str, fps: float, per_cycle: float, single: float | None) -> str:
+    """One fit's line: its seed-frames/s, seconds per cycle and, for a pack, its ratio to
+    ``single``, the same round's single run (None: this is the single run)."""
+    line = f"  round {round_}: {name} {fps:8.0f} seed-frames/s {per_cycle:8.3f} s/cycle"
+    if single is not None:
+        line += f" {fps / single:6.2f} x this round's single run"
+    return line
+
+
+def floor_shares(
+    frames_per_cycle: int, cycles: list[float], fps: list[float], floors: list[float]
+) -> tuple[float, float]:
+    """A pack's share of MuJoCo alone, each round against that round's floor: the medians over
+    rounds of ``frames_per_cycle / seconds per cycle / floor`` (training cycles) and of
+    ``seed-frames/s / floor`` (whole fits)."""
+    if not len(cycles) == len(fps) == len(floors) > 0:
+        raise ValueError(f"one value per round, got {len(cycles)}, {len(fps)}, {len(floors)}")
+    per_cycle = [frames_per_cycle / c / f for c, f in zip(cycles, floors, strict=True)]
+    whole = [x / f for x, f in zip(fps, floors, strict=True)]
+    return statistics.median(per_cycle), statistics.median(whole)
 
 
 def physics_floor(cfg, seeds: int, threads: int) -> float:
@@ -356,6 +383,8 @@ def main() -> None:
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
     if args.seeds:
         sizes = [int(k) for k in args.seeds.split(",")]
+        if sizes[0] != 1 or sizes != sorted(set(sizes)):
+            parser.error(f"--seeds: ascending pack sizes from 1 (the single run), got {args.seeds}")
         pack_costs(
             overrides,
             sizes,

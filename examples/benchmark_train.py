@@ -131,7 +131,9 @@ def pack_costs(
     fit, medians); the process's
     peak memory after each K of the first round (K ascending: an upper bound for that K);
     where the largest pack's cycle goes. With ``processes`` P > 1, each K >= 2P also split
-    over P processes (``env.num_threads=part_threads`` each), in the same rounds."""
+    over P processes (``env.num_threads=part_threads`` each), in the same rounds. ``seeds``
+    ascend from 1 (the single run). After each round's fits, MuJoCo alone on the largest
+    pack's copies (its floor), and each round's share of its own floor (medians over rounds)."""
     split = [k for k in seeds if processes > 1 and k >= 2 * processes]
     if split:  # the parts' server, started once per job, is started here before timing
         start = time.perf_counter()
@@ -156,8 +158,8 @@ def pack_costs(
             fps[k].append(k_fps)
             cycle[k].append(per_cycle)
             peak.setdefault(k, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
-            single = None if k == seeds[0] else fps[seeds[0]][-1]  # this round's single run
-            print(round_line(round_, f"seeds={k:<3d}", k_fps, per_cycle, single), flush=True)
+            round_single = None if k == seeds[0] else fps[seeds[0]][-1]  # this round's
+            print(round_line(round_, f"seeds={k:<3d}", k_fps, per_cycle, round_single), flush=True)
             if k in split:
                 more = [f"seeds={k}", f"processes={processes}", f"env.num_threads={part_threads}"]
                 split_cfg = app_config([*overrides, *more])
@@ -165,11 +167,12 @@ def pack_costs(
                 split_fps[k].append(k_fps)
                 split_cycle[k].append(per_cycle)
                 name = f"seeds={k:<3d} in {processes} processes"
-                print(round_line(round_, name, k_fps, per_cycle, single), flush=True)
+                print(round_line(round_, name, k_fps, per_cycle, round_single), flush=True)
         # The floor in every round, right after the largest pack's fits: a host whose speed
         # drifts between rounds gives each round's share against its own floor.
-        floors.append(physics_floor(cfg, k_max, threads))
-        print(f"  round {round_}: MuJoCo alone {floors[-1]:8.0f} frames/s", flush=True)
+        if k_max > 1:  # (a single run alone has no pack's copies on pack threads to price)
+            floors.append(physics_floor(cfg, k_max, threads))
+            print(f"  round {round_}: MuJoCo alone {floors[-1]:8.0f} frames/s", flush=True)
     stock_fps = statistics.median(stock(cfg, parallel)[0] for _ in range(repeats))
     single = statistics.median(fps[seeds[0]])
     frames = cfg.ppo.frames_per_cycle
@@ -194,15 +197,16 @@ def pack_costs(
             f"{per_cycle:7.3f}  {minutes:27.2f}  {last}"
         )
     k, frames_k = k_max, k_max * frames
-    print(
-        f"  MuJoCo alone (mj_step x {cfg.num_envs * k} copies, same substeps and {threads} "
-        f"threads, no IK or TorchRL), once per round: {statistics.median(floors):8.0f} frames/s "
-        f"(median; rounds {min(floors):.0f}-{max(floors):.0f})"
-    )
-    print("  each round's share of its own floor, median over rounds:")
-    packs = [(f"seeds={k}", fps[k], cycle[k])]
+    packs = [(f"seeds={k}", fps[k], cycle[k])] if k > 1 else []  # (no floor: no pack)
     if k in split:  # the same copies on the same cores: P processes of part_threads each
         packs.append((f"seeds={k} in {processes} processes", split_fps[k], split_cycle[k]))
+    if packs:
+        print(
+            f"  MuJoCo alone (mj_step x {cfg.num_envs * k} copies, same substeps and {threads} "
+            f"threads, no IK or TorchRL), once per round: {statistics.median(floors):8.0f} "
+            f"frames/s (median; rounds {min(floors):.0f}-{max(floors):.0f})"
+        )
+        print("  each round's share of its own floor, median over rounds:")
     for name, k_fps, k_cycle in packs:
         per_cycle, whole = floor_shares(frames_k, k_cycle, k_fps, floors)
         print(
@@ -227,14 +231,14 @@ def round_line(round_: int, name: str, fps: float, per_cycle: float, single: flo
 
 
 def floor_shares(
-    frames_per_cycle: int, cycles: list[float], fps: list[float], floors: list[float]
+    pack_frames: int, cycles: list[float], fps: list[float], floors: list[float]
 ) -> tuple[float, float]:
     """A pack's share of MuJoCo alone, each round against that round's floor: the medians over
-    rounds of ``frames_per_cycle / seconds per cycle / floor`` (training cycles) and of
-    ``seed-frames/s / floor`` (whole fits)."""
+    rounds of ``pack_frames / seconds per cycle / floor`` (training cycles; ``pack_frames``
+    is all the pack's seeds' frames per cycle) and of ``seed-frames/s / floor`` (whole fits)."""
     if not len(cycles) == len(fps) == len(floors) > 0:
         raise ValueError(f"one value per round, got {len(cycles)}, {len(fps)}, {len(floors)}")
-    per_cycle = [frames_per_cycle / c / f for c, f in zip(cycles, floors, strict=True)]
+    per_cycle = [pack_frames / c / f for c, f in zip(cycles, floors, strict=True)]
     whole = [x / f for x, f in zip(fps, floors, strict=True)]
     return statistics.median(per_cycle), statistics.median(whole)
 
@@ -350,7 +354,10 @@ def main() -> None:
     )
     parser.add_argument("--variants", help="comma-separated: price each variant's signal")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--seeds", help="comma-separated pack sizes, e.g. 1,4,8,16")
+    parser.add_argument(
+        "--seeds",
+        help="comma-separated pack sizes ascending from 1 (the single run), e.g. 1,4,8,16",
+    )
     parser.add_argument(
         "--pack-threads",
         type=int,
@@ -371,6 +378,8 @@ def main() -> None:
         help="env.num_threads of each part of a split pack (P x this = the cores)",
     )
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats: at least 1 round, got {args.repeats}")
     register_configs()  # the schema and the variant / form tables, for compose()
     torch.set_num_threads(1)
     overrides = [
@@ -382,8 +391,11 @@ def main() -> None:
     ]
     overrides += [f"eval_every={args.cycles}", f"checkpoint_every={args.cycles}"]
     if args.seeds:
-        sizes = [int(k) for k in args.seeds.split(",")]
-        if sizes[0] != 1 or sizes != sorted(set(sizes)):
+        try:
+            sizes = [int(k) for k in args.seeds.split(",")]
+        except ValueError:
+            sizes = []
+        if not sizes or sizes[0] != 1 or sizes != sorted(set(sizes)):
             parser.error(f"--seeds: ascending pack sizes from 1 (the single run), got {args.seeds}")
         pack_costs(
             overrides,

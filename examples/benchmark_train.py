@@ -158,7 +158,7 @@ def pack_costs(
             fps[k].append(k_fps)
             cycle[k].append(per_cycle)
             peak.setdefault(k, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
-            round_single = None if k == seeds[0] else fps[seeds[0]][-1]  # this round's
+            round_single = None if k == seeds[0] else fps[seeds[0]][-1]  # (k ascends from 1)
             print(round_line(round_, f"seeds={k:<3d}", k_fps, per_cycle, round_single), flush=True)
             if k in split:
                 more = [f"seeds={k}", f"processes={processes}", f"env.num_threads={part_threads}"]

@@ -3,6 +3,7 @@ benchmark's modes run, and its pack mode reports each round against its own floo
 
 import functools
 import importlib.util
+import operator
 import pathlib
 import re
 import sys
@@ -165,7 +166,7 @@ def test_pack_costs_sets_each_round_against_its_own_single_run_and_floor(monkeyp
         "    env step (all)                                    0.500  ( 50%)\n",
     ]:
         assert line in out, f"{line!r} not in:\n{out}"
-    assert not any(fits[k].__length_hint__() for k in fits)  # every fit was made, once
+    assert not any(map(operator.length_hint, fits.values()))  # every fit was made, once
 
 
 def test_pack_costs_of_the_single_run_alone_prices_no_floor(monkeypatch, capsys):
